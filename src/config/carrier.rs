@@ -5,10 +5,12 @@
 
 use mavlaunch_hal::Pose;
 use mavlaunch_hal::kinematics::{ArmKinematics, DhFormError, DhParams, JointLimits};
+use mavlaunch_hal::tello::TelloConfig;
 use serde::Deserialize;
 
 use super::choices::{ArmModel, Backend};
 use super::collision::{CollisionConfig, RawCollision, collision};
+use super::devices::{RawSim, RawTello, SimSettings, sim, tello};
 use super::load::Schema;
 use super::mav::{MavConfig, RawMav, mav};
 use super::source::ConfigPath;
@@ -38,6 +40,10 @@ pub struct Carrier {
     pub base: BaseConfig,
     /// Sizes of the collision model and the carrier's own body.
     pub collision: CollisionConfig,
+    /// The MAV's SDK link (`[tello]`).
+    pub tello: TelloConfig,
+    /// How the simulated carrier behaves (`[sim]`).
+    pub sim: SimSettings,
 }
 
 /// The manipulator.
@@ -125,6 +131,8 @@ impl Carrier {
                 backend: Backend::Sim,
             },
             collision: CollisionConfig::builtin(),
+            tello: TelloConfig::default(),
+            sim: SimSettings::default(),
         }
     }
 }
@@ -154,6 +162,8 @@ pub(crate) struct RawCarrier {
     mav: Option<RawMav>,
     base: Option<RawBase>,
     collision: Option<RawCollision>,
+    tello: Option<RawTello>,
+    sim: Option<RawSim>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -267,6 +277,9 @@ impl Schema for Carrier {
             &d.collision,
         );
 
+        let tello = tello(ck, &root.key("tello"), raw.tello.unwrap_or_default());
+        let sim = sim(ck, &root.key("sim"), raw.sim.unwrap_or_default());
+
         Carrier {
             name,
             arm,
@@ -275,6 +288,8 @@ impl Schema for Carrier {
             mav,
             base,
             collision,
+            tello,
+            sim,
         }
     }
 }

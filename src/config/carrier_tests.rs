@@ -566,3 +566,58 @@ fn every_accepted_takeoff_is_a_valid_model() {
     }
     assert!(accepted >= 16, "{accepted}");
 }
+
+#[test]
+fn tello_and_sim_tables_set_links_sensors_and_faults() {
+    use mavlaunch_hal::Device;
+    use mavlaunch_hal::sim::FaultEffect;
+    let text = "[tello]\ndrone_addr = \"127.0.0.1:9000\"\ncommand_timeout_secs = 2.5\n\
+                [sim]\ncamera = { resolution = \"640x480\", dropout_pct = 5 }\n\
+                tello = { loss_pct = 20, battery_pct = 15, link_loss_after_secs = 30 }\n\
+                [[sim.faults]]\ndevice = \"arm\"\ncall = \"execute\"\nnth = 2\n\
+                effect = \"protective_stop\"\nat_fraction = 0.25\n\
+                [[sim.faults]]\ndevice = \"camera\"\ncall = \"capture\"\neffect = \"drop_frame\"\n";
+    let c = toml(text).unwrap_or_else(|e| panic!("valid: {e}"));
+    assert_eq!(c.tello.drone_addr, "127.0.0.1:9000".parse().unwrap());
+    assert_eq!(c.tello.command_timeout.as_secs_f64(), 2.5);
+    assert_eq!((c.sim.camera.width_px, c.sim.camera.height_px), (640, 480));
+    assert_eq!(c.sim.camera.dropout, 0.05);
+    assert_eq!(c.sim.tello.loss_pct, 20.0);
+    assert_eq!(c.sim.tello.battery_pct, 15.0);
+    assert_eq!(c.sim.tello.link_loss_after_secs, Some(30.0));
+    assert_eq!(c.sim.faults.len(), 2);
+    assert_eq!(c.sim.faults[0].device, Device::Arm);
+    assert_eq!(c.sim.faults[0].nth, 2);
+    assert_eq!(
+        c.sim.faults[0].effect,
+        FaultEffect::ProtectiveStop { at_fraction: 0.25 }
+    );
+    assert_eq!(c.sim.faults[1].nth, 1);
+    assert_eq!(c.sim.faults[1].effect, FaultEffect::DropFrame);
+}
+
+#[test]
+fn bad_tello_and_sim_keys_are_located() {
+    let text = "[tello]\ndrone_addr = \"tello.local\"\nread_retries = 99\n\
+                [sim]\ncamera = { resolution = \"1024x768\" }\n\
+                [[sim.faults]]\ndevice = \"arm\"\ncall = \"fly\"\neffect = \"timeout\"\n\
+                [[sim.faults]]\ndevice = \"gripper\"\ncall = \"close\"\neffect = \"drop_frame\"\n\
+                [[sim.faults]]\ndevice = \"mav\"\ncall = \"takeoff\"\neffect = \"timeout\"\n";
+    assert_eq!(
+        errors(text),
+        [
+            "c.toml:2:14: tello.drone_addr: must be an IP address and port such as \
+             \"192.168.10.1:8889\", got \"tello.local\"",
+            "c.toml:3:16: tello.read_retries: must be between 0 and 20, got 99",
+            "c.toml:5:25: sim.camera.resolution: must be \"640x480\" or \"320x240\" \
+             (the L515's depth modes), got \"1024x768\"",
+            "c.toml:8:8: sim.faults[0].call: arm has no method \"fly\"; it has: state, \
+             execute, stop, move_to_named, clear_protective_stop",
+            "c.toml:13:10: sim.faults[1].effect: unknown effect \"drop_frame\" for the gripper; \
+             effects: timeout, disconnect, protective_stop (arm), grasp_miss (gripper), \
+             drop_frame (camera)",
+            "c.toml:15:10: sim.faults[2].device: unknown device \"mav\"; faults go to: base, \
+             arm, gripper, camera (the MAV's are in [sim.tello])",
+        ]
+    );
+}

@@ -23,6 +23,7 @@ mod carrier;
 mod choices;
 mod collision;
 mod de;
+mod devices;
 mod error;
 mod load;
 mod mav;
@@ -36,6 +37,7 @@ use std::path::Path;
 pub use carrier::{ArmConfig, BaseConfig, CameraConfig, Carrier, GripperConfig};
 pub use choices::{ArmModel, Backend};
 pub use collision::{CarrierBox, CollisionConfig};
+pub use devices::{SimSettings, TelloSimSettings};
 pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use mav::MavConfig;
 pub use mission::{

@@ -54,7 +54,7 @@ impl Default for SimBaseConfig {
     fn default() -> Self {
         Self {
             speed_m_s: 0.5,
-            yaw_rate_rad_s: 0.8,
+            yaw_rate_rad_s: 45f64.to_radians(),
             footprint_radius_m: 0.5,
         }
     }

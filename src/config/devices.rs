@@ -1,0 +1,390 @@
+//! The carrier file's `[tello]` table (where the MAV's SDK link is and how
+//! patient to be with it) and its `[sim]` table (the simulated carrier's
+//! sensor imperfections, the Tello simulator's link and the faults to
+//! inject). Every key is optional.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use mavlaunch_hal::Device;
+use mavlaunch_hal::sim::{FaultEffect, FaultSpec, SimBaseConfig, SimCameraConfig};
+use mavlaunch_hal::tello::TelloConfig;
+use serde::Deserialize;
+
+use super::source::ConfigPath;
+use super::validate::Checker;
+
+/// Longest timeout a file may give, in seconds.
+const MAX_TIMEOUT_SECS: f64 = 600.0;
+/// Most retries of an idempotent Tello command.
+const MAX_READ_RETRIES: u64 = 20;
+/// Most faults a file may inject.
+const MAX_FAULTS: usize = 64;
+
+/// The Tello simulator's link and battery, for the simulated carrier.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TelloSimSettings {
+    /// Datagrams lost, each direction, percent.
+    pub loss_pct: f64,
+    /// Datagrams duplicated, percent.
+    pub duplicate_pct: f64,
+    /// Datagrams held back behind the next one, percent.
+    pub reorder_pct: f64,
+    /// Added one-way delay.
+    pub delay_secs: f64,
+    /// The battery's charge at start.
+    pub battery_pct: f64,
+    /// The link goes silent this long after the simulator starts.
+    pub link_loss_after_secs: Option<f64>,
+    /// How often the simulated drone answers `emergency` (a real one often
+    /// does not).
+    pub emergency_reply_pct: f64,
+}
+
+impl Default for TelloSimSettings {
+    fn default() -> Self {
+        Self {
+            loss_pct: 0.0,
+            duplicate_pct: 0.0,
+            reorder_pct: 0.0,
+            delay_secs: 0.0,
+            battery_pct: 90.0,
+            link_loss_after_secs: None,
+            emergency_reply_pct: 50.0,
+        }
+    }
+}
+
+/// The `[sim]` table: how the simulated carrier behaves.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SimSettings {
+    pub camera: SimCameraConfig,
+    pub base: SimBaseConfig,
+    pub tello: TelloSimSettings,
+    /// Faults to inject, each on the nth call of a device method.
+    pub faults: Vec<FaultSpec>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+pub(super) struct RawTello {
+    drone_addr: Option<String>,
+    command_bind: Option<String>,
+    state_bind: Option<String>,
+    video_bind: Option<String>,
+    takeoff_land_timeout_secs: Option<f64>,
+    command_timeout_secs: Option<f64>,
+    read_retries: Option<u64>,
+    emergency_resend_secs: Option<f64>,
+    emergency_timeout_secs: Option<f64>,
+    telemetry_timeout_secs: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+pub(super) struct RawSim {
+    camera: Option<RawSimCamera>,
+    base: Option<RawSimBase>,
+    tello: Option<RawTelloSim>,
+    faults: Option<Vec<RawFault>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+struct RawSimCamera {
+    resolution: Option<String>,
+    depth_noise_m: Option<f64>,
+    dropout_pct: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+struct RawSimBase {
+    speed_m_s: Option<f64>,
+    yaw_rate_deg_s: Option<f64>,
+    footprint_radius_m: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+struct RawTelloSim {
+    loss_pct: Option<f64>,
+    duplicate_pct: Option<f64>,
+    reorder_pct: Option<f64>,
+    delay_secs: Option<f64>,
+    battery_pct: Option<f64>,
+    link_loss_after_secs: Option<f64>,
+    emergency_reply_pct: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+struct RawFault {
+    device: Option<String>,
+    call: Option<String>,
+    nth: Option<u64>,
+    effect: Option<String>,
+    after_secs: Option<f64>,
+    at_fraction: Option<f64>,
+}
+
+fn address(
+    ck: &mut Checker,
+    path: &ConfigPath,
+    raw: Option<String>,
+    default: SocketAddr,
+) -> SocketAddr {
+    let Some(raw) = raw else { return default };
+    match raw.parse::<SocketAddr>() {
+        Ok(addr) => addr,
+        Err(_) => {
+            ck.invalid(
+                path,
+                format!(
+                    "must be an IP address and port such as \"192.168.10.1:8889\", got {raw:?}"
+                ),
+            );
+            default
+        }
+    }
+}
+
+fn timeout(ck: &mut Checker, path: &ConfigPath, raw: Option<f64>, default: Duration) -> Duration {
+    let Some(secs) = raw else { return default };
+    let secs = ck.positive_at_most(path, secs, MAX_TIMEOUT_SECS);
+    Duration::try_from_secs_f64(secs).unwrap_or(default)
+}
+
+/// Validates the `[tello]` table.
+pub(super) fn tello(ck: &mut Checker, at: &ConfigPath, raw: RawTello) -> TelloConfig {
+    let d = TelloConfig::default();
+    TelloConfig {
+        drone_addr: address(ck, &at.key("drone_addr"), raw.drone_addr, d.drone_addr),
+        command_bind: address(
+            ck,
+            &at.key("command_bind"),
+            raw.command_bind,
+            d.command_bind,
+        ),
+        state_bind: address(ck, &at.key("state_bind"), raw.state_bind, d.state_bind),
+        video_bind: address(ck, &at.key("video_bind"), raw.video_bind, d.video_bind),
+        takeoff_land_timeout: timeout(
+            ck,
+            &at.key("takeoff_land_timeout_secs"),
+            raw.takeoff_land_timeout_secs,
+            d.takeoff_land_timeout,
+        ),
+        command_timeout: timeout(
+            ck,
+            &at.key("command_timeout_secs"),
+            raw.command_timeout_secs,
+            d.command_timeout,
+        ),
+        read_retries: raw.read_retries.map_or(d.read_retries, |n| {
+            ck.count_between(&at.key("read_retries"), n, 0, MAX_READ_RETRIES) as u32
+        }),
+        emergency_resend: timeout(
+            ck,
+            &at.key("emergency_resend_secs"),
+            raw.emergency_resend_secs,
+            d.emergency_resend,
+        ),
+        emergency_timeout: timeout(
+            ck,
+            &at.key("emergency_timeout_secs"),
+            raw.emergency_timeout_secs,
+            d.emergency_timeout,
+        ),
+        telemetry_timeout: timeout(
+            ck,
+            &at.key("telemetry_timeout_secs"),
+            raw.telemetry_timeout_secs,
+            d.telemetry_timeout,
+        ),
+    }
+}
+
+/// Validates the `[sim]` table.
+pub(super) fn sim(ck: &mut Checker, at: &ConfigPath, raw: RawSim) -> SimSettings {
+    let d = SimSettings::default();
+    let camera = raw.camera.map_or(d.camera, |raw| {
+        sim_camera(ck, &at.key("camera"), raw, d.camera)
+    });
+    let base = raw.base.map_or(d.base, |raw| {
+        let at = at.key("base");
+        SimBaseConfig {
+            speed_m_s: raw.speed_m_s.map_or(d.base.speed_m_s, |v| {
+                ck.positive_at_most(&at.key("speed_m_s"), v, 5.0)
+            }),
+            yaw_rate_rad_s: raw.yaw_rate_deg_s.map_or(d.base.yaw_rate_rad_s, |v| {
+                ck.positive_at_most(&at.key("yaw_rate_deg_s"), v, 360.0)
+                    .to_radians()
+            }),
+            footprint_radius_m: raw
+                .footprint_radius_m
+                .map_or(d.base.footprint_radius_m, |v| {
+                    ck.positive_at_most(&at.key("footprint_radius_m"), v, 5.0)
+                }),
+        }
+    });
+    let tello = raw.tello.map_or_else(TelloSimSettings::default, |raw| {
+        let at = at.key("tello");
+        let dt = TelloSimSettings::default();
+        let mut pct = |key: &str, v: Option<f64>, default: f64| {
+            v.map_or(default, |v| ck.between(&at.key(key), v, 0.0, 100.0))
+        };
+        TelloSimSettings {
+            loss_pct: pct("loss_pct", raw.loss_pct, dt.loss_pct),
+            duplicate_pct: pct("duplicate_pct", raw.duplicate_pct, dt.duplicate_pct),
+            reorder_pct: pct("reorder_pct", raw.reorder_pct, dt.reorder_pct),
+            battery_pct: pct("battery_pct", raw.battery_pct, dt.battery_pct),
+            emergency_reply_pct: pct(
+                "emergency_reply_pct",
+                raw.emergency_reply_pct,
+                dt.emergency_reply_pct,
+            ),
+            delay_secs: raw.delay_secs.map_or(dt.delay_secs, |v| {
+                ck.between(&at.key("delay_secs"), v, 0.0, 10.0)
+            }),
+            link_loss_after_secs: raw
+                .link_loss_after_secs
+                .map(|v| ck.between(&at.key("link_loss_after_secs"), v, 0.0, 86_400.0)),
+        }
+    });
+    let faults = raw.faults.map_or_else(Vec::new, |list| {
+        let path = at.key("faults");
+        if list.len() > MAX_FAULTS {
+            ck.invalid(
+                &path,
+                format!("at most {MAX_FAULTS} faults, got {}", list.len()),
+            );
+        }
+        list.into_iter()
+            .enumerate()
+            .filter_map(|(i, raw)| fault(ck, &path.index(i), raw))
+            .collect()
+    });
+    SimSettings {
+        camera,
+        base,
+        tello,
+        faults,
+    }
+}
+
+fn sim_camera(
+    ck: &mut Checker,
+    at: &ConfigPath,
+    raw: RawSimCamera,
+    d: SimCameraConfig,
+) -> SimCameraConfig {
+    let (width_px, height_px) = match raw.resolution.as_deref() {
+        None => (d.width_px, d.height_px),
+        Some("640x480") => (640, 480),
+        Some("320x240") => (320, 240),
+        Some(other) => {
+            ck.invalid(
+                &at.key("resolution"),
+                format!(
+                    "must be \"640x480\" or \"320x240\" (the L515's depth modes), got {other:?}"
+                ),
+            );
+            (d.width_px, d.height_px)
+        }
+    };
+    SimCameraConfig {
+        width_px,
+        height_px,
+        depth_noise_m: raw.depth_noise_m.map_or(d.depth_noise_m, |v| {
+            ck.between(&at.key("depth_noise_m"), v, 0.0, 0.1)
+        }),
+        dropout: raw.dropout_pct.map_or(d.dropout, |v| {
+            ck.between(&at.key("dropout_pct"), v, 0.0, 100.0) / 100.0
+        }),
+        ..d
+    }
+}
+
+/// The devices and their methods a fault may name.
+const FAULT_CALLS: &[(&str, Device, &[&str])] = &[
+    ("base", Device::Base, &["navigate", "stop", "pose"]),
+    (
+        "arm",
+        Device::Arm,
+        &[
+            "state",
+            "execute",
+            "stop",
+            "move_to_named",
+            "clear_protective_stop",
+        ],
+    ),
+    (
+        "gripper",
+        Device::Gripper,
+        &["activate", "open", "close", "position_m", "fault"],
+    ),
+    ("camera", Device::Camera, &["capture"]),
+];
+
+fn fault(ck: &mut Checker, at: &ConfigPath, raw: RawFault) -> Option<FaultSpec> {
+    let device = ck.required(at, "device", raw.device);
+    let call = ck.required(at, "call", raw.call);
+    let effect = ck.required(at, "effect", raw.effect);
+    let (device, call, effect) = (device?, call?, effect?);
+    let names: Vec<&str> = FAULT_CALLS.iter().map(|(n, _, _)| *n).collect();
+    let Some((_, device, calls)) = FAULT_CALLS.iter().find(|(n, _, _)| *n == device) else {
+        ck.invalid(
+            &at.key("device"),
+            format!(
+                "unknown device {device:?}; faults go to: {} (the MAV's are in [sim.tello])",
+                names.join(", ")
+            ),
+        );
+        return None;
+    };
+    if !calls.contains(&call.as_str()) {
+        ck.invalid(
+            &at.key("call"),
+            format!(
+                "{device} has no method {call:?}; it has: {}",
+                calls.join(", ")
+            ),
+        );
+        return None;
+    }
+    let nth = raw
+        .nth
+        .map_or(1, |n| ck.count_between(&at.key("nth"), n, 1, 1_000_000));
+    let effect = match effect.as_str() {
+        "timeout" => FaultEffect::Timeout {
+            after_s: raw.after_secs.map_or(1.0, |v| {
+                ck.positive_at_most(&at.key("after_secs"), v, MAX_TIMEOUT_SECS)
+            }),
+        },
+        "disconnect" => FaultEffect::Disconnect,
+        "protective_stop" if *device == Device::Arm => FaultEffect::ProtectiveStop {
+            at_fraction: raw
+                .at_fraction
+                .map_or(0.5, |v| ck.between(&at.key("at_fraction"), v, 0.0, 1.0)),
+        },
+        "grasp_miss" if *device == Device::Gripper => FaultEffect::GraspMiss,
+        "drop_frame" if *device == Device::Camera => FaultEffect::DropFrame,
+        other => {
+            ck.invalid(
+                &at.key("effect"),
+                format!(
+                    "unknown effect {other:?} for the {device}; effects: timeout, disconnect, \
+                     protective_stop (arm), grasp_miss (gripper), drop_frame (camera)"
+                ),
+            );
+            return None;
+        }
+    };
+    Some(FaultSpec {
+        device: *device,
+        call,
+        nth: nth as u32,
+        effect,
+    })
+}
