@@ -11,3 +11,4 @@ pub mod config;
 pub mod launch;
 pub mod map;
 pub mod planning;
+pub mod supervisor;

@@ -25,6 +25,58 @@ pub struct Mission {
     pub scout: ScoutConfig,
     pub confirm: ConfirmConfig,
     pub planning: PlanningConfig,
+    pub pick_up: PickUpConfig,
+    pub release: ReleaseConfig,
+}
+
+/// How the MAV is taken from its dock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PickUpConfig {
+    /// Grip force, newtons (at most the carrier's `gripper.max_force_n`).
+    pub grasp_force_n: f64,
+    /// Finger speed while closing, m/s.
+    pub grasp_speed_m_s: f64,
+    /// Grasps tried before the mission aborts (a miss reopens and retries).
+    pub grasp_attempts: u32,
+    /// The gripper approaches the dock from this far back along its axis.
+    pub approach_m: f64,
+    /// And lifts the MAV this far off the dock.
+    pub lift_m: f64,
+}
+
+impl Default for PickUpConfig {
+    fn default() -> Self {
+        PickUpConfig {
+            grasp_force_n: 40.0,
+            grasp_speed_m_s: 0.05,
+            grasp_attempts: 2,
+            approach_m: 0.10,
+            lift_m: 0.08,
+        }
+    }
+}
+
+/// The release and the hover that confirms it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReleaseConfig {
+    /// From the takeoff command to the gripper's opening; `None`: the
+    /// carrier's `mav.thrust_delay_s`, so the release is timed to the
+    /// thrust.
+    pub delay_secs: Option<f64>,
+    /// What an abort does with a gripped MAV.
+    pub on_abort_gripped: crate::supervisor::OnAbortGripped,
+    /// The hover must settle within this of the predicted height.
+    pub hover_tolerance_m: f64,
+}
+
+impl Default for ReleaseConfig {
+    fn default() -> Self {
+        ReleaseConfig {
+            delay_secs: None,
+            on_abort_gripped: crate::supervisor::OnAbortGripped::Hold,
+            hover_tolerance_m: 0.15,
+        }
+    }
 }
 
 /// Where the mobile base goes.
@@ -32,6 +84,9 @@ pub struct Mission {
 pub struct SiteConfig {
     /// The base's goal on the ground plane, in the world frame.
     pub world_from_site: Isometry2<f64>,
+    /// The simulated carrier's world: a scene file, relative to the
+    /// mission file's folder as written (`run` resolves it).
+    pub scene: Option<std::path::PathBuf>,
 }
 
 /// The launch search (Algorithm 1).
@@ -216,12 +271,33 @@ pub(crate) struct RawMission {
     scout: Option<RawScout>,
     confirm: Option<RawConfirm>,
     planning: Option<RawPlanning>,
+    pick_up: Option<RawPickUp>,
+    release: Option<RawRelease>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+struct RawPickUp {
+    grasp_force_n: Option<f64>,
+    grasp_speed_m_s: Option<f64>,
+    grasp_attempts: Option<u64>,
+    approach_m: Option<f64>,
+    lift_m: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+struct RawRelease {
+    delay_secs: Option<f64>,
+    on_abort_gripped: Option<String>,
+    hover_tolerance_m: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, expecting = "a table")]
 struct RawSite {
     world_from_site: Option<RawGroundPose>,
+    scene: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -324,6 +400,7 @@ impl Schema for Mission {
                 Some(raw) => site(ck, &root.key("site"), raw),
                 None => SiteConfig {
                     world_from_site: Isometry2::identity(),
+                    scene: None,
                 },
             },
             launch: match launch_raw {
@@ -340,14 +417,20 @@ impl Schema for Mission {
             scout: scout(ck, &root.key("scout"), raw.scout.unwrap_or_default()),
             confirm: confirm(raw.confirm.unwrap_or_default()),
             planning: planning(ck, &root.key("planning"), raw.planning.unwrap_or_default()),
+            pick_up: pick_up(ck, &root.key("pick_up"), raw.pick_up.unwrap_or_default()),
+            release: release(ck, &root.key("release"), raw.release.unwrap_or_default()),
         }
     }
 }
 
 fn site(ck: &mut Checker, at: &ConfigPath, raw: RawSite) -> SiteConfig {
+    let scene = raw
+        .scene
+        .map(|s| std::path::PathBuf::from(ck.name(&at.key("scene"), s)));
     let Some(pose) = ck.required(at, "world_from_site", raw.world_from_site) else {
         return SiteConfig {
             world_from_site: Isometry2::identity(),
+            scene,
         };
     };
     let at = at.key("world_from_site");
@@ -361,6 +444,7 @@ fn site(ck: &mut Checker, at: &ConfigPath, raw: RawSite) -> SiteConfig {
     let yaw_rad = yaw(ck, &at, pose.yaw_deg);
     SiteConfig {
         world_from_site: Isometry2::new(nalgebra::Vector2::new(x_m, y_m), yaw_rad),
+        scene,
     }
 }
 
@@ -555,6 +639,53 @@ fn planning(ck: &mut Checker, at: &ConfigPath, raw: RawPlanning) -> PlanningConf
     PlanningConfig {
         unknown_space,
         planning_iterations,
+    }
+}
+
+fn pick_up(ck: &mut Checker, at: &ConfigPath, raw: RawPickUp) -> PickUpConfig {
+    let d = PickUpConfig::default();
+    PickUpConfig {
+        grasp_force_n: raw.grasp_force_n.map_or(d.grasp_force_n, |v| {
+            ck.positive_at_most(&at.key("grasp_force_n"), v, 1000.0)
+        }),
+        grasp_speed_m_s: raw.grasp_speed_m_s.map_or(d.grasp_speed_m_s, |v| {
+            ck.positive_at_most(&at.key("grasp_speed_m_s"), v, 0.25)
+        }),
+        grasp_attempts: raw.grasp_attempts.map_or(d.grasp_attempts, |n| {
+            ck.count_between(&at.key("grasp_attempts"), n, 1, 10) as u32
+        }),
+        approach_m: raw.approach_m.map_or(d.approach_m, |v| {
+            ck.between(&at.key("approach_m"), v, 0.0, 0.5)
+        }),
+        lift_m: raw
+            .lift_m
+            .map_or(d.lift_m, |v| ck.between(&at.key("lift_m"), v, 0.0, 0.5)),
+    }
+}
+
+fn release(ck: &mut Checker, at: &ConfigPath, raw: RawRelease) -> ReleaseConfig {
+    use crate::supervisor::OnAbortGripped;
+    let d = ReleaseConfig::default();
+    let on_abort_gripped = match raw.on_abort_gripped.as_deref() {
+        None => d.on_abort_gripped,
+        Some("hold") => OnAbortGripped::Hold,
+        Some("return_to_dock") => OnAbortGripped::ReturnToDock,
+        Some(other) => {
+            ck.invalid(
+                &at.key("on_abort_gripped"),
+                format!("must be \"hold\" or \"return_to_dock\", got {other:?}"),
+            );
+            d.on_abort_gripped
+        }
+    };
+    ReleaseConfig {
+        delay_secs: raw
+            .delay_secs
+            .map(|v| ck.between(&at.key("delay_secs"), v, 0.0, 5.0)),
+        on_abort_gripped,
+        hover_tolerance_m: raw.hover_tolerance_m.map_or(d.hover_tolerance_m, |v| {
+            ck.positive_at_most(&at.key("hover_tolerance_m"), v, 2.0)
+        }),
     }
 }
 

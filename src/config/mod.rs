@@ -41,8 +41,8 @@ pub use devices::{SimSettings, TelloSimSettings};
 pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use mav::MavConfig;
 pub use mission::{
-    ConfirmConfig, LaunchConfig, MappingConfig, Mission, PlanningConfig, ScoutConfig, SearchRegion,
-    SiteConfig, Timeouts, UnknownSpace, Waypoint,
+    ConfirmConfig, LaunchConfig, MappingConfig, Mission, PickUpConfig, PlanningConfig,
+    ReleaseConfig, ScoutConfig, SearchRegion, SiteConfig, Timeouts, UnknownSpace, Waypoint,
 };
 pub use source::Format;
 

@@ -1,0 +1,377 @@
+//! The abort ladder: what to do, in order, when a mission must stop. A
+//! pure function of where the mission is, who has the MAV, what is moving
+//! and why it stops, so that every combination is tested.
+
+use std::fmt;
+
+use serde::Serialize;
+
+use super::custody::Custody;
+use super::graph::StateId;
+
+/// Why the mission stops.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AbortCause {
+    /// An operator asked (socket, signal, terminal).
+    Operator,
+    /// A state ran past its timeout.
+    Timeout,
+    /// A device failed; `arm_stopped` when the arm itself is stopped by
+    /// its safety system (protective or emergency stop), so it must not be
+    /// moved again without an operator.
+    DeviceFault { arm_stopped: bool },
+    /// The launch search found no feasible launch.
+    NoFeasibleLaunch,
+    /// A preflight check refused the mission (battery, link, arm state).
+    Refused,
+}
+
+impl AbortCause {
+    /// A safe abort the mission planned for (exit 3), or a fault (exit 1).
+    pub fn is_fault(self) -> bool {
+        matches!(self, AbortCause::Timeout | AbortCause::DeviceFault { .. })
+    }
+}
+
+/// What the mission says to do with a gripped MAV on abort.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OnAbortGripped {
+    /// Stop and hold it where it is (the default): an operator decides.
+    #[default]
+    Hold,
+    /// Take it back to the dock and open there.
+    ReturnToDock,
+}
+
+/// What is moving when the abort starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct Motion {
+    /// The mobile base has a goal or has not come to rest.
+    pub base_moving: bool,
+    /// The MAV's motors run (telemetry, or a takeoff was commanded).
+    pub motors_spinning: bool,
+}
+
+/// One step of the ladder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafeAction {
+    /// A controlled stop of the arm (idempotent; always first).
+    StopArm,
+    /// Stop the mobile base.
+    StopBase,
+    /// Keep the gripper closed: no command may open it.
+    KeepGripperClosed,
+    /// Cut the MAV's motors at once.
+    Emergency,
+    /// Land the MAV.
+    Land,
+    /// Carry the gripped MAV back to the dock, then open.
+    ReturnToDock,
+}
+
+impl fmt::Display for SafeAction {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            SafeAction::StopArm => "stop the arm",
+            SafeAction::StopBase => "stop the base",
+            SafeAction::KeepGripperClosed => "keep the gripper closed",
+            SafeAction::Emergency => "cut the MAV's motors (emergency)",
+            SafeAction::Land => "land the MAV",
+            SafeAction::ReturnToDock => "return the MAV to its dock",
+        })
+    }
+}
+
+/// How severe an abort's actions are; a pending abort is replaced only by
+/// a more severe one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Severity {
+    /// Stop what moves and hold.
+    Hold,
+    /// Move the MAV back to safety (return to dock).
+    Recover,
+    /// Bring a flying MAV down.
+    Land,
+    /// Cut the motors.
+    Emergency,
+}
+
+/// The ladder for one abort: the actions in order and their severity.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct AbortPlan {
+    pub actions: Vec<SafeAction>,
+    pub severity: Severity,
+    /// The mission ends holding: something needs an operator's decision
+    /// (a gripped MAV, a stopped arm) before anything moves again.
+    pub holds: bool,
+}
+
+/// The abort ladder.
+///
+/// 1. Stop the arm first, with a controlled stop.
+/// 2. Stop the base if it moves.
+/// 3. Gripped: keep the gripper closed (never opened outside the release
+///    step); motors spinning while still gripped: `emergency`; then
+///    `on_abort_gripped` decides between holding and returning to the dock
+///    (never with a safety-stopped arm, never with the motors spinning).
+/// 4. Released or airborne: land.
+pub fn abort_plan(
+    state: StateId,
+    custody: Custody,
+    motion: Motion,
+    cause: AbortCause,
+    on_abort_gripped: OnAbortGripped,
+) -> AbortPlan {
+    let mut actions = vec![SafeAction::StopArm];
+    if motion.base_moving {
+        actions.push(SafeAction::StopBase);
+    }
+    let arm_stopped = matches!(cause, AbortCause::DeviceFault { arm_stopped: true });
+    let mut severity = Severity::Hold;
+    let mut holds = arm_stopped;
+    match custody {
+        Custody::Gripped => {
+            actions.push(SafeAction::KeepGripperClosed);
+            if motion.motors_spinning {
+                actions.push(SafeAction::Emergency);
+                severity = Severity::Emergency;
+            }
+            let may_return = on_abort_gripped == OnAbortGripped::ReturnToDock
+                && !arm_stopped
+                && !motion.motors_spinning;
+            if may_return {
+                actions.push(SafeAction::ReturnToDock);
+                severity = severity.max(Severity::Recover);
+            } else {
+                holds = true;
+            }
+        }
+        Custody::Released | Custody::Airborne => {
+            actions.push(SafeAction::Land);
+            severity = Severity::Land;
+        }
+        Custody::Docked | Custody::Landed => {}
+    }
+    // Every state's abort is the same function of custody and motion; the
+    // state names where it happened, for the record.
+    let _ = state;
+    AbortPlan {
+        actions,
+        severity,
+        holds,
+    }
+}
+
+/// A second abort while one runs: the new plan replaces the running one
+/// only when it is more severe (then only its actions not yet done run).
+pub fn escalate(running: &AbortPlan, new: AbortPlan) -> Option<AbortPlan> {
+    (new.severity > running.severity).then(|| {
+        let actions = new
+            .actions
+            .into_iter()
+            .filter(|a| !running.actions.contains(a) || *a == SafeAction::StopArm)
+            .collect();
+        AbortPlan { actions, ..new }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAUSES: [AbortCause; 6] = [
+        AbortCause::Operator,
+        AbortCause::Timeout,
+        AbortCause::DeviceFault { arm_stopped: false },
+        AbortCause::DeviceFault { arm_stopped: true },
+        AbortCause::NoFeasibleLaunch,
+        AbortCause::Refused,
+    ];
+
+    fn every_case() -> Vec<(StateId, Custody, Motion, AbortCause, OnAbortGripped)> {
+        let mut cases = Vec::new();
+        for state in StateId::ALL {
+            for custody in Custody::ALL {
+                for base_moving in [false, true] {
+                    for motors_spinning in [false, true] {
+                        for cause in CAUSES {
+                            for policy in [OnAbortGripped::Hold, OnAbortGripped::ReturnToDock] {
+                                let motion = Motion {
+                                    base_moving,
+                                    motors_spinning,
+                                };
+                                cases.push((state, custody, motion, cause, policy));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        cases
+    }
+
+    #[test]
+    fn every_combination_obeys_the_ladder() {
+        let cases = every_case();
+        assert_eq!(cases.len(), StateId::ALL.len() * 5 * 2 * 2 * 6 * 2);
+        for (state, custody, motion, cause, policy) in cases {
+            let plan = abort_plan(state, custody, motion, cause, policy);
+            let ctx = format!("{state:?} {custody:?} {motion:?} {cause:?} {policy:?}: {plan:?}");
+            let has = |a| plan.actions.contains(&a);
+            let pos = |a| plan.actions.iter().position(|x| *x == a);
+            // 1. The arm stops first, always.
+            assert_eq!(plan.actions.first(), Some(&SafeAction::StopArm), "{ctx}");
+            // No action twice.
+            for a in &plan.actions {
+                assert_eq!(plan.actions.iter().filter(|x| *x == a).count(), 1, "{ctx}");
+            }
+            // 5. The base stops exactly when it moves.
+            assert_eq!(has(SafeAction::StopBase), motion.base_moving, "{ctx}");
+            // 2. A gripped MAV stays gripped.
+            assert_eq!(
+                has(SafeAction::KeepGripperClosed),
+                custody == Custody::Gripped,
+                "{ctx}"
+            );
+            // 3. Spinning while gripped: emergency; nothing else cuts motors.
+            let gripped_spinning = custody == Custody::Gripped && motion.motors_spinning;
+            assert_eq!(has(SafeAction::Emergency), gripped_spinning, "{ctx}");
+            // 4. Released or airborne: land; never otherwise.
+            let free = matches!(custody, Custody::Released | Custody::Airborne);
+            assert_eq!(has(SafeAction::Land), free, "{ctx}");
+            // Return to dock only when asked, gripped, motors off and the
+            // arm not safety-stopped; and after the arm stop.
+            let may_return = custody == Custody::Gripped
+                && policy == OnAbortGripped::ReturnToDock
+                && !motion.motors_spinning
+                && cause != AbortCause::DeviceFault { arm_stopped: true };
+            assert_eq!(has(SafeAction::ReturnToDock), may_return, "{ctx}");
+            if let (Some(e), Some(r)) = (pos(SafeAction::Emergency), pos(SafeAction::ReturnToDock))
+            {
+                assert!(e < r, "{ctx}");
+            }
+            // Severity is the worst action's.
+            let expected = if has(SafeAction::Emergency) {
+                Severity::Emergency
+            } else if has(SafeAction::Land) {
+                Severity::Land
+            } else if has(SafeAction::ReturnToDock) {
+                Severity::Recover
+            } else {
+                Severity::Hold
+            };
+            assert_eq!(plan.severity, expected, "{ctx}");
+            // It holds for an operator when a gripped MAV stays in the hand
+            // or the arm is safety-stopped.
+            let holds = (custody == Custody::Gripped && !may_return)
+                || cause == AbortCause::DeviceFault { arm_stopped: true };
+            assert_eq!(plan.holds, holds, "{ctx}");
+        }
+    }
+
+    #[test]
+    fn specific_ladders() {
+        let still = Motion::default();
+        let plan = abort_plan(
+            StateId::Release,
+            Custody::Gripped,
+            Motion {
+                motors_spinning: true,
+                base_moving: false,
+            },
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        assert_eq!(
+            plan.actions,
+            [
+                SafeAction::StopArm,
+                SafeAction::KeepGripperClosed,
+                SafeAction::Emergency
+            ]
+        );
+        let plan = abort_plan(
+            StateId::Navigate,
+            Custody::Docked,
+            Motion {
+                base_moving: true,
+                ..still
+            },
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        assert_eq!(plan.actions, [SafeAction::StopArm, SafeAction::StopBase]);
+        assert!(!plan.holds);
+        let plan = abort_plan(
+            StateId::Scout,
+            Custody::Airborne,
+            still,
+            AbortCause::DeviceFault { arm_stopped: false },
+            OnAbortGripped::Hold,
+        );
+        assert_eq!(plan.actions, [SafeAction::StopArm, SafeAction::Land]);
+        let plan = abort_plan(
+            StateId::ExecuteLaunch,
+            Custody::Gripped,
+            still,
+            AbortCause::DeviceFault { arm_stopped: true },
+            OnAbortGripped::ReturnToDock,
+        );
+        assert_eq!(
+            plan.actions,
+            [SafeAction::StopArm, SafeAction::KeepGripperClosed]
+        );
+        assert!(plan.holds);
+    }
+
+    #[test]
+    fn a_second_abort_only_escalates() {
+        let hold = abort_plan(
+            StateId::ExecuteLaunch,
+            Custody::Gripped,
+            Motion::default(),
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        // The same abort again: nothing new to do.
+        assert_eq!(escalate(&hold, hold.clone()), None);
+        // The motors started meanwhile: emergency, without stopping twice
+        // what already stopped (the arm stop is always repeated: it is
+        // idempotent and first).
+        let spinning = abort_plan(
+            StateId::ExecuteLaunch,
+            Custody::Gripped,
+            Motion {
+                motors_spinning: true,
+                base_moving: false,
+            },
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        let Some(up) = escalate(&hold, spinning) else {
+            panic!("escalates")
+        };
+        assert_eq!(up.actions, [SafeAction::StopArm, SafeAction::Emergency]);
+        assert_eq!(up.severity, Severity::Emergency);
+        // A landing abort is not replaced by a milder one.
+        let land = abort_plan(
+            StateId::Scout,
+            Custody::Airborne,
+            Motion::default(),
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        let mild = abort_plan(
+            StateId::Scout,
+            Custody::Landed,
+            Motion::default(),
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        assert_eq!(escalate(&land, mild), None);
+    }
+}
