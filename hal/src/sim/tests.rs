@@ -782,3 +782,38 @@ fn bad_configs_are_refused() {
     vga.camera.height_px = 480;
     assert!(SimCarrier::new(vga).is_ok());
 }
+
+#[tokio::test(start_paused = true)]
+async fn the_devices_box_as_trait_objects_and_the_handles_outlive_them() {
+    let c = carrier();
+    let handles = c.handles();
+    let SimCarrier {
+        base,
+        arm,
+        gripper,
+        camera,
+        ..
+    } = c;
+    let mut base: Box<dyn MobileBase> = Box::new(base);
+    let mut arm: Box<dyn Arm> = Box::new(arm);
+    let mut gripper: Box<dyn Gripper> = Box::new(gripper);
+    let mut camera: Box<dyn DepthCamera> = Box::new(camera);
+    let task = tokio::spawn(async move {
+        base.navigate(&Pose::translation(0.5, 0.0, 0.0), &Progress::none())
+            .await
+            .expect("navigate");
+        arm.move_to_named("rest", &Progress::none())
+            .await
+            .expect("rest");
+        gripper.activate().await.expect("activate");
+        camera.capture().await.expect("capture").sequence
+    });
+    assert_eq!(task.await.expect("task"), 1);
+    assert_eq!(
+        handles.world().world_from_base(),
+        Pose::translation(0.5, 0.0, 0.0)
+    );
+    assert_eq!(handles.log().snapshot().len(), 4);
+    assert!(!*handles.mav_held().borrow());
+    assert_eq!(handles.arm_state().borrow().positions_rad, REST);
+}
