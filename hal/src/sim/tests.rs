@@ -817,3 +817,44 @@ async fn the_devices_box_as_trait_objects_and_the_handles_outlive_them() {
     assert!(!*handles.mav_held().borrow());
     assert_eq!(handles.arm_state().borrow().positions_rad, REST);
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_dropped_close_still_grasps_and_a_dropped_named_move_logs_its_stop() {
+    let mut c = carrier();
+    c.gripper.activate().await.expect("activate");
+    let grasp = grasp_joints(&c);
+    c.arm
+        .execute(&linear(REST, grasp, 2.0), &Progress::none())
+        .await
+        .expect("execute");
+    tokio::select! {
+        _ = c.gripper.close(40.0, 0.03) => panic!("finished early"),
+        () = tokio::time::sleep(Duration::from_millis(100)) => {}
+    }
+    // The fingers go on to the commanded position: the MAV is held.
+    assert!(*c.mav_held().borrow());
+    assert!((c.world().gripper_opening_m() - 0.0925).abs() < 1e-12);
+
+    let none = Progress::none();
+    tokio::select! {
+        _ = c.arm.move_to_named("rest", &none) => panic!("finished early"),
+        () = tokio::time::sleep(Duration::from_millis(500)) => {}
+    }
+    assert!(!c.world().arm_moving());
+    let last = c.log().snapshot().last().cloned().expect("a record");
+    assert_eq!(last.device, Device::Arm);
+    assert_eq!(last.command, "stop");
+    assert_eq!(last.detail, "(dropped move_to_named)");
+    // The MAV moved with the arm as far as it got.
+    let world = c.world();
+    assert!(pose_close(
+        &world.world_from_mav(),
+        &(world.world_from_gripper() * world.config().gripper_from_mav),
+        1e-12
+    ));
+    assert!(!pose_close(
+        &world.world_from_mav(),
+        &world.world_from_dock(),
+        1e-3
+    ));
+}
