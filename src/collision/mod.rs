@@ -13,6 +13,6 @@ mod oracle_tests;
 pub use checker::{CheckerError, Collision, CollisionChecker, MAX_SPHERES};
 pub use env::{EnvError, Environment, UnknownPolicy};
 pub use geometry::{
-    BaseBox, Body, GripperState, Part, RobotGeometry, Sphere, ToolSetup, robot_bodies,
+    BaseBox, Body, GripperState, Part, RobotGeometry, Sphere, ToolSetup, dock_plate, robot_bodies,
     self_collision_pairs, spheres_covering_box,
 };

@@ -126,6 +126,19 @@ pub fn site_checker(
     )
 }
 
+/// The planning region around the arm's base with the carrier at
+/// `world_from_base`: a cube of half edge [`REGION_HALF_EXTENT_M`], floored
+/// at `floor_z_m`.
+pub fn planning_region(carrier: &Carrier, world_from_base: &Pose, floor_z_m: f64) -> Aabb {
+    let world_from_arm = world_from_base * carrier.arm.base_from_arm;
+    let c = world_from_arm.translation.vector;
+    let h = REGION_HALF_EXTENT_M;
+    Aabb::new(
+        Point3::new(c.x - h, c.y - h, (c.z - h).max(floor_z_m)),
+        Point3::new(c.x + h, c.y + h, c.z + h),
+    )
+}
+
 /// The shared part of [`site_setup`] and [`site_setup_with_map`]: the
 /// planning region (a cube around the arm base, floored at `floor_z_m`),
 /// its environment from `map`, and the checker.
@@ -137,13 +150,7 @@ fn site_setup_in(
     tool: &ToolSetup,
 ) -> Result<SiteSetup, SetupError> {
     let world_from_base = world_from_base(mission);
-    let world_from_arm = world_from_base * carrier.arm.base_from_arm;
-    let c = world_from_arm.translation.vector;
-    let h = REGION_HALF_EXTENT_M;
-    let region = Aabb::new(
-        Point3::new(c.x - h, c.y - h, (c.z - h).max(floor_z_m)),
-        Point3::new(c.x + h, c.y + h, c.z + h),
-    );
+    let region = planning_region(carrier, &world_from_base, floor_z_m);
     let env = Environment::from_map(map, &region, unknown_policy(mission, &world_from_base))?;
     let checker = site_checker(carrier, world_from_base, env, tool)?;
     let half = match mission.launch.search {

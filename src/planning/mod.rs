@@ -20,8 +20,8 @@ use mavlaunch_hal::kinematics::Joints;
 use crate::collision::CollisionChecker;
 
 pub use bench::{
-    Query, REGION_HALF_EXTENT_M, SetupError, SiteSetup, peer_problem, queries, site_checker,
-    site_setup, site_setup_with_map, unknown_policy, world_from_base,
+    Query, REGION_HALF_EXTENT_M, SetupError, SiteSetup, peer_problem, planning_region, queries,
+    site_checker, site_setup, site_setup_with_map, unknown_policy, world_from_base,
 };
 pub use rrt::{PlanError, RrtParams, rrt_connect};
 pub use shortcut::{path_length, shortcut};

@@ -86,6 +86,14 @@ macro_rules! flowchart {
                     }
                 }
             }
+
+            impl From<$next> for Stage {
+                fn from(next: $next) -> Stage {
+                    match next {
+                        $( $next::$to(s) => Stage::$to(s), )+
+                    }
+                }
+            }
         )*
 
         /// Every state's allowed successors, in declaration order.

@@ -10,3 +10,10 @@ pub use abort::{
 };
 pub use custody::Custody;
 pub use graph::{StateId, mermaid};
+pub mod context;
+pub mod events;
+pub mod motion;
+pub mod runner;
+pub mod states;
+
+pub use runner::{Outcome, run_mission};

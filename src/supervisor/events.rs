@@ -1,0 +1,121 @@
+//! The run's event record: every transition, device command and result,
+//! custody change, operator request and fault, in order, as JSON lines in
+//! the run folder (`events.jsonl`) and in memory for the summary.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use serde::Serialize;
+use serde_json::Value;
+use tokio::time::Instant;
+
+/// One record.
+#[derive(Debug, Clone, Serialize)]
+pub struct Event {
+    /// Seconds since the run started (tokio time).
+    pub t_s: f64,
+    /// The state path when it happened (`PickUp/Grasp`).
+    pub state: String,
+    #[serde(flatten)]
+    pub what: EventKind,
+}
+
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum EventKind {
+    Transition {
+        from: String,
+        to: String,
+        duration_s: f64,
+        reason: String,
+    },
+    Command {
+        device: String,
+        command: String,
+        result: String,
+    },
+    Custody {
+        from: String,
+        to: String,
+    },
+    Operator {
+        request: String,
+    },
+    Fault {
+        cause: String,
+        action: String,
+        attempt: u32,
+        error: String,
+    },
+    Abort {
+        actions: Vec<String>,
+        severity: String,
+        holds: bool,
+    },
+    Note {
+        message: String,
+        data: Value,
+    },
+}
+
+/// Where events go: memory always, a file when the run has a folder.
+#[derive(Debug)]
+pub struct Recorder {
+    start: Instant,
+    events: Vec<Event>,
+    file: Option<BufWriter<File>>,
+    /// The first write error, kept: the in-memory record is complete.
+    write_error: Option<String>,
+}
+
+impl Recorder {
+    pub fn in_memory() -> Self {
+        Self {
+            start: Instant::now(),
+            events: Vec::new(),
+            file: None,
+            write_error: None,
+        }
+    }
+
+    /// Records into `path` as well (created or truncated).
+    pub fn to_file(path: &Path) -> std::io::Result<Self> {
+        let file = File::create(path)?;
+        Ok(Self {
+            file: Some(BufWriter::new(file)),
+            ..Self::in_memory()
+        })
+    }
+
+    pub fn elapsed_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    pub fn record(&mut self, state: &str, what: EventKind) {
+        let event = Event {
+            t_s: self.elapsed_s(),
+            state: state.to_owned(),
+            what,
+        };
+        if let Some(file) = &mut self.file {
+            let written = serde_json::to_writer(&mut *file, &event)
+                .map_err(std::io::Error::from)
+                .and_then(|()| file.write_all(b"\n"))
+                .and_then(|()| file.flush());
+            if let Err(e) = written {
+                tracing::error!("writing the event record: {e}");
+                self.write_error.get_or_insert(e.to_string());
+            }
+        }
+        self.events.push(event);
+    }
+
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
+    pub fn write_error(&self) -> Option<&str> {
+        self.write_error.as_deref()
+    }
+}

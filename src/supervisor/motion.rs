@@ -1,0 +1,186 @@
+//! The arm's motions the states need: planned paths in the current map,
+//! the dock's pick-up poses, and timed trajectories in the HAL's form.
+
+use mavlaunch_hal::Pose;
+use mavlaunch_hal::device::JointTrajectory;
+use mavlaunch_hal::kinematics::Joints;
+use nalgebra::{Point3, Translation3, Vector3};
+
+use crate::collision::{
+    CollisionChecker, Environment, GripperState, RobotGeometry, ToolSetup, UnknownPolicy,
+    dock_plate, robot_bodies,
+};
+use crate::config::{Carrier, Mission, SearchRegion};
+use crate::map::{Aabb, OccupancyMap};
+use crate::planning::{TimedTrajectory, planning_region, time_parameterize};
+
+/// Why a motion cannot be prepared.
+#[derive(Debug, thiserror::Error)]
+pub enum MotionError {
+    #[error("building the collision model: {0}")]
+    Model(String),
+    #[error("the dock's {0} pose is out of the arm's reach")]
+    Unreachable(&'static str),
+    #[error("no collision-free {0}")]
+    Blocked(&'static str),
+    #[error("timing the motion: {0}")]
+    Timing(String),
+}
+
+/// The launch search region around L0 grown by `margin_m`, world frame.
+pub fn launch_region(mission: &Mission, world_from_base: &Pose, margin_m: f64) -> Aabb {
+    let world_from_l0 = world_from_base * mission.launch.base_from_l0;
+    let half = match mission.launch.search {
+        SearchRegion::Box { half_extents_m } => {
+            world_from_base.rotation.to_rotation_matrix().matrix().abs() * half_extents_m
+        }
+        SearchRegion::Ball { radius_m } => Vector3::repeat(radius_m),
+    } + Vector3::repeat(margin_m);
+    let l0 = Point3::from(world_from_l0.translation.vector);
+    Aabb::new(l0 - half, l0 + half)
+}
+
+/// The checker for `tool` in `map` with the carrier at `world_from_base`;
+/// `with_dock_plate` false leaves the dock plate out of the carrier's body
+/// (the gripper's fingers reach round the docked MAV to its plate).
+pub fn checker_in(
+    carrier: &Carrier,
+    world_from_base: &Pose,
+    map: &OccupancyMap,
+    unknown: UnknownPolicy,
+    tool: &ToolSetup,
+    with_dock_plate: bool,
+) -> Result<CollisionChecker, MotionError> {
+    let floor_z_m = world_from_base.translation.z - map.resolution_m();
+    let region = planning_region(carrier, world_from_base, floor_z_m);
+    let env = Environment::from_map(map, &region, unknown)
+        .map_err(|e| MotionError::Model(e.to_string()))?;
+    let geometry = RobotGeometry::from_carrier(carrier);
+    let plate = dock_plate(&carrier.mav.base_from_dock, carrier.mav.size_m.z);
+    let boxes = geometry
+        .carrier_boxes
+        .iter()
+        .copied()
+        .filter(|b| with_dock_plate || *b != plate)
+        .collect();
+    let flange_from_camera =
+        carrier.gripper.flange_from_gripper * carrier.camera.gripper_from_camera;
+    let bodies = robot_bodies(&geometry, &flange_from_camera, tool);
+    CollisionChecker::new(
+        carrier.arm_kinematics(),
+        *world_from_base,
+        carrier.arm.base_from_arm,
+        &bodies,
+        boxes,
+        env,
+    )
+    .map_err(|e| MotionError::Model(e.to_string()))
+}
+
+pub fn open_empty() -> ToolSetup {
+    ToolSetup {
+        gripper: GripperState::Open,
+        mav: None,
+    }
+}
+
+pub fn closed_with_mav(carrier: &Carrier) -> ToolSetup {
+    ToolSetup {
+        gripper: GripperState::Closed,
+        mav: Some((
+            carrier.gripper.flange_from_gripper * carrier.mav.gripper_from_mav,
+            carrier.mav.size_m,
+        )),
+    }
+}
+
+/// The three arm configurations of a pick-up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PickUpJoints {
+    /// Gripper open, `approach_m` back from the MAV along its axis.
+    pub pregrasp: Joints,
+    /// Fingers around the docked MAV.
+    pub grasp: Joints,
+    /// The MAV lifted `lift_m` straight up off its dock.
+    pub lift: Joints,
+}
+
+/// World poses of the gripper for the pick-up at the dock.
+pub fn pick_up_poses(carrier: &Carrier, mission: &Mission, world_from_base: &Pose) -> [Pose; 3] {
+    let world_from_grasp =
+        world_from_base * carrier.mav.base_from_dock * carrier.mav.gripper_from_mav.inverse();
+    let pregrasp = world_from_grasp * Translation3::new(0.0, 0.0, -mission.pick_up.approach_m);
+    let lift = Translation3::new(0.0, 0.0, mission.pick_up.lift_m) * world_from_grasp;
+    [pregrasp, world_from_grasp, lift]
+}
+
+/// Joint configurations for the pick-up: a collision-free pre-grasp (gripper
+/// open), the grasp and the lift on the same IK branch, the straight moves
+/// between them free of everything but the dock plate.
+pub fn pick_up_joints(
+    carrier: &Carrier,
+    mission: &Mission,
+    open: &CollisionChecker,
+    open_no_plate: &CollisionChecker,
+    closed_no_plate: &CollisionChecker,
+    seed: &Joints,
+) -> Result<PickUpJoints, MotionError> {
+    let [pre_w, grasp_w, lift_w] = pick_up_poses(carrier, mission, open.world_from_base());
+    let arm_from_world = open.world_from_arm().inverse();
+    let kin = open.kinematics();
+    let pres = kin
+        .ik_tool(&(arm_from_world * pre_w), Some(seed))
+        .map_err(|_| MotionError::Unreachable("pre-grasp"))?;
+    for pregrasp in pres {
+        if open.check(&pregrasp).is_some() {
+            continue;
+        }
+        let Some(grasp) = kin
+            .ik_tool(&(arm_from_world * grasp_w), Some(&pregrasp))
+            .ok()
+            .and_then(|s| s.first().copied())
+        else {
+            continue;
+        };
+        let Some(lift) = kin
+            .ik_tool(&(arm_from_world * lift_w), Some(&grasp))
+            .ok()
+            .and_then(|s| s.first().copied())
+        else {
+            continue;
+        };
+        let near = |a: &Joints, b: &Joints| (0..6).all(|j| (a[j] - b[j]).abs() < 0.6);
+        if near(&pregrasp, &grasp)
+            && near(&grasp, &lift)
+            && open_no_plate.motion_free(&pregrasp, &grasp)
+            && closed_no_plate.motion_free(&grasp, &lift)
+            && open.check(&lift).is_none()
+        {
+            return Ok(PickUpJoints {
+                pregrasp,
+                grasp,
+                lift,
+            });
+        }
+    }
+    Err(MotionError::Blocked("pick-up at the dock"))
+}
+
+/// A planner trajectory in the form the arm takes.
+pub fn to_hal(t: &TimedTrajectory) -> Result<JointTrajectory, MotionError> {
+    JointTrajectory::new(t.dt_s, t.positions_rad.clone())
+        .map_err(|e| MotionError::Timing(e.to_string()))
+}
+
+/// A straight joint-space move through `waypoints`, timed at the carrier's
+/// limits.
+pub fn straight(carrier: &Carrier, waypoints: &[Joints]) -> Result<JointTrajectory, MotionError> {
+    let t = time_parameterize(
+        waypoints,
+        &carrier.arm.max_velocity_rad_s,
+        &carrier.arm.max_acceleration_rad_s2,
+        500.0,
+    )
+    .map_err(|e| MotionError::Timing(e.to_string()))?;
+    to_hal(&t)
+}

@@ -1,0 +1,1160 @@
+//! The flowchart's states. Each is a type holding what it was handed; its
+//! `run` returns only the successors the flowchart allows (the
+//! [`flowchart!`] declaration below), so an illegal transition does not
+//! compile.
+
+use std::time::Duration;
+
+use mavlaunch_hal::Pose;
+use mavlaunch_hal::device::{GraspOutcome, SafetyStatus};
+use mavlaunch_hal::kinematics::Joints;
+use nalgebra::{Point3, Vector3};
+use serde_json::json;
+
+use super::abort::AbortCause;
+use super::context::{Ctx, Fault, compute, error_chain};
+use super::custody::Custody;
+use super::events::EventKind;
+use super::graph::{StateId, flowchart};
+use super::motion::{self, PickUpJoints};
+use crate::collision::UnknownPolicy;
+use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, find_launch};
+use crate::map::OccupancyMap;
+use crate::planning::{PlannerParams, ViewpointRequest, plan, plan_viewpoints, world_from_base};
+
+flowchart! {
+    Init -> InitNext { Navigate }
+    Navigate -> NavigateNext { Reconstruct }
+    Reconstruct -> ReconstructNext { PlanLaunch }
+    PlanLaunch -> PlanLaunchNext { PickUp, Aborted }
+    PickUp -> PickUpNext { ExecuteLaunch }
+    ExecuteLaunch -> ExecuteLaunchNext { Release }
+    Release -> ReleaseNext { ConfirmHover }
+    ConfirmHover -> ConfirmHoverNext { Scout }
+    Scout -> ScoutNext { Done }
+}
+
+/// A state with what it holds: the supervisor's position in the flowchart.
+#[derive(Debug)]
+pub enum Stage {
+    Init(Init),
+    Navigate(Navigate),
+    Reconstruct(Reconstruct),
+    PlanLaunch(PlanLaunch),
+    PickUp(PickUp),
+    ExecuteLaunch(ExecuteLaunch),
+    Release(Release),
+    ConfirmHover(ConfirmHover),
+    Scout(Scout),
+    Done(Done),
+    Aborted(Aborted),
+}
+
+impl Stage {
+    pub fn id(&self) -> StateId {
+        match self {
+            Stage::Init(_) => StateId::Init,
+            Stage::Navigate(_) => StateId::Navigate,
+            Stage::Reconstruct(_) => StateId::Reconstruct,
+            Stage::PlanLaunch(_) => StateId::PlanLaunch,
+            Stage::PickUp(_) => StateId::PickUp,
+            Stage::ExecuteLaunch(_) => StateId::ExecuteLaunch,
+            Stage::Release(_) => StateId::Release,
+            Stage::ConfirmHover(_) => StateId::ConfirmHover,
+            Stage::Scout(_) => StateId::Scout,
+            Stage::Done(_) => StateId::Done,
+            Stage::Aborted(_) => StateId::Aborted,
+        }
+    }
+
+    /// Runs a non-terminal state to its successor; a terminal one is
+    /// returned as it is.
+    pub async fn step(self, ctx: &mut Ctx) -> Result<Stage, Fault> {
+        Ok(match self {
+            Stage::Init(s) => s.run(ctx).await?.into(),
+            Stage::Navigate(s) => s.run(ctx).await?.into(),
+            Stage::Reconstruct(s) => s.run(ctx).await?.into(),
+            Stage::PlanLaunch(s) => s.run(ctx).await?.into(),
+            Stage::PickUp(s) => s.run(ctx).await?.into(),
+            Stage::ExecuteLaunch(s) => s.run(ctx).await?.into(),
+            Stage::Release(s) => s.run(ctx).await?.into(),
+            Stage::ConfirmHover(s) => s.run(ctx).await?.into(),
+            Stage::Scout(s) => s.run(ctx).await?.into(),
+            terminal @ (Stage::Done(_) | Stage::Aborted(_)) => terminal,
+        })
+    }
+}
+
+/// How far the arm may be from a configuration and still be "at" it.
+const AT_JOINTS_TOL_RAD: f64 = 0.02;
+/// Depth camera captures tried per viewpoint.
+const CAPTURE_ATTEMPTS: u32 = 3;
+/// The camera's minimum range (an L515's).
+const MIN_RANGE_M: f64 = 0.25;
+
+fn at_joints(a: &Joints, b: &Joints) -> bool {
+    (0..6).all(|j| (a[j] - b[j]).abs() <= AT_JOINTS_TOL_RAD)
+}
+
+fn fault_msg(ctx: &Ctx, cause: AbortCause, action: &str, message: impl Into<String>) -> Fault {
+    ctx.fault(cause, action, 1, vec![message.into()])
+}
+
+/// Preflight: devices linked, arm at rest and not stopped, gripper active,
+/// MAV docked with enough battery.
+#[derive(Debug)]
+pub struct Init;
+
+impl Init {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<InitNext, Fault> {
+        ctx.enter_step("Connect");
+        let r = ctx.devices.mav.connect().await;
+        ctx.command("mav", "connect", &r);
+        r.map_err(|e| ctx.device_fault("connect to the MAV", 1, &e))?;
+        let r = ctx.devices.gripper.activate().await;
+        ctx.command("gripper", "activate", &r);
+        r.map_err(|e| ctx.device_fault("activate the gripper", 1, &e))?;
+
+        ctx.enter_step("Preflight");
+        let arm = ctx
+            .devices
+            .arm
+            .state()
+            .await
+            .map_err(|e| ctx.device_fault("read the arm's state", 1, &e))?;
+        if arm.safety != SafetyStatus::Normal {
+            return Err(fault_msg(
+                ctx,
+                AbortCause::Refused,
+                "preflight",
+                format!("the arm is in {:?}", arm.safety),
+            ));
+        }
+        let rest = ctx
+            .devices
+            .arm
+            .named_configuration("rest")
+            .unwrap_or(crate::launch::REST_JOINTS);
+        if !at_joints(&arm.positions_rad, &rest) {
+            return Err(fault_msg(
+                ctx,
+                AbortCause::Refused,
+                "preflight",
+                format!(
+                    "the arm is not at rest: joints {:?}, rest {:?}",
+                    arm.positions_rad, rest
+                ),
+            ));
+        }
+        let battery = ctx.devices.mav.battery_pct().await;
+        ctx.command("mav", "battery?", &battery);
+        let battery = battery.map_err(|e| ctx.device_fault("read the MAV's battery", 1, &e))?;
+        let min = ctx.mission.scout.min_battery_pct;
+        if f64::from(battery) < min {
+            return Err(fault_msg(
+                ctx,
+                AbortCause::Refused,
+                "preflight",
+                format!(
+                    "the MAV's battery is at {battery} %, below the mission's minimum of {min} %"
+                ),
+            ));
+        }
+        let telemetry = *ctx.devices.mav.telemetry().borrow();
+        if telemetry.is_some_and(|t| t.motors_running) {
+            return Err(fault_msg(
+                ctx,
+                AbortCause::Refused,
+                "preflight",
+                "the MAV's motors are running",
+            ));
+        }
+        ctx.note("preflight passed", json!({ "battery_pct": battery }));
+        Ok(InitNext::Navigate(Navigate))
+    }
+}
+
+/// The base drives to the site.
+#[derive(Debug)]
+pub struct Navigate;
+
+impl Navigate {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<NavigateNext, Fault> {
+        let goal = world_from_base(&ctx.mission);
+        let (progress, _forward) = ctx.progress();
+        ctx.base_moving = true;
+        let r = ctx.devices.base.navigate(&goal, &progress).await;
+        let t = goal.translation.vector;
+        ctx.command("base", format!("navigate ({:.2}, {:.2})", t.x, t.y), &r);
+        let reached = r.map_err(|e| ctx.device_fault("drive to the site", 1, &e))?;
+        ctx.base_moving = false;
+        Ok(NavigateNext::Reconstruct(Reconstruct {
+            world_from_base: reached,
+        }))
+    }
+}
+
+/// Maps the launch region from the planned viewpoints (Figure 5).
+#[derive(Debug)]
+pub struct Reconstruct {
+    pub world_from_base: Pose,
+}
+
+/// What the mapping did, for the record.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct MappingReport {
+    pub views_planned: usize,
+    pub views_captured: usize,
+    pub skipped: Vec<String>,
+    pub frames_dropped: u32,
+}
+
+impl Reconstruct {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<ReconstructNext, Fault> {
+        let carrier = ctx.carrier.clone();
+        let mission = ctx.mission.clone();
+        let mut map = OccupancyMap::new(mission.launch.voxel_m).map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "create the map",
+                e.to_string(),
+            )
+        })?;
+        let mut report = MappingReport::default();
+        // From the rest pose first: it sees the launch region from the
+        // carrier's side.
+        let rest = ctx
+            .devices
+            .arm
+            .named_configuration("rest")
+            .unwrap_or(crate::launch::REST_JOINTS);
+        self.capture_into(ctx, &mut map, &mut report, "rest")
+            .await?;
+
+        ctx.enter_step("PlanViews");
+        // Before the launch region is mapped, the only unknown space the
+        // arm must not enter is that region itself.
+        let unknown = UnknownPolicy::ObstacleInside(motion::launch_region(
+            &mission,
+            &self.world_from_base,
+            0.1,
+        ));
+        let checker = motion::checker_in(
+            &carrier,
+            &self.world_from_base,
+            &map,
+            unknown,
+            &motion::open_empty(),
+            true,
+        )
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "build the collision model",
+                e.to_string(),
+            )
+        })?;
+        let kin = carrier.arm_kinematics();
+        let tool_from_camera = carrier.camera.gripper_from_camera;
+        let world_from_rest_camera =
+            checker.world_from_arm() * kin.base_from_tool(&rest) * tool_from_camera;
+        let request = ViewpointRequest {
+            l0_in_world: (self.world_from_base * mission.launch.base_from_l0) * Point3::origin(),
+            base_yaw_rad: self.world_from_base.rotation.euler_angles().2,
+            azimuths_rad: mission.mapping.azimuth_rad.clone(),
+            elevations_rad: mission.mapping.elevation_rad.clone(),
+            world_from_rest_camera,
+            rest_joints: rest,
+            tool_from_camera,
+            step_m: mission.launch.voxel_m,
+            min_range_m: MIN_RANGE_M,
+            reach_m: 1.0,
+        };
+        let params = planner_params(ctx);
+        let views_checker = checker.clone();
+        let views_params = params.clone();
+        let views = compute(move |cancel| {
+            plan_viewpoints(&views_checker, &request, &views_params, Some(cancel))
+        })
+        .await
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "plan the viewpoints",
+                e.to_string(),
+            )
+        })?
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "plan the viewpoints",
+                e.to_string(),
+            )
+        })?;
+        report.views_planned = views.views.len();
+        for (az, el) in &views.unreachable {
+            report.skipped.push(format!(
+                "az {:.0}° el {:.0}°: unreachable",
+                az.to_degrees(),
+                el.to_degrees()
+            ));
+        }
+        ctx.note(
+            format!(
+                "{} viewpoints planned, {} unreachable",
+                views.views.len(),
+                views.unreachable.len()
+            ),
+            json!({}),
+        );
+
+        let mut at = rest;
+        for (i, view) in views.views.iter().enumerate() {
+            ctx.enter_step("MoveToView");
+            let label = format!(
+                "view {} (az {:.0}°, el {:.0}°)",
+                i + 1,
+                view.azimuth_rad.to_degrees(),
+                view.elevation_rad.to_degrees()
+            );
+            let moved = self
+                .move_arm(ctx, &map, unknown, &at, &view.joints, &params, &label)
+                .await?;
+            if !moved {
+                report.skipped.push(format!("{label}: no path"));
+                continue;
+            }
+            at = view.joints;
+            self.capture_into(ctx, &mut map, &mut report, &label)
+                .await?;
+        }
+        ctx.enter_step("MoveToView");
+        if !at_joints(&at, &rest)
+            && !self
+                .move_arm(ctx, &map, unknown, &at, &rest, &params, "rest")
+                .await?
+        {
+            return Err(fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "return to rest",
+                "no collision-free path back to rest",
+            ));
+        }
+        let counts = map.counts();
+        ctx.note(
+            format!(
+                "mapped: {} views captured, {} skipped",
+                report.views_captured,
+                report.skipped.len()
+            ),
+            json!({ "report": report, "voxels": format!("{counts:?}") }),
+        );
+        Ok(ReconstructNext::PlanLaunch(PlanLaunch {
+            world_from_base: self.world_from_base,
+            map,
+            mapping: report,
+        }))
+    }
+
+    /// Plans and executes a move in the current map; false when no path.
+    #[allow(clippy::too_many_arguments)]
+    async fn move_arm(
+        &self,
+        ctx: &mut Ctx,
+        map: &OccupancyMap,
+        unknown: UnknownPolicy,
+        from: &Joints,
+        to: &Joints,
+        params: &PlannerParams,
+        label: &str,
+    ) -> Result<bool, Fault> {
+        let checker = motion::checker_in(
+            &ctx.carrier,
+            &self.world_from_base,
+            map,
+            unknown,
+            &motion::open_empty(),
+            true,
+        )
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "build the collision model",
+                e.to_string(),
+            )
+        })?;
+        let (from, to, params) = (*from, *to, params.clone());
+        let planned = compute(move |cancel| plan(&checker, &from, &[to], &params, Some(cancel)))
+            .await
+            .map_err(|e| {
+                fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "plan a move",
+                    e.to_string(),
+                )
+            })?;
+        let Ok(p) = planned else {
+            return Ok(false);
+        };
+        let trajectory = motion::to_hal(&p.trajectory).map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "time a move",
+                e.to_string(),
+            )
+        })?;
+        execute(ctx, &trajectory, &format!("move to {label}")).await?;
+        Ok(true)
+    }
+
+    /// Captures (retrying dropped frames) and integrates; a viewpoint whose
+    /// captures keep failing is skipped and recorded.
+    async fn capture_into(
+        &self,
+        ctx: &mut Ctx,
+        map: &mut OccupancyMap,
+        report: &mut MappingReport,
+        label: &str,
+    ) -> Result<(), Fault> {
+        ctx.enter_step("Capture");
+        let carrier = ctx.carrier.clone();
+        for attempt in 1..=CAPTURE_ATTEMPTS {
+            let frame = ctx.devices.camera.capture().await;
+            ctx.command(
+                "camera",
+                format!("capture at {label} (attempt {attempt})"),
+                &frame,
+            );
+            let frame = match frame {
+                Ok(f) => f,
+                Err(e) if e.kind() == mavlaunch_hal::ErrorKind::Timeout => {
+                    report.frames_dropped += 1;
+                    continue;
+                }
+                Err(e) => return Err(ctx.device_fault(format!("capture at {label}"), attempt, &e)),
+            };
+            let arm = ctx
+                .devices
+                .arm
+                .state()
+                .await
+                .map_err(|e| ctx.device_fault("read the arm's state", 1, &e))?;
+            ctx.enter_step("Integrate");
+            let world_from_camera = self.world_from_base
+                * carrier.arm.base_from_arm
+                * carrier.arm_kinematics().base_from_tool(&arm.positions_rad)
+                * carrier.camera.gripper_from_camera;
+            let to_world = world_from_camera.cast::<f32>();
+            let points: Vec<Point3<f32>> = frame
+                .points_in_camera
+                .points
+                .iter()
+                .filter(|p| p.coords.iter().all(|c| c.is_finite()))
+                .map(|p| to_world * p)
+                .collect();
+            let origin = to_world * Point3::origin();
+            let stats =
+                map.insert_point_cloud(&points, origin, Some(ctx.mission.mapping.max_range_m));
+            report.views_captured += 1;
+            ctx.note(
+                format!("integrated {} points from {label}", points.len()),
+                json!({ "stats": format!("{stats:?}") }),
+            );
+            return Ok(());
+        }
+        report
+            .skipped
+            .push(format!("{label}: {CAPTURE_ATTEMPTS} captures failed"));
+        ctx.note(
+            format!("skipped {label}: {CAPTURE_ATTEMPTS} captures failed"),
+            json!({}),
+        );
+        Ok(())
+    }
+}
+
+fn planner_params(ctx: &Ctx) -> PlannerParams {
+    PlannerParams {
+        rrt: crate::planning::RrtParams {
+            max_iterations: ctx.mission.planning.planning_iterations,
+            seed: ctx.seed,
+            ..Default::default()
+        },
+        max_velocity_rad_s: ctx.carrier.arm.max_velocity_rad_s,
+        max_acceleration_rad_s2: ctx.carrier.arm.max_acceleration_rad_s2,
+        ..PlannerParams::default()
+    }
+}
+
+/// Executes `trajectory`, recording the command; a fault keeps its kind.
+async fn execute(
+    ctx: &mut Ctx,
+    trajectory: &mavlaunch_hal::device::JointTrajectory,
+    what: &str,
+) -> Result<(), Fault> {
+    let (progress, _forward) = ctx.progress();
+    let r = ctx.devices.arm.execute(trajectory, &progress).await;
+    ctx.command(
+        "arm",
+        format!("execute {what} ({:.2} s)", trajectory.duration_s()),
+        &r,
+    );
+    r.map_err(|e| ctx.device_fault(what, 1, &e))
+}
+
+/// Algorithm 1 in the map just built.
+#[derive(Debug)]
+pub struct PlanLaunch {
+    pub world_from_base: Pose,
+    pub map: OccupancyMap,
+    pub mapping: MappingReport,
+}
+
+/// The launch chosen and the pick-up that precedes it.
+#[derive(Debug)]
+pub struct LaunchChoice {
+    pub setup: LaunchSetup,
+    pub plan: LaunchPlan,
+    pub pick_up: PickUpJoints,
+}
+
+impl PlanLaunch {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<PlanLaunchNext, Fault> {
+        let carrier = ctx.carrier.clone();
+        let mission = ctx.mission.clone();
+        let rest = ctx
+            .devices
+            .arm
+            .named_configuration("rest")
+            .unwrap_or(crate::launch::REST_JOINTS);
+        let plate_free = UnknownPolicy::ObstacleInside(motion::launch_region(
+            &mission,
+            &self.world_from_base,
+            0.1,
+        ));
+        let (open, closed) = (motion::open_empty(), motion::closed_with_mav(&carrier));
+        let build = |tool: &crate::collision::ToolSetup, plate| {
+            motion::checker_in(
+                &carrier,
+                &self.world_from_base,
+                &self.map,
+                plate_free,
+                tool,
+                plate,
+            )
+        };
+        let checkers = (|| {
+            Ok::<_, motion::MotionError>((
+                build(&open, true)?,
+                build(&open, false)?,
+                build(&closed, false)?,
+            ))
+        })()
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "build the collision model",
+                e.to_string(),
+            )
+        })?;
+        let pick_up = motion::pick_up_joints(
+            &carrier,
+            &mission,
+            &checkers.0,
+            &checkers.1,
+            &checkers.2,
+            &rest,
+        )
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::NoFeasibleLaunch,
+                "plan the pick-up",
+                e.to_string(),
+            )
+        })?;
+
+        let map = self.map;
+        let (c, m) = (carrier.clone(), mission.clone());
+        let seed = ctx.seed;
+        let searched = compute(move |cancel| {
+            let mut setup = LaunchSetup::new(&c, &m, &map, Some(pick_up.lift))?;
+            setup.planner.rrt.seed = seed;
+            let found = find_launch(&setup.problem(), Some(cancel));
+            Ok::<_, crate::launch::LaunchSetupError>((setup, found, map))
+        })
+        .await
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "search for a launch",
+                e.to_string(),
+            )
+        })?;
+        let (setup, found, map) = searched.map_err(|e| {
+            ctx.fault(
+                AbortCause::NoFeasibleLaunch,
+                "set up the launch search",
+                1,
+                error_chain(&e),
+            )
+        })?;
+        if let Some(dir) = &ctx.out_dir {
+            let path = dir.join("map.bt");
+            let written = std::fs::File::create(&path)
+                .and_then(|f| crate::map::write_bt(&map, std::io::BufWriter::new(f)).map(|_| ()));
+            if let Err(e) = written {
+                tracing::error!("writing {}: {e}", path.display());
+            }
+        }
+        match found {
+            Ok(plan) => {
+                let c = &plan.candidate;
+                let t = c.world_from_mav.translation.vector;
+                ctx.note(
+                    format!(
+                        "launch at ({:.3}, {:.3}, {:.3}) m, yaw {:.0}°",
+                        t.x,
+                        t.y,
+                        t.z,
+                        c.yaw_rad.to_degrees()
+                    ),
+                    json!({ "examined": plan.examined, "predicted_dip_m": setup.takeoff.dip_m }),
+                );
+                Ok(PlanLaunchNext::PickUp(PickUp {
+                    choice: LaunchChoice {
+                        setup,
+                        plan,
+                        pick_up,
+                    },
+                    map,
+                }))
+            }
+            Err(LaunchError::NoFeasibleLaunch { examined, rejected }) => {
+                let message = format!(
+                    "no feasible launch among {examined} candidates ({} blocked, {} takeoff-unsafe, {} unreachable, {} without a path)",
+                    rejected.blocked,
+                    rejected.takeoff_unsafe,
+                    rejected.unreachable,
+                    rejected.path_infeasible
+                );
+                let fault = fault_msg(
+                    ctx,
+                    AbortCause::NoFeasibleLaunch,
+                    "search for a launch",
+                    message,
+                );
+                Ok(PlanLaunchNext::Aborted(Aborted { fault }))
+            }
+            Err(e @ LaunchError::Cancelled { .. }) => Err(fault_msg(
+                ctx,
+                AbortCause::Operator,
+                "search for a launch",
+                e.to_string(),
+            )),
+        }
+    }
+}
+
+/// Takes the MAV from its dock.
+#[derive(Debug)]
+pub struct PickUp {
+    pub choice: LaunchChoice,
+    pub map: OccupancyMap,
+}
+
+impl PickUp {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<PickUpNext, Fault> {
+        if ctx.mission.confirm.before_pick_up {
+            ctx.enter_step("ConfirmPickUp");
+            ctx.gate("the pick-up").await?;
+        }
+        let carrier = ctx.carrier.clone();
+        let mission = ctx.mission.clone();
+        let j = self.choice.pick_up;
+        let rest = ctx
+            .devices
+            .arm
+            .named_configuration("rest")
+            .unwrap_or(crate::launch::REST_JOINTS);
+
+        ctx.enter_step("Approach");
+        let r = ctx.devices.gripper.open().await;
+        ctx.command("gripper", "open", &r);
+        r.map_err(|e| ctx.device_fault("open the gripper", 1, &e))?;
+        let unknown = UnknownPolicy::ObstacleInside(motion::launch_region(
+            &mission,
+            &self.choice.setup.attached.world_from_base().clone(),
+            0.1,
+        ));
+        let checker = motion::checker_in(
+            &carrier,
+            self.choice.setup.attached.world_from_base(),
+            &self.map,
+            unknown,
+            &motion::open_empty(),
+            true,
+        )
+        .map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "build the collision model",
+                e.to_string(),
+            )
+        })?;
+        let params = planner_params(ctx);
+        let planned =
+            compute(move |cancel| plan(&checker, &rest, &[j.pregrasp], &params, Some(cancel)))
+                .await
+                .map_err(|e| {
+                    fault_msg(
+                        ctx,
+                        AbortCause::DeviceFault { arm_stopped: false },
+                        "plan the approach",
+                        e.to_string(),
+                    )
+                })?
+                .map_err(|e| {
+                    fault_msg(
+                        ctx,
+                        AbortCause::NoFeasibleLaunch,
+                        "plan the approach",
+                        e.to_string(),
+                    )
+                })?;
+        let approach = motion::to_hal(&planned.trajectory).map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "time the approach",
+                e.to_string(),
+            )
+        })?;
+        execute(ctx, &approach, "approach the dock").await?;
+        let timing = |ctx: &Ctx, e: motion::MotionError| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "time a move",
+                e.to_string(),
+            )
+        };
+        let in_move =
+            motion::straight(&carrier, &[j.pregrasp, j.grasp]).map_err(|e| timing(ctx, e))?;
+        let out_move =
+            motion::straight(&carrier, &[j.grasp, j.pregrasp]).map_err(|e| timing(ctx, e))?;
+        execute(ctx, &in_move, "reach round the MAV").await?;
+
+        let attempts = mission.pick_up.grasp_attempts;
+        let mut grasped = false;
+        for attempt in 1..=attempts {
+            ctx.enter_step("Grasp");
+            let r = ctx
+                .devices
+                .gripper
+                .close(
+                    mission.pick_up.grasp_force_n,
+                    mission.pick_up.grasp_speed_m_s,
+                )
+                .await;
+            ctx.command(
+                "gripper",
+                format!(
+                    "close {} N {} m/s (attempt {attempt})",
+                    mission.pick_up.grasp_force_n, mission.pick_up.grasp_speed_m_s
+                ),
+                &r,
+            );
+            let outcome = r.map_err(|e| ctx.device_fault("grasp the MAV", attempt, &e))?;
+            ctx.enter_step("Verify");
+            match outcome {
+                GraspOutcome::Grasped { width_m } => {
+                    ctx.set_custody(Custody::Gripped);
+                    ctx.note(
+                        format!("grasped, {:.1} mm between the fingers", width_m * 1e3),
+                        json!({ "attempt": attempt }),
+                    );
+                    grasped = true;
+                    break;
+                }
+                GraspOutcome::Missed => {
+                    ctx.note(format!("grasp {attempt} of {attempts} missed"), json!({}));
+                    let r = ctx.devices.gripper.open().await;
+                    ctx.command("gripper", "open (after a miss)", &r);
+                    r.map_err(|e| ctx.device_fault("reopen after a miss", attempt, &e))?;
+                    if attempt < attempts {
+                        // Back off and come in again.
+                        execute(ctx, &out_move, "back off from the dock").await?;
+                        execute(ctx, &in_move, "reach round the MAV again").await?;
+                    }
+                }
+            }
+        }
+        if !grasped {
+            // Leave the dock clear before the abort holds.
+            execute(ctx, &out_move, "back off from the dock").await?;
+            return Err(fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "grasp the MAV",
+                format!("the MAV was not detected between the fingers after {attempts} grasps"),
+            ));
+        }
+        ctx.enter_step("Lift");
+        let lift = motion::straight(&carrier, &[j.grasp, j.lift]).map_err(|e| timing(ctx, e))?;
+        execute(ctx, &lift, "lift the MAV off its dock").await?;
+        Ok(PickUpNext::ExecuteLaunch(ExecuteLaunch {
+            choice: self.choice,
+        }))
+    }
+}
+
+/// Carries the MAV along ξref to the launch pose.
+#[derive(Debug)]
+pub struct ExecuteLaunch {
+    pub choice: LaunchChoice,
+}
+
+impl ExecuteLaunch {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<ExecuteLaunchNext, Fault> {
+        let arm = ctx
+            .devices
+            .arm
+            .state()
+            .await
+            .map_err(|e| ctx.device_fault("read the arm's state", 1, &e))?;
+        let trajectory = motion::to_hal(&self.choice.plan.plan.trajectory).map_err(|e| {
+            fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "time the launch path",
+                e.to_string(),
+            )
+        })?;
+        if !at_joints(&arm.positions_rad, &trajectory.first()) {
+            return Err(fault_msg(
+                ctx,
+                AbortCause::DeviceFault { arm_stopped: false },
+                "start the launch path",
+                format!(
+                    "the arm is at {:?}, the path starts at {:?}",
+                    arm.positions_rad,
+                    trajectory.first()
+                ),
+            ));
+        }
+        execute(ctx, &trajectory, "the launch path ξref").await?;
+        Ok(ExecuteLaunchNext::Release(Release {
+            choice: self.choice,
+        }))
+    }
+}
+
+/// Takeoff, then the gripper opens at the release delay.
+#[derive(Debug)]
+pub struct Release {
+    pub choice: LaunchChoice,
+}
+
+impl Release {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<ReleaseNext, Fault> {
+        if ctx.mission.confirm.before_release {
+            ctx.enter_step("ConfirmRelease");
+            ctx.gate("the release").await?;
+        }
+        ctx.enter_step("Takeoff");
+        let delay_s = ctx
+            .mission
+            .release
+            .delay_secs
+            .unwrap_or(ctx.carrier.mav.thrust_delay_s);
+        let delay = Duration::try_from_secs_f64(delay_s).unwrap_or(Duration::ZERO);
+        ctx.motors_commanded = true;
+        ctx.record(EventKind::Command {
+            device: "mav".into(),
+            command: "takeoff".into(),
+            result: "sent".into(),
+        });
+        let open_path = format!("{}/Open", StateId::Release);
+        // The takeoff runs on while the gripper opens: only disjoint fields
+        // of the context are touched until it ends.
+        let mut takeoff = Box::pin(ctx.devices.mav.takeoff());
+        let early = tokio::select! {
+            r = &mut takeoff => Some(r),
+            () = tokio::time::sleep(delay) => None,
+        };
+        let opened = if early.is_none() {
+            let r = ctx.devices.gripper.open().await;
+            let result = match &r {
+                Ok(()) => "ok".to_owned(),
+                Err(e) => format!("error: {e}"),
+            };
+            let command = format!("open (release, {delay_s:.3} s after takeoff)");
+            ctx.recorder.record(
+                &open_path,
+                EventKind::Command {
+                    device: "gripper".into(),
+                    command,
+                    result,
+                },
+            );
+            if r.is_ok() {
+                // Custody follows the fingers at once: an abort from here on
+                // lands the MAV, it never cuts its motors.
+                super::context::set_custody_fields(
+                    &mut ctx.custody,
+                    &mut ctx.recorder,
+                    &ctx.status,
+                    &open_path,
+                    Custody::Released,
+                );
+            }
+            Some(r)
+        } else {
+            None
+        };
+        let done = match (&early, &opened) {
+            (None, Some(Ok(()))) => Some((&mut takeoff).await),
+            _ => None,
+        };
+        drop(takeoff);
+        if let Some(r) = early {
+            // Takeoff ended before the gripper opened: it failed (a held
+            // MAV cannot complete it). The motors may spin: the abort's
+            // emergency handles it; the gripper stays closed.
+            return Err(match r {
+                Ok(()) => fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "takeoff",
+                    "the takeoff reported complete while the MAV was still gripped",
+                ),
+                Err(e) => ctx.device_fault("takeoff", 1, &e),
+            });
+        }
+        ctx.enter_step("Open");
+        if let Some(Err(e)) = opened {
+            return Err(ctx.device_fault("open the gripper at release", 1, &e));
+        }
+        if let Some(done) = done {
+            ctx.command("mav", "takeoff (confirmed)", &done);
+            done.map_err(|e| ctx.device_fault("takeoff", 1, &e))?;
+        }
+        Ok(ReleaseNext::ConfirmHover(ConfirmHover {
+            choice: self.choice,
+        }))
+    }
+}
+
+/// The telemetry shows the MAV settled near the predicted height.
+#[derive(Debug)]
+pub struct ConfirmHover {
+    pub choice: LaunchChoice,
+}
+
+/// What the hover showed against the prediction.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct HoverReport {
+    pub predicted_dip_m: f64,
+    pub observed_dip_m: f64,
+    pub predicted_hover_z_m: f64,
+    pub observed_hover_z_m: f64,
+}
+
+impl ConfirmHover {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<ConfirmHoverNext, Fault> {
+        let mut rx = ctx.devices.mav.telemetry();
+        let tolerance = ctx.mission.release.hover_tolerance_m;
+        let predicted = &self.choice.setup.takeoff;
+        let mut lowest = f64::INFINITY;
+        let mut settled_for = 0;
+        let hover = loop {
+            if rx.changed().await.is_err() {
+                return Err(fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "watch the hover",
+                    "the telemetry stream ended",
+                ));
+            }
+            let Some(t) = *rx.borrow_and_update() else {
+                continue;
+            };
+            lowest = lowest.min(t.height_m);
+            let near = (t.height_m - predicted.hover_z_m).abs() <= tolerance;
+            let still = t.velocity_m_s.z.abs() < 0.1;
+            settled_for = if t.motors_running && near && still {
+                settled_for + 1
+            } else {
+                0
+            };
+            // About a second of steady telemetry at 10 Hz.
+            if settled_for >= 10 {
+                break t;
+            }
+        };
+        let report = HoverReport {
+            predicted_dip_m: predicted.dip_m,
+            observed_dip_m: (-lowest).max(0.0),
+            predicted_hover_z_m: predicted.hover_z_m,
+            observed_hover_z_m: hover.height_m,
+        };
+        ctx.set_custody(Custody::Airborne);
+        ctx.note(
+            format!(
+                "hovering at {:.2} m (predicted {:.2} m); dip {:.3} m (predicted {:.3} m)",
+                report.observed_hover_z_m,
+                report.predicted_hover_z_m,
+                report.observed_dip_m,
+                report.predicted_dip_m
+            ),
+            json!({ "hover": report }),
+        );
+        Ok(ConfirmHoverNext::Scout(Scout {
+            choice: self.choice,
+            hover: report,
+        }))
+    }
+}
+
+/// The scouting flight: waypoints, video, then land.
+#[derive(Debug)]
+pub struct Scout {
+    pub choice: LaunchChoice,
+    pub hover: HoverReport,
+}
+
+/// Tello `go` needs at least one axis beyond 20 cm.
+const MIN_MOVE_M: f64 = 0.2;
+const SCOUT_SPEED_M_S: f64 = 0.5;
+
+impl Scout {
+    pub async fn run(self, ctx: &mut Ctx) -> Result<ScoutNext, Fault> {
+        ctx.enter_step("Fly");
+        let mission = ctx.mission.clone();
+        let video = match (&ctx.out_dir, mission.scout.video) {
+            (Some(dir), true) => {
+                let path = dir.join("scout.h264");
+                match std::fs::File::create(&path) {
+                    Ok(f) => {
+                        let r = ctx
+                            .devices
+                            .mav
+                            .video_on(Box::new(std::io::BufWriter::new(f)))
+                            .await;
+                        ctx.command("mav", "streamon", &r);
+                        r.map_err(|e| ctx.device_fault("start the video", 1, &e))?;
+                        true
+                    }
+                    Err(e) => {
+                        tracing::error!("creating {}: {e}", path.display());
+                        false
+                    }
+                }
+            }
+            _ => false,
+        };
+        // The MAV's frame at launch: the chosen launch pose.
+        let world_from_launch = self.choice.plan.candidate.world_from_mav;
+        let mut yaw_rad = 0.0;
+        let mut at = Vector3::zeros();
+        for (i, w) in mission.scout.waypoints.iter().enumerate() {
+            let target = w.launch_from_waypoint.translation.vector;
+            let target_yaw = w.launch_from_waypoint.rotation.euler_angles().2;
+            let delta_launch = target - at;
+            // In the MAV's current frame (yaw only).
+            let delta_mav =
+                nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), -yaw_rad) * delta_launch;
+            if delta_mav.iter().any(|v| v.abs() >= MIN_MOVE_M) {
+                let r = ctx.devices.mav.move_by(delta_mav, SCOUT_SPEED_M_S).await;
+                ctx.command(
+                    "mav",
+                    format!(
+                        "move to waypoint {} ({:.2}, {:.2}, {:.2}) m",
+                        i + 1,
+                        delta_mav.x,
+                        delta_mav.y,
+                        delta_mav.z
+                    ),
+                    &r,
+                );
+                r.map_err(|e| ctx.device_fault(format!("fly to waypoint {}", i + 1), 1, &e))?;
+                at = target;
+            } else if delta_mav.norm() > 1e-9 {
+                ctx.note(
+                    format!(
+                        "waypoint {}: a move of {:.2} m is below the MAV's 0.2 m minimum; skipped",
+                        i + 1,
+                        delta_mav.norm()
+                    ),
+                    json!({}),
+                );
+            }
+            let turn = wrap(target_yaw - yaw_rad);
+            if turn.abs() >= 1f64.to_radians() {
+                let r = ctx.devices.mav.rotate(turn).await;
+                ctx.command(
+                    "mav",
+                    format!("turn {:.0}° at waypoint {}", turn.to_degrees(), i + 1),
+                    &r,
+                );
+                r.map_err(|e| ctx.device_fault(format!("turn at waypoint {}", i + 1), 1, &e))?;
+                yaw_rad = target_yaw;
+            }
+            let r = ctx.devices.mav.keep_alive().await;
+            ctx.command("mav", "keep-alive", &r);
+            r.map_err(|e| ctx.device_fault("keep the MAV's link alive", 1, &e))?;
+        }
+        let _ = world_from_launch;
+        ctx.enter_step("Land");
+        let r = ctx.devices.mav.land().await;
+        ctx.command("mav", "land", &r);
+        r.map_err(|e| ctx.device_fault("land", 1, &e))?;
+        ctx.motors_commanded = false;
+        ctx.set_custody(Custody::Landed);
+        let stats = if video {
+            let r = ctx.devices.mav.video_off().await;
+            ctx.command("mav", "streamoff", &r);
+            r.ok()
+        } else {
+            None
+        };
+        ctx.note("scout flight done", json!({ "video": stats.map(|s| json!({ "bytes": s.bytes, "frames": s.frames, "datagrams": s.datagrams })) }));
+        Ok(ScoutNext::Done(Done {
+            hover: Some(self.hover),
+            video: stats,
+            launch: Some(self.choice),
+        }))
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a.rem_euclid(t);
+    if r > std::f64::consts::PI { r - t } else { r }
+}
+
+/// The mission completed.
+#[derive(Debug)]
+pub struct Done {
+    pub hover: Option<HoverReport>,
+    pub video: Option<mavlaunch_hal::device::VideoStats>,
+    pub launch: Option<LaunchChoice>,
+}
+
+/// The mission stopped; the abort ladder has run or runs next.
+#[derive(Debug)]
+pub struct Aborted {
+    pub fault: Fault,
+}
