@@ -11,4 +11,5 @@ pub mod config;
 pub mod launch;
 pub mod map;
 pub mod planning;
+pub mod simulated;
 pub mod supervisor;

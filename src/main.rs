@@ -30,6 +30,10 @@ enum Command {
     Plan(cli::plan::PlanArgs),
     /// Benchmarks (planning queries, peer export).
     Bench(cli::bench::BenchArgs),
+    /// Run a whole mission on the simulated carrier, leaving a run folder.
+    Run(cli::run::RunArgs),
+    /// Print the mission flowchart as a Mermaid state diagram.
+    Graph,
 }
 
 fn main() -> ExitCode {
@@ -47,6 +51,11 @@ fn main() -> ExitCode {
         Command::Kin(args) => cli::kin::run(&args),
         Command::Plan(args) => cli::plan::run(&args),
         Command::Bench(args) => cli::bench::run(&args),
+        Command::Run(args) => cli::run::run(&args),
+        Command::Graph => {
+            print!("{}", mavlaunch::supervisor::mermaid(mavlaunch::supervisor::states::TRANSITIONS));
+            Ok(ExitCode::SUCCESS)
+        }
     };
     match result {
         Ok(code) => code,
