@@ -2,5 +2,9 @@
 //! speaks the same protocol.
 
 pub mod config;
+pub mod state;
+pub mod video;
 
 pub use config::TelloConfig;
+pub use state::{MissionPad, StateParseError, TelloState};
+pub use video::FrameCounter;
