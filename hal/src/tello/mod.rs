@@ -2,11 +2,18 @@
 //! speaks the same protocol.
 
 pub mod config;
+pub mod driver;
 pub mod sim;
 pub mod state;
 pub mod video;
 
 pub use config::TelloConfig;
-pub use sim::{ExecutedCommand, FaultConfig, SimCounters, SimState, TelloSim, TelloSimConfig, TelloSimHandle};
+pub use driver::{TelloCounters, TelloDriver};
+pub use sim::{
+    ExecutedCommand, FaultConfig, SimCounters, SimState, TelloSim, TelloSimConfig, TelloSimHandle,
+};
 pub use state::{MissionPad, StateParseError, TelloState};
 pub use video::FrameCounter;
+
+#[cfg(test)]
+mod tests;

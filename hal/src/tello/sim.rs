@@ -211,7 +211,9 @@ pub struct TelloSimHandle {
 }
 
 fn lock(shared: &Mutex<Shared>) -> MutexGuard<'_, Shared> {
-    shared.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    shared
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 impl TelloSimHandle {
@@ -704,7 +706,10 @@ impl Sim {
             "time?" => format!("{}s", s.time_s),
             "height?" => format!("{}dm", s.h_cm / 10),
             "temp?" => format!("{}~{}C", s.templ_c, s.temph_c),
-            "attitude?" => format!("pitch:{};roll:{};yaw:{};", s.pitch_deg, s.roll_deg, s.yaw_deg),
+            "attitude?" => format!(
+                "pitch:{};roll:{};yaw:{};",
+                s.pitch_deg, s.roll_deg, s.yaw_deg
+            ),
             "baro?" => format!("{:.2}", s.baro_m),
             "tof?" => format!("{}mm", s.tof_cm * 10),
             "wifi?" => "90".to_owned(),
@@ -922,9 +927,13 @@ impl Sim {
                         self.phys.z_m = target[2].max(self.phys.ground_z_m);
                         self.phys.yaw_deg += f64::from(rc[3]) * dt;
                     }
-                    if now.duration_since(self.last_command).as_secs_f64() >= self.config.auto_land_s
+                    if now.duration_since(self.last_command).as_secs_f64()
+                        >= self.config.auto_land_s
                     {
-                        tracing::info!("tello sim: no command for {} s: landing", self.config.auto_land_s);
+                        tracing::info!(
+                            "tello sim: no command for {} s: landing",
+                            self.config.auto_land_s
+                        );
                         self.start_landing(None);
                     }
                 }

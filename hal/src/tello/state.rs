@@ -214,12 +214,13 @@ impl TelloState {
                 "h" => f.h = Some(int("h", value)?),
                 "bat" => {
                     let bat = int("bat", value)?;
-                    let bat = u8::try_from(bat).ok().filter(|b| *b <= 100).ok_or_else(|| {
-                        StateParseError::InvalidValue {
+                    let bat = u8::try_from(bat)
+                        .ok()
+                        .filter(|b| *b <= 100)
+                        .ok_or_else(|| StateParseError::InvalidValue {
                             field: "bat",
                             value: excerpt(value),
-                        }
-                    })?;
+                        })?;
                     f.bat = Some(bat);
                 }
                 "baro" => f.baro = Some(float("baro", value)?),

@@ -1,0 +1,426 @@
+//! The driver against the simulator on loopback.
+
+use std::io::Write;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use nalgebra::Vector3;
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+use super::sim::{VIDEO_CLIP, VIDEO_CLIP_FRAMES, VIDEO_DATAGRAM_LEN};
+use super::*;
+use crate::device::Mav;
+use crate::error::ErrorKind;
+
+fn loopback() -> SocketAddr {
+    SocketAddr::from(([127, 0, 0, 1], 0))
+}
+
+fn driver_config() -> TelloConfig {
+    TelloConfig {
+        drone_addr: loopback(),
+        command_bind: loopback(),
+        state_bind: loopback(),
+        video_bind: loopback(),
+        ..TelloConfig::default()
+    }
+}
+
+async fn rig(
+    config: TelloConfig,
+    sim: TelloSimConfig,
+    held: Option<watch::Receiver<bool>>,
+) -> (TelloDriver, TelloSimHandle) {
+    let mut driver = TelloDriver::bind(config).await.unwrap();
+    let sim = TelloSim::spawn(
+        TelloSimConfig {
+            bind: loopback(),
+            state_port: driver.state_port(),
+            video_port: driver.video_port(),
+            ..sim
+        },
+        held,
+    )
+    .await
+    .unwrap();
+    driver.set_drone_addr(sim.addr());
+    (driver, sim)
+}
+
+fn motion_word(command: &str) -> bool {
+    let word = command.split_whitespace().next().unwrap_or("");
+    matches!(
+        word,
+        "takeoff"
+            | "land"
+            | "go"
+            | "up"
+            | "down"
+            | "left"
+            | "right"
+            | "forward"
+            | "back"
+            | "cw"
+            | "ccw"
+    )
+}
+
+/// Every motion string in `executed` appears at most once (the sequences
+/// below send each at most once).
+fn assert_no_motion_twice(sim: &TelloSimHandle, seed: u64) {
+    let executed = sim.executed();
+    let motions: Vec<&str> = executed
+        .iter()
+        .map(|e| e.command.as_str())
+        .filter(|c| motion_word(c))
+        .collect();
+    for (i, a) in motions.iter().enumerate() {
+        assert!(
+            !motions[i + 1..].contains(a),
+            "seed {seed}: `{a}` executed twice: {motions:?}"
+        );
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_clean_flight() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    assert!(driver.link_alive());
+    assert_eq!(driver.battery_pct().await.unwrap(), 87);
+    driver.takeoff().await.unwrap();
+    assert!(sim.state().flying && sim.state().motors_on);
+    let t = driver.telemetry().borrow().unwrap();
+    assert!(t.motors_running);
+    assert!((sim.state().height_m - 0.8).abs() < 1e-9);
+    assert!(t.height_m > 0.7, "{t:?}");
+    driver
+        .move_by(Vector3::new(0.5, 0.0, 0.3), 0.5)
+        .await
+        .unwrap();
+    driver.rotate(-std::f64::consts::FRAC_PI_2).await.unwrap();
+    driver.keep_alive().await.unwrap();
+    driver.land().await.unwrap();
+    assert!(!sim.state().motors_on);
+    assert!(!driver.telemetry().borrow().unwrap().motors_running);
+    let commands: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert_eq!(
+        commands,
+        [
+            "command",
+            "battery?",
+            "takeoff",
+            "go 50 0 30 50",
+            "cw 90",
+            "command",
+            "land"
+        ]
+    );
+    // Out of the SDK's range: refused here, nothing sent.
+    let short = driver.move_by(Vector3::new(0.1, 0.0, 0.0), 0.5).await;
+    assert_eq!(short.unwrap_err().kind(), ErrorKind::Rejected);
+    // Motion on the ground: the drone refuses.
+    let grounded = driver.move_by(Vector3::new(0.5, 0.0, 0.0), 0.5).await;
+    assert_eq!(grounded.unwrap_err().kind(), ErrorKind::Rejected);
+    let c = driver.counters();
+    assert!(c.state_datagrams > 50 && c.parse_errors == 0 && c.foreign_datagrams == 0);
+}
+
+#[tokio::test(start_paused = true)]
+async fn takeoff_twice_is_refused_and_commands_during_a_motion_are_ignored() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    assert_eq!(
+        driver.takeoff().await.unwrap_err().kind(),
+        ErrorKind::Rejected
+    );
+    // Make the simulator busy, then send a go it must ignore.
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    socket.send_to(b"up 100", sim.addr()).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(sim.state().busy);
+    let moved = driver.move_by(Vector3::new(0.5, 0.0, 0.0), 0.5).await;
+    assert_eq!(moved.unwrap_err().kind(), ErrorKind::Timeout);
+    assert_eq!(sim.counters().ignored_busy, 1);
+    driver.land().await.unwrap();
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_launch_from_the_gripper_follows_the_takeoff_model() {
+    let (held_tx, held_rx) = watch::channel(true);
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), Some(held_rx)).await;
+    driver.connect().await.unwrap();
+    let sim = Arc::new(sim);
+    let watcher = {
+        let sim = Arc::clone(&sim);
+        tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_secs(2)).await;
+            let s = sim.state();
+            assert!(s.motors_on && s.held && s.height_m == 0.0, "{s:?}");
+            held_tx.send_replace(false);
+            let released = Instant::now();
+            let mut lowest = 0.0_f64;
+            while sim.state().busy {
+                lowest = lowest.min(sim.state().height_m);
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            (released, lowest)
+        })
+    };
+    driver.takeoff().await.unwrap();
+    let (released, lowest) = watcher.await.unwrap();
+    let prediction = crate::predict_takeoff(&crate::TakeoffParams {
+        thrust_delay_s: 0.0,
+        ..crate::TakeoffParams::default()
+    })
+    .unwrap();
+    assert!(released.elapsed().as_secs_f64() >= prediction.settle_time_s);
+    assert!(lowest < -0.5 * prediction.dip_m, "dip {lowest}");
+    let s = sim.state();
+    assert!(
+        s.flying && s.motors_on && !s.held && s.height_m.abs() < 0.05,
+        "{s:?}"
+    );
+    driver.land().await.unwrap();
+    assert!((sim.state().height_m + 1.0).abs() < 1e-9);
+}
+
+#[tokio::test(start_paused = true)]
+async fn emergency_stops_the_motors_though_the_drone_never_answers() {
+    let sim_config = TelloSimConfig {
+        faults: FaultConfig {
+            emergency_reply_prob: 0.0,
+            ..FaultConfig::default()
+        },
+        ..TelloSimConfig::default()
+    };
+    let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    driver.emergency().await.unwrap();
+    assert!(!sim.state().motors_on);
+    assert!(!driver.telemetry().borrow().unwrap().motors_running);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_link_fails_commands_quickly() {
+    let sim_config = TelloSimConfig {
+        faults: FaultConfig {
+            link_loss_after_s: Some(5.0),
+            ..FaultConfig::default()
+        },
+        ..TelloSimConfig::default()
+    };
+    let (mut driver, _sim) = rig(driver_config(), sim_config, None).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    // The link goes in the middle of the move.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let start = Instant::now();
+    let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.2).await;
+    assert_eq!(moved.unwrap_err().kind(), ErrorKind::Disconnected);
+    assert!(start.elapsed() < Duration::from_secs(4));
+    assert!(!driver.link_alive());
+    let start = Instant::now();
+    assert_eq!(
+        driver.battery_pct().await.unwrap_err().kind(),
+        ErrorKind::Disconnected
+    );
+    assert_eq!(
+        driver.land().await.unwrap_err().kind(),
+        ErrorKind::Disconnected
+    );
+    assert!(start.elapsed() < Duration::from_millis(10));
+    let start = Instant::now();
+    assert_eq!(
+        driver.emergency().await.unwrap_err().kind(),
+        ErrorKind::Disconnected
+    );
+    assert!(start.elapsed() <= driver.config().emergency_timeout + Duration::from_millis(500));
+}
+
+#[tokio::test(start_paused = true)]
+async fn state_from_another_ip_is_dropped_and_garbage_counted() {
+    let (mut driver, _sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let state_addr = SocketAddr::from(([127, 0, 0, 1], driver.state_port()));
+    socket.send_to(b"garbage;;", state_addr).await.unwrap();
+    let other = tokio::net::UdpSocket::bind(SocketAddr::from(([127, 0, 0, 2], 0))).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // The simulator and this socket share 127.0.0.1: garbage from the
+    // drone's IP is a parse error.
+    assert_eq!(driver.counters().parse_errors, 1);
+    if let Ok(other) = other {
+        other.send_to(b"garbage", state_addr).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        assert_eq!(driver.counters().foreign_datagrams, 1);
+        assert_eq!(driver.counters().parse_errors, 1);
+    }
+    assert!(driver.link_alive());
+}
+
+struct SharedSink(Arc<Mutex<Vec<u8>>>);
+
+impl Write for SharedSink {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(bytes);
+        Ok(bytes.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_video_stream_arrives_whole() {
+    let sim_config = TelloSimConfig {
+        video_loops: Some(2),
+        ..TelloSimConfig::default()
+    };
+    let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
+    driver.connect().await.unwrap();
+    let buffer = Arc::new(Mutex::new(Vec::new()));
+    driver
+        .video_on(Box::new(SharedSink(Arc::clone(&buffer))))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_secs(6)).await;
+    let stats = driver.video_off().await.unwrap();
+    let per_loop = VIDEO_CLIP.len().div_ceil(VIDEO_DATAGRAM_LEN) as u64;
+    assert_eq!(sim.counters().video_datagrams_sent, 2 * per_loop);
+    assert_eq!(stats.datagrams, 2 * per_loop);
+    assert_eq!(stats.bytes, 2 * VIDEO_CLIP.len() as u64);
+    assert_eq!(stats.frames, 2 * VIDEO_CLIP_FRAMES);
+    assert_eq!(FrameCounter::count(VIDEO_CLIP), VIDEO_CLIP_FRAMES);
+    let received = buffer.lock().unwrap().clone();
+    assert_eq!(received, [VIDEO_CLIP, VIDEO_CLIP].concat());
+    let executed: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert_eq!(executed, ["command", "streamon", "streamoff"]);
+}
+
+/// How long a call may take: its timeouts and a margin.
+async fn bounded<T>(limit: Duration, seed: u64, what: &str, f: impl Future<Output = T>) -> T {
+    let start = Instant::now();
+    match tokio::time::timeout(limit + Duration::from_secs(1), f).await {
+        Ok(value) => value,
+        Err(_) => panic!(
+            "seed {seed}: `{what}` hung beyond {limit:?} (after {:?})",
+            start.elapsed()
+        ),
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn lossy_links_never_fly_a_motion_twice() {
+    let config = driver_config();
+    let c = config.clone();
+    let attempts = 1 + c.read_retries;
+    let idempotent = c.command_timeout * attempts;
+    let (mut flights, mut emergencies) = (0, 0);
+    for seed in 0..40u64 {
+        let sim_config = TelloSimConfig {
+            faults: FaultConfig {
+                loss_pct: 20.0,
+                dup_pct: 5.0,
+                reorder_pct: 5.0,
+                delay_s: 0.005,
+                jitter_s: 0.02,
+                seed,
+                ..FaultConfig::default()
+            },
+            ..TelloSimConfig::default()
+        };
+        let (mut driver, sim) = rig(config.clone(), sim_config, None).await;
+        let connect_limit = idempotent + c.command_timeout;
+        if let Err(e) = bounded(connect_limit, seed, "connect", driver.connect()).await {
+            assert_eq!(e.kind(), ErrorKind::Timeout, "seed {seed}: {e}");
+            continue;
+        }
+        if let Err(e) = bounded(idempotent, seed, "battery?", driver.battery_pct()).await {
+            assert_eq!(e.kind(), ErrorKind::Timeout, "seed {seed}: {e}");
+        }
+        let takeoff = bounded(c.takeoff_land_timeout, seed, "takeoff", driver.takeoff()).await;
+        match &takeoff {
+            Ok(()) => {
+                let s = sim.state();
+                assert!(s.flying && s.motors_on, "seed {seed}: takeoff Ok but {s:?}");
+                flights += 1;
+            }
+            Err(e) => assert_eq!(e.kind(), ErrorKind::Timeout, "seed {seed}: {e}"),
+        }
+        if takeoff.is_ok() {
+            let go = driver.move_by(Vector3::new(0.6, -0.2, 0.0), 0.5);
+            if let Err(e) = bounded(c.command_timeout * 2, seed, "go", go).await {
+                assert!(
+                    matches!(e.kind(), ErrorKind::Timeout | ErrorKind::Rejected),
+                    "seed {seed}: {e}"
+                );
+            }
+            let turn = driver.rotate(1.0);
+            if let Err(e) = bounded(c.command_timeout * 2, seed, "ccw", turn).await {
+                assert!(
+                    matches!(e.kind(), ErrorKind::Timeout | ErrorKind::Rejected),
+                    "seed {seed}: {e}"
+                );
+            }
+        }
+        let land = if seed % 4 == 0 {
+            Err(())
+        } else {
+            bounded(c.takeoff_land_timeout, seed, "land", driver.land())
+                .await
+                .map_err(|e| {
+                    assert!(
+                        matches!(e.kind(), ErrorKind::Timeout | ErrorKind::Rejected),
+                        "seed {seed}: {e}"
+                    );
+                })
+        };
+        match land {
+            Ok(()) => assert!(!sim.state().motors_on, "seed {seed}: landed but motors on"),
+            Err(()) => {
+                emergencies += 1;
+                let stop = driver.emergency();
+                bounded(c.emergency_timeout, seed, "emergency", stop)
+                    .await
+                    .unwrap_or_else(|e| panic!("seed {seed}: emergency: {e}"));
+                assert!(
+                    !sim.state().motors_on,
+                    "seed {seed}: emergency left motors on"
+                );
+            }
+        }
+        assert_no_motion_twice(&sim, seed);
+    }
+    assert!(flights >= 24, "only {flights} of 40 took off");
+    assert!(emergencies >= 10);
+}
+
+/// On the real clock: a short flight with short timeouts.
+#[tokio::test]
+async fn a_real_time_flight() {
+    let config = TelloConfig {
+        command_timeout: Duration::from_millis(500),
+        takeoff_land_timeout: Duration::from_secs(4),
+        ..driver_config()
+    };
+    let sim_config = TelloSimConfig {
+        climb_speed_m_s: 2.0,
+        descent_speed_m_s: 2.0,
+        ..TelloSimConfig::default()
+    };
+    let (mut driver, sim) = rig(config, sim_config, None).await;
+    let start = std::time::Instant::now();
+    driver.connect().await.unwrap();
+    assert_eq!(driver.battery_pct().await.unwrap(), 87);
+    driver.takeoff().await.unwrap();
+    assert!(sim.state().flying);
+    driver.land().await.unwrap();
+    assert!(!sim.state().motors_on);
+    assert!(start.elapsed() < Duration::from_secs(5));
+}
