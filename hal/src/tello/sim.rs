@@ -806,7 +806,7 @@ impl Sim {
         }
         let speed = self.phys.speed_cm_s / 100.0;
         match (word, args) {
-            ("command", []) => Control::Done("ok"),
+            ("command" | "keepalive", []) => Control::Done("ok"),
             ("streamon", []) => {
                 if let Some(client) = self.client {
                     self.video = Some(Video {
