@@ -30,6 +30,8 @@ enum Command {
     Plan(cli::plan::PlanArgs),
     /// Benchmarks (planning queries, peer export).
     Bench(cli::bench::BenchArgs),
+    /// A simulated RYZE Tello (SDK 2.0) on UDP, until Ctrl-C.
+    TelloSim(cli::tello_sim::TelloSimArgs),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +49,7 @@ fn main() -> ExitCode {
         Command::Kin(args) => cli::kin::run(&args),
         Command::Plan(args) => cli::plan::run(&args),
         Command::Bench(args) => cli::bench::run(&args),
+        Command::TelloSim(args) => cli::tello_sim::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -6,3 +6,4 @@ pub mod check;
 pub mod kin;
 pub mod map;
 pub mod plan;
+pub mod tello_sim;
