@@ -424,3 +424,128 @@ async fn a_real_time_flight() {
     assert!(!sim.state().motors_on);
     assert!(start.elapsed() < Duration::from_secs(5));
 }
+
+#[tokio::test(start_paused = true)]
+async fn the_drone_lands_by_itself_unless_kept_alive() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    for _ in 0..6 {
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        driver.keep_alive().await.unwrap();
+    }
+    assert!(sim.state().flying);
+    tokio::time::sleep(Duration::from_secs(20)).await;
+    assert!(!sim.state().flying && !sim.state().motors_on);
+    assert!(!driver.telemetry().borrow().unwrap().motors_running);
+}
+
+#[tokio::test(start_paused = true)]
+async fn dropping_the_driver_stops_its_receivers() {
+    let (mut driver, _sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    let state_addr = SocketAddr::from(([127, 0, 0, 1], driver.state_port()));
+    let telemetry = driver.telemetry();
+    drop(driver);
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    // The state socket is closed: its port can be bound again, and the
+    // telemetry channel is closed.
+    tokio::net::UdpSocket::bind(state_addr).await.unwrap();
+    assert!(telemetry.has_changed().is_err());
+}
+
+/// A scripted drone: answers `command`; `takeoff` starts the motors (its
+/// `time` ticks, `h` goes to 80 cm) and `land` stops them, each answered
+/// only if `answer_motions`; with `fake_ok` every command is answered
+/// `ok` (twice) but nothing ever moves.
+async fn scripted_drone(state_port: u16, answer_motions: bool, fake_ok: bool) -> SocketAddr {
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let addr = socket.local_addr().unwrap();
+    tokio::spawn(async move {
+        let state_to = SocketAddr::from(([127, 0, 0, 1], state_port));
+        let mut motors = false;
+        let mut time_s = 0.0_f64;
+        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        let mut buf = [0u8; 256];
+        loop {
+            tokio::select! {
+                received = socket.recv_from(&mut buf) => {
+                    let (len, from) = received.unwrap();
+                    let command = String::from_utf8_lossy(&buf[..len]).to_string();
+                    if fake_ok {
+                        socket.send_to(b"ok", from).await.unwrap();
+                        socket.send_to(b"ok", from).await.unwrap();
+                        continue;
+                    }
+                    match command.as_str() {
+                        "command" => { socket.send_to(b"ok", from).await.unwrap(); }
+                        "takeoff" | "land" => {
+                            motors = command == "takeoff";
+                            if answer_motions {
+                                socket.send_to(b"ok", from).await.unwrap();
+                            }
+                        }
+                        _ => {} // A lost answer.
+                    }
+                }
+                _ = tick.tick() => {
+                    if motors {
+                        time_s += 0.1;
+                    }
+                    let state = TelloState {
+                        pad: None,
+                        pitch_deg: 0, roll_deg: 0, yaw_deg: 0,
+                        vgx_dm_s: 0, vgy_dm_s: 0, vgz_dm_s: 0,
+                        templ_c: 60, temph_c: 62,
+                        tof_cm: if motors { 80 } else { 10 },
+                        h_cm: if motors { 80 } else { 0 },
+                        bat_pct: 80, baro_m: 100.0,
+                        time_s: time_s as i32,
+                        agx_mg: 0.0, agy_mg: 0.0, agz_mg: -1000.0,
+                    };
+                    let _ = socket.send_to(state.to_string().as_bytes(), state_to).await;
+                }
+            }
+        }
+    });
+    addr
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_stale_or_fake_ok_does_not_fake_a_takeoff() {
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let drone = scripted_drone(driver.state_port(), false, true).await;
+    driver.set_drone_addr(drone);
+    driver.connect().await.unwrap();
+    let start = Instant::now();
+    let takeoff = driver.takeoff().await;
+    assert_eq!(takeoff.unwrap_err().kind(), ErrorKind::Timeout);
+    assert!(start.elapsed() >= driver.config().takeoff_land_timeout);
+    assert!(start.elapsed() < driver.config().takeoff_land_timeout + Duration::from_secs(1));
+}
+
+#[tokio::test(start_paused = true)]
+async fn lost_answers_are_resolved_from_the_telemetry() {
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let drone = scripted_drone(driver.state_port(), false, false).await;
+    driver.set_drone_addr(drone);
+    driver.connect().await.unwrap();
+    let start = Instant::now();
+    driver.takeoff().await.unwrap();
+    assert!(
+        start.elapsed() < Duration::from_secs(2),
+        "{:?}",
+        start.elapsed()
+    );
+    // A `go` without an answer: the outcome is unknown, never resent.
+    let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.5).await;
+    assert_eq!(moved.unwrap_err().kind(), ErrorKind::Timeout);
+    let start = Instant::now();
+    driver.land().await.unwrap();
+    assert!(
+        start.elapsed() < Duration::from_secs(4),
+        "{:?}",
+        start.elapsed()
+    );
+    assert!(!driver.telemetry().borrow().unwrap().motors_running);
+}
