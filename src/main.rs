@@ -34,6 +34,8 @@ enum Command {
     Run(cli::run::RunArgs),
     /// Print the mission flowchart as a Mermaid state diagram.
     Graph,
+    /// A simulated RYZE Tello (SDK 2.0) on UDP, until Ctrl-C.
+    TelloSim(cli::tello_sim::TelloSimArgs),
 }
 
 fn main() -> ExitCode {
@@ -53,9 +55,13 @@ fn main() -> ExitCode {
         Command::Bench(args) => cli::bench::run(&args),
         Command::Run(args) => cli::run::run(&args),
         Command::Graph => {
-            print!("{}", mavlaunch::supervisor::mermaid(mavlaunch::supervisor::states::TRANSITIONS));
+            print!(
+                "{}",
+                mavlaunch::supervisor::mermaid(mavlaunch::supervisor::states::TRANSITIONS)
+            );
             Ok(ExitCode::SUCCESS)
         }
+        Command::TelloSim(args) => cli::tello_sim::run(&args),
     };
     match result {
         Ok(code) => code,

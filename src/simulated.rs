@@ -40,7 +40,12 @@ impl SimulatedCarrier {
 
 /// The simulator's configuration for `carrier` in `scene`, the base
 /// starting at `world_from_base_start`.
-pub fn sim_config(carrier: &Carrier, scene: Scene, world_from_base_start: Pose, seed: u64) -> SimCarrierConfig {
+pub fn sim_config(
+    carrier: &Carrier,
+    scene: Scene,
+    world_from_base_start: Pose,
+    seed: u64,
+) -> SimCarrierConfig {
     SimCarrierConfig {
         scene,
         world_from_base_start,
@@ -81,7 +86,9 @@ pub async fn start(
     tello_config.command_bind = loopback(0);
     tello_config.state_bind = loopback(0);
     tello_config.video_bind = loopback(0);
-    let mut driver = TelloDriver::bind(tello_config).await.map_err(SimStartError::Driver)?;
+    let mut driver = TelloDriver::bind(tello_config)
+        .await
+        .map_err(SimStartError::Driver)?;
     let s = &carrier.sim.tello;
     let tello_sim = TelloSimConfig {
         bind: loopback(0),
@@ -102,9 +109,17 @@ pub async fn start(
         },
         ..TelloSimConfig::default()
     };
-    let tello = TelloSim::spawn(tello_sim, Some(held)).await.map_err(SimStartError::TelloSim)?;
+    let tello = TelloSim::spawn(tello_sim, Some(held))
+        .await
+        .map_err(SimStartError::TelloSim)?;
     driver.set_drone_addr(tello.addr());
-    let SimCarrier { base, arm, gripper, camera, .. } = sim;
+    let SimCarrier {
+        base,
+        arm,
+        gripper,
+        camera,
+        ..
+    } = sim;
     let devices = Devices {
         base: Box::new(base),
         arm: Box::new(arm),
@@ -112,5 +127,9 @@ pub async fn start(
         camera: Box::new(camera),
         mav: Box::new(driver),
     };
-    Ok(SimulatedCarrier { devices, sim: handles, tello })
+    Ok(SimulatedCarrier {
+        devices,
+        sim: handles,
+        tello,
+    })
 }

@@ -7,3 +7,4 @@ pub mod kin;
 pub mod map;
 pub mod plan;
 pub mod run;
+pub mod tello_sim;

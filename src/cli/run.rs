@@ -36,9 +36,13 @@ pub struct RunArgs {
 
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let mut problems = Vec::new();
-    let mission = config::load_mission(&args.mission).map_err(|e| problems.extend(e.iter().map(ToString::to_string))).ok();
+    let mission = config::load_mission(&args.mission)
+        .map_err(|e| problems.extend(e.iter().map(ToString::to_string)))
+        .ok();
     let carrier = match &args.carrier {
-        Some(p) => config::load_carrier(p).map_err(|e| problems.extend(e.iter().map(ToString::to_string))).ok(),
+        Some(p) => config::load_carrier(p)
+            .map_err(|e| problems.extend(e.iter().map(ToString::to_string)))
+            .ok(),
         None => Some(Carrier::builtin()),
     };
     let (Some(mission), Some(carrier)) = (mission, carrier) else {
@@ -49,7 +53,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     };
     let mission_name = args.mission.display().to_string();
     let Some(scene_rel) = mission.site.scene.clone() else {
-        eprintln!("{mission_name}: site.scene: the simulated carrier needs a scene: add `scene = \"scenes/….toml\"` to [site]");
+        eprintln!(
+            "{mission_name}: site.scene: the simulated carrier needs a scene: add `scene = \"scenes/….toml\"` to [site]"
+        );
         return Ok(ExitCode::from(BAD_INPUT));
     };
     if mission.pick_up.grasp_force_n > carrier.gripper.max_force_n {
@@ -59,7 +65,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::from(BAD_INPUT));
     }
-    let scene_path = args.mission.parent().unwrap_or(Path::new(".")).join(&scene_rel);
+    let scene_path = args
+        .mission
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(&scene_rel);
     let scene = match config::load_scene(&scene_path) {
         Ok(s) => s,
         Err(errors) => {
@@ -69,19 +79,43 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(BAD_INPUT));
         }
     };
-    let out = args.out.clone().unwrap_or_else(|| default_run_dir(&mission));
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_run_dir(&mission));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
 
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?;
-    let outcome = runtime.block_on(mission_in_sim(carrier, mission, scene, out.clone(), args.seed))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    let outcome = runtime.block_on(mission_in_sim(
+        carrier,
+        mission,
+        scene,
+        out.clone(),
+        args.seed,
+    ))?;
     runtime.shutdown_timeout(std::time::Duration::from_secs(1));
     print_outcome(&outcome, &out);
     Ok(ExitCode::from(outcome.exit_code))
 }
 
 fn default_run_dir(mission: &Mission) -> PathBuf {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
-    let safe: String = mission.name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect();
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let safe: String = mission
+        .name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
     PathBuf::from("runs").join(format!("{}-{safe}", utc_stamp(secs)))
 }
 
@@ -100,7 +134,12 @@ fn utc_stamp(secs: u64) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = if m <= 2 { y + 1 } else { y };
-    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }
 
 async fn mission_in_sim(
@@ -110,11 +149,20 @@ async fn mission_in_sim(
     out: PathBuf,
     seed: u64,
 ) -> anyhow::Result<Outcome> {
-    let release_height_m = (planning::world_from_base(&mission) * mission.launch.base_from_l0).translation.z;
-    let sim = simulated::start(&carrier, scene, mavlaunch_hal::Pose::identity(), release_height_m, seed)
-        .await
-        .context("starting the simulated carrier")?;
-    let recorder = Recorder::to_file(&out.join("events.jsonl")).with_context(|| format!("creating {}", out.join("events.jsonl").display()))?;
+    let release_height_m = (planning::world_from_base(&mission) * mission.launch.base_from_l0)
+        .translation
+        .z;
+    let sim = simulated::start(
+        &carrier,
+        scene,
+        mavlaunch_hal::Pose::identity(),
+        release_height_m,
+        seed,
+    )
+    .await
+    .context("starting the simulated carrier")?;
+    let recorder = Recorder::to_file(&out.join("events.jsonl"))
+        .with_context(|| format!("creating {}", out.join("events.jsonl").display()))?;
     let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();
     let (abort_tx, abort_rx) = tokio::sync::mpsc::unbounded_channel();
     let (mut ctx, status) = Ctx::new(
@@ -137,14 +185,19 @@ async fn mission_in_sim(
     let outcome = run_mission(&mut ctx, abort_rx).await;
     ctrl_c.abort();
     display.abort();
-    ctx.record(EventKind::Note { message: "run ended".into(), data: json!({ "exit_code": outcome.exit_code }) });
+    ctx.record(EventKind::Note {
+        message: "run ended".into(),
+        data: json!({ "exit_code": outcome.exit_code }),
+    });
     write_summary(&ctx, &outcome, &out)?;
     sim.tello.shutdown().await;
     Ok(outcome)
 }
 
 /// The state as it passes, on a terminal.
-async fn show_progress(mut status: tokio::sync::watch::Receiver<mavlaunch::supervisor::context::Status>) {
+async fn show_progress(
+    mut status: tokio::sync::watch::Receiver<mavlaunch::supervisor::context::Status>,
+) {
     if !std::io::stderr().is_terminal() {
         return;
     }
@@ -168,7 +221,9 @@ fn write_summary(ctx: &Ctx, outcome: &Outcome, out: &Path) -> anyhow::Result<()>
         .events()
         .iter()
         .filter_map(|e| match &e.what {
-            EventKind::Custody { from, to } => Some(json!({ "t_s": e.t_s, "state": e.state, "from": from, "to": to })),
+            EventKind::Custody { from, to } => {
+                Some(json!({ "t_s": e.t_s, "state": e.state, "from": from, "to": to }))
+            }
             _ => None,
         })
         .collect();
@@ -197,7 +252,8 @@ fn write_summary(ctx: &Ctx, outcome: &Outcome, out: &Path) -> anyhow::Result<()>
         "event_record_error": ctx.recorder.write_error(),
     });
     let path = out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&doc)?).with_context(|| format!("writing {}", path.display()))
+    std::fs::write(&path, serde_json::to_string_pretty(&doc)?)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 fn print_outcome(outcome: &Outcome, out: &Path) {
