@@ -10,3 +10,4 @@ mod launch_cli;
 mod map;
 mod parry_oracle;
 mod planning;
+mod tello_sim_cli;
