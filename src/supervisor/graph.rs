@@ -75,6 +75,8 @@ macro_rules! flowchart {
         $(
             #[doc = concat!("Where `", stringify!($from), "` may go.")]
             #[derive(Debug)]
+            // A state's data moves once per transition: boxing it buys nothing.
+            #[allow(clippy::large_enum_variant)]
             pub enum $next {
                 $( $to($to), )+
             }
