@@ -16,4 +16,4 @@ pub mod motion;
 pub mod runner;
 pub mod states;
 
-pub use runner::{Outcome, run_mission};
+pub use runner::{Interrupt, Outcome, guarded, run_mission};

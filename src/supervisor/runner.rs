@@ -49,7 +49,8 @@ pub struct Outcome {
 }
 
 /// Why a state did not finish.
-enum Interrupt {
+#[derive(Debug)]
+pub enum Interrupt {
     Fault(Fault),
     Timeout,
     Abort(String),
@@ -74,7 +75,7 @@ pub fn timeout_for(t: &Timeouts, state: StateId) -> Duration {
 /// Runs `work` until it ends, its time (less time held at gates) runs out,
 /// or an abort arrives, whichever is first. Dropping `work` cancels it:
 /// devices are left commanded to stop, computations are flagged.
-async fn guarded<T>(
+pub async fn guarded<T>(
     work: impl Future<Output = Result<T, Fault>>,
     timeout: Duration,
     clock: &HoldClock,

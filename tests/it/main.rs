@@ -10,4 +10,5 @@ mod launch_cli;
 mod map;
 mod parry_oracle;
 mod planning;
+mod readme;
 mod tello_sim_cli;

@@ -1,0 +1,121 @@
+//! The abort latency: from an operator's abort request to the arm's stop
+//! command at the HAL, while the arm executes a trajectory under the
+//! supervisor's guard and the launch search keeps both cores busy on
+//! blocking threads. 1,000 aborts; p50, p99 and max.
+//!
+//! Run: `cargo bench --bench abort`. The path measured is the runner's:
+//! the abort channel wakes `guarded`, which drops the state's future; the
+//! dropped `execute` commands the stop.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use mavlaunch::config::{self, Carrier};
+use mavlaunch::launch::{LaunchSetup, find_launch};
+use mavlaunch::map::OccupancyMap;
+use mavlaunch::simulated::sim_config;
+use mavlaunch::supervisor::context::HoldClock;
+use mavlaunch::supervisor::{Interrupt, guarded};
+use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
+use mavlaunch_hal::sim::SimCarrier;
+use mavlaunch_hal::{Device, Pose};
+
+const ABORTS: usize = 1000;
+
+fn main() {
+    let carrier = Carrier::builtin();
+    let mission = config::load_mission("missions/lab-mockup.toml").expect("mission");
+    let scene = config::load_scene("missions/scenes/lab-mockup.toml").expect("scene");
+    let map = OccupancyMap::from_scene(&scene, mission.launch.voxel_m).expect("map");
+    let setup = Arc::new(LaunchSetup::new(&carrier, &mission, &map, None).expect("setup"));
+
+    // Both cores busy with the launch search, as during PlanLaunch.
+    let stop = Arc::new(AtomicBool::new(false));
+    let load: Vec<_> = (0..2)
+        .map(|_| {
+            let (setup, stop) = (setup.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let mut searches = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    let _ = find_launch(&setup.problem(), Some(&stop));
+                    searches += 1;
+                }
+                searches
+            })
+        })
+        .collect();
+
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let mut latencies_us = runtime.block_on(async {
+        let sim = SimCarrier::new(sim_config(&carrier, scene, Pose::identity(), 1)).expect("sim");
+        let log = sim.log();
+        let mut arm = sim.arm;
+        let mut latencies_us = Vec::with_capacity(ABORTS);
+        for i in 0..ABORTS {
+            let q = arm.state().await.expect("state").positions_rad;
+            let trajectory = JointTrajectory::new(0.002, vec![q; 5000]).expect("trajectory");
+            let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+            let clock = HoldClock::default();
+            // Abort 1-4 ms into the motion.
+            let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
+            let sender = tokio::spawn(async move {
+                tokio::time::sleep(delay).await;
+                let t0 = tokio::time::Instant::now();
+                tx.send("bench".to_owned()).unwrap();
+                t0
+            });
+            let work = async {
+                arm.execute(&trajectory, &Progress::none())
+                    .await
+                    .map_err(|_| unreachable_fault())
+            };
+            let r = guarded(work, Duration::from_secs(60), &clock, &mut rx).await;
+            assert!(
+                matches!(r, Err(Interrupt::Abort(_))),
+                "the abort ends the motion"
+            );
+            let t0 = sender.await.unwrap();
+            let stopped = log
+                .snapshot()
+                .into_iter()
+                .rev()
+                .find(|r| r.device == Device::Arm && r.command == "stop")
+                .expect("a stop was commanded");
+            latencies_us.push(stopped.at.saturating_duration_since(t0).as_secs_f64() * 1e6);
+            arm.stop().await.expect("stop");
+            log.clear();
+        }
+        latencies_us
+    });
+    stop.store(true, Ordering::Relaxed);
+    let searches: u64 = load.into_iter().map(|h| h.join().unwrap()).sum();
+
+    latencies_us.sort_by(f64::total_cmp);
+    let at = |q: f64| latencies_us[((latencies_us.len() as f64 - 1.0) * q).round() as usize];
+    println!(
+        "abort latency over {ABORTS} aborts (request to the arm's stop at the HAL), {searches} launch searches meanwhile:"
+    );
+    println!(
+        "  p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+        at(0.5),
+        at(0.99),
+        latencies_us.last().copied().unwrap_or(f64::NAN)
+    );
+}
+
+fn unreachable_fault() -> mavlaunch::supervisor::context::Fault {
+    mavlaunch::supervisor::context::Fault {
+        cause: mavlaunch::supervisor::AbortCause::DeviceFault { arm_stopped: false },
+        state_path: "bench".into(),
+        action: "execute".into(),
+        attempt: 1,
+        chain: vec!["the benchmark's trajectory failed".into()],
+    }
+}
