@@ -15,16 +15,18 @@ use std::time::Instant;
 use anyhow::{Context, anyhow};
 use clap::{ArgGroup, Args};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use serde_json::{Value, json};
+use serde_json::json;
 
 use mavlaunch::config::{self, Carrier, ConfigErrors, Mission};
+use mavlaunch::launch::report::{
+    CLASSES, counts_json, launch_json, region_summary, takeoff_json, trajectory_json, xyz,
+};
 use mavlaunch::launch::{
-    CandidateClass, Classified, LaunchError, LaunchPlan, LaunchSetup, LaunchSetupError, RegionView,
+    Classified, LaunchError, LaunchPlan, LaunchSetup, LaunchSetupError, RegionView,
     RejectionCounts, class_name, classify_region, find_launch, wrapped_deg, write_region_json,
     write_region_png,
 };
 use mavlaunch::map::{DEFAULT_MAX_VOXELS, OccupancyMap, VoxelState, read_bt};
-use mavlaunch_hal::Pose;
 
 /// Exit status when no candidate passes every check.
 const NO_FEASIBLE_LAUNCH: u8 = 3;
@@ -292,102 +294,6 @@ fn progress_bar() -> ProgressBar {
             .unwrap_or_else(|_| ProgressStyle::default_bar());
     bar.set_style(style.progress_chars("=> "));
     bar
-}
-
-fn xyz(p: &Pose) -> [f64; 3] {
-    let t = p.translation.vector;
-    [t.x, t.y, t.z]
-}
-
-fn matrix(p: &Pose) -> Value {
-    let m = p.to_homogeneous();
-    json!(
-        (0..4)
-            .map(|r| (0..4).map(|c| m[(r, c)]).collect::<Vec<f64>>())
-            .collect::<Vec<_>>()
-    )
-}
-
-fn counts_json(r: &RejectionCounts) -> Value {
-    json!({
-        "blocked": r.blocked,
-        "takeoff_unsafe": r.takeoff_unsafe,
-        "unreachable": r.unreachable,
-        "path_infeasible": r.path_infeasible,
-    })
-}
-
-fn launch_json(l: &LaunchPlan) -> Value {
-    let c = &l.candidate;
-    json!({
-        "xyz_m": xyz(&c.world_from_mav),
-        "yaw_deg": wrapped_deg(c.yaw_rad),
-        "lattice": c.lattice,
-        "distance_m": c.distance_m,
-        "world_from_mav": matrix(&c.world_from_mav),
-        "joints_rad": l.plan.waypoints.last(),
-    })
-}
-
-fn trajectory_json(setup: &LaunchSetup, l: &LaunchPlan) -> Value {
-    let t = &l.plan.trajectory;
-    json!({
-        "start_rad": setup.start,
-        "waypoints_rad": l.plan.waypoints,
-        "waypoint_times_s": t.waypoint_times_s,
-        "sample_period_s": t.dt_s,
-        "rate_hz": setup.planner.rate_hz,
-        "duration_s": t.duration_s,
-        "positions_rad": t.positions_rad,
-    })
-}
-
-fn takeoff_json(setup: &LaunchSetup) -> Value {
-    let p = &setup.takeoff;
-    let column = |f: fn(&mavlaunch_hal::takeoff::TakeoffSample) -> f64| {
-        p.samples.iter().map(f).collect::<Vec<f64>>()
-    };
-    let v = &setup.volume;
-    json!({
-        "dip_m": p.dip_m,
-        "lowest_at_s": p.lowest_at_s,
-        "overshoot_m": p.overshoot_m,
-        "settle_time_s": p.settle_time_s,
-        "hover_z_m": p.hover_z_m,
-        "samples": {
-            "t_s": column(|s| s.t_s),
-            "z_m": column(|s| s.z_m),
-            "vz_m_s": column(|s| s.vz_m_s),
-            "thrust_m_s2": column(|s| s.thrust_m_s2),
-        },
-        "volume": {
-            "size_m": [v.size_m.x, v.size_m.y, v.size_m.z],
-            "guard_margin_m": v.guard_margin_m,
-            "drift_margin_m": v.drift_margin_m,
-            "dip_m": v.dip_m,
-        },
-    })
-}
-
-const CLASSES: [CandidateClass; 5] = [
-    CandidateClass::Valid,
-    CandidateClass::PathInfeasible,
-    CandidateClass::Unreachable,
-    CandidateClass::TakeoffUnsafe,
-    CandidateClass::Blocked,
-];
-
-fn region_summary(classified: &[Classified], paths: bool) -> Value {
-    let mut counts = serde_json::Map::new();
-    for class in CLASSES {
-        let n = classified.iter().filter(|c| c.class == class).count();
-        counts.insert(class_name(class).to_owned(), json!(n));
-    }
-    json!({
-        "candidates": classified.len(),
-        "paths_checked": paths,
-        "counts": counts,
-    })
 }
 
 fn region_counts_line(classified: &[Classified]) -> String {

@@ -144,15 +144,15 @@ fn the_builtin_carrier_is_the_ur5e_model_plus_the_dock_plate() {
     assert_eq!(g.camera_radius_m, ur5e.camera_radius_m);
     assert_eq!(g.mav_margin_m, ur5e.mav_margin_m);
     // Chassis and mast, then the plate: its top face half the Tello's
-    // 41 mm below the dock pose (-0.25, 0, 0.45).
+    // 41 mm below the dock pose (-0.25, 0, 0.47).
     assert_eq!(g.carrier_boxes.len(), 3);
     assert_eq!(g.carrier_boxes[..2], ur5e.carrier_boxes[..]);
     let plate = g.carrier_boxes[2];
     // The dock faces left (yaw 90°): the square plate keeps its extents.
     assert!((plate.half_extents_m - Vector3::new(0.075, 0.075, 0.01)).norm() < 1e-12);
-    assert!((plate.center_in_base - Point3::new(-0.25, 0.0, 0.45 - 0.0205 - 0.01)).norm() < 1e-12);
+    assert!((plate.center_in_base - Point3::new(-0.25, 0.0, 0.47 - 0.0205 - 0.01)).norm() < 1e-12);
     let top_m = plate.center_in_base.z + plate.half_extents_m.z;
-    assert!((top_m - (0.45 - carrier.mav.size_m.z / 2.0)).abs() < 1e-12);
+    assert!((top_m - (0.47 - carrier.mav.size_m.z / 2.0)).abs() < 1e-12);
 }
 
 /// The link body `i` of `g`.

@@ -76,7 +76,7 @@ impl MavConfig {
         let takeoff = TakeoffParams::default();
         MavConfig {
             gripper_from_mav: pose_from_xyz_rpy_deg([0.0; 3], [0.0, -90.0, 0.0]),
-            base_from_dock: pose_from_xyz_rpy_deg([-0.25, 0.0, 0.45], [0.0, 0.0, 90.0]),
+            base_from_dock: pose_from_xyz_rpy_deg([-0.25, 0.0, 0.47], [0.0, 0.0, 90.0]),
             size_m: Vector3::new(0.098, 0.0925, 0.041),
             mass_kg: 0.080,
             thrust_time_constant_s: takeoff.thrust_time_constant_s,

@@ -5,6 +5,7 @@
 //! part that writes files (the region's PNG and JSON).
 
 mod figure;
+pub mod report;
 mod search;
 mod setup;
 mod swept;

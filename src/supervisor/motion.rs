@@ -7,10 +7,10 @@ use mavlaunch_hal::kinematics::Joints;
 use nalgebra::{Point3, Translation3, Vector3};
 
 use crate::collision::{
-    CollisionChecker, Environment, GripperState, RobotGeometry, ToolSetup, UnknownPolicy,
+    CollisionChecker, Environment, GripperState, Part, RobotGeometry, ToolSetup, UnknownPolicy,
     dock_plate, robot_bodies,
 };
-use crate::config::{Carrier, Mission, SearchRegion};
+use crate::config::{Carrier, Mission, SearchRegion, UnknownSpace};
 use crate::map::{Aabb, OccupancyMap};
 use crate::planning::{TimedTrajectory, planning_region, time_parameterize};
 
@@ -38,6 +38,59 @@ pub fn launch_region(mission: &Mission, world_from_base: &Pose, margin_m: f64) -
     } + Vector3::repeat(margin_m);
     let l0 = Point3::from(world_from_l0.translation.vector);
     Aabb::new(l0 - half, l0 + half)
+}
+
+/// The margin around the launch region where unknown space still counts
+/// when the mission treats it as an obstacle everywhere: the arm's motions
+/// in a partial map (mapping, the pick-up behind the carrier) then keep
+/// out of the unseen launch region only.
+pub const DEFAULT_UNKNOWN_MARGIN_M: f64 = 0.1;
+
+/// Where unknown space is an obstacle for the arm's motions before and
+/// around the launch: the launch search region grown by the mission's
+/// `unknown_margin_m` ([`DEFAULT_UNKNOWN_MARGIN_M`] when the mission makes
+/// unknown space an obstacle everywhere, which a partial map cannot
+/// honour), the margin capped so the box stays clear of the arm's base
+/// housing. The housing stands fixed on the carrier, where nothing unseen
+/// can be, and no camera view ever sees it; a box reaching into it would
+/// make every configuration collide.
+pub fn unknown_policy(
+    carrier: &Carrier,
+    mission: &Mission,
+    world_from_base: &Pose,
+) -> UnknownPolicy {
+    let margin_m = match mission.planning.unknown_space {
+        UnknownSpace::ObstacleInLaunchRegion { margin_m } => margin_m,
+        UnknownSpace::Obstacle => DEFAULT_UNKNOWN_MARGIN_M,
+    };
+    let region = launch_region(mission, world_from_base, 0.0);
+    let world_from_arm = world_from_base * carrier.arm.base_from_arm;
+    let geometry = RobotGeometry::from_carrier(carrier);
+    // The clearance between the bare region and the housing's spheres
+    // (link 0, in the arm's base frame): the grown box must not reach them.
+    let clearance_m = geometry
+        .links
+        .iter()
+        .filter(|b| b.part == Part::Link(0))
+        .flat_map(|b| b.spheres.iter())
+        .map(|s| {
+            let c = world_from_arm * s.center;
+            box_distance(&region, &c) - s.radius_m
+        })
+        .fold(f64::INFINITY, f64::min);
+    // Half a voxel short of touching: the environment blocks whole voxels
+    // whose centre lies in the box.
+    let cap_m = (clearance_m - 0.5 * mission.launch.voxel_m).max(0.0);
+    UnknownPolicy::ObstacleInside(launch_region(mission, world_from_base, margin_m.min(cap_m)))
+}
+
+/// The smallest distance per axis the box must grow by to reach `p`:
+/// growing an axis-aligned box by `m` on every side reaches `p` exactly
+/// when this is at most `m` (the grown box is a box, not a rounded one).
+fn box_distance(b: &Aabb, p: &Point3<f64>) -> f64 {
+    (0..3)
+        .map(|i| (b.min[i] - p[i]).max(p[i] - b.max[i]).max(0.0))
+        .fold(0.0, f64::max)
 }
 
 /// The checker for `tool` in `map` with the carrier at `world_from_base`;

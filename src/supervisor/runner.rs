@@ -22,6 +22,7 @@ use crate::config::Timeouts;
 /// How long each ladder action may take before the next runs.
 const STOP_TIMEOUT: Duration = Duration::from_secs(2);
 const LAND_TIMEOUT: Duration = Duration::from_secs(25);
+const HOVER_TIMEOUT: Duration = Duration::from_secs(10);
 const EMERGENCY_TIMEOUT: Duration = Duration::from_secs(12);
 
 /// The exit statuses of a mission.
@@ -83,14 +84,17 @@ pub async fn guarded<T>(
 ) -> Result<T, Interrupt> {
     let started = Instant::now();
     tokio::pin!(work);
+    // With every abort sender gone, no abort can come: the state runs on.
+    let mut open = !aborts.is_closed();
     loop {
         let used = started.elapsed().saturating_sub(clock.held());
         let left = timeout.saturating_sub(used);
         tokio::select! {
             biased;
-            reason = aborts.recv() => {
-                return Err(Interrupt::Abort(reason.unwrap_or_else(|| "the operator channel closed".into())));
-            }
+            reason = aborts.recv(), if open => match reason {
+                Some(reason) => return Err(Interrupt::Abort(reason)),
+                None => open = false,
+            },
             r = &mut work => return r.map_err(Interrupt::Fault),
             () = tokio::time::sleep(left) => {
                 let used = started.elapsed().saturating_sub(clock.held());
@@ -333,6 +337,9 @@ async fn act(ctx: &mut Ctx, action: SafeAction) {
             record_action(ctx, "mav", "emergency", r);
         }
         SafeAction::Land => {
+            // A move in progress ignores `land`: hover first.
+            let r = tokio::time::timeout(HOVER_TIMEOUT, ctx.devices.mav.hover()).await;
+            record_action(ctx, "mav", "hover", r);
             let r = tokio::time::timeout(LAND_TIMEOUT, ctx.devices.mav.land()).await;
             let landed = matches!(r, Ok(Ok(())));
             record_action(ctx, "mav", "land", r);

@@ -18,7 +18,8 @@ use super::events::EventKind;
 use super::graph::{StateId, flowchart};
 use super::motion::{self, PickUpJoints};
 use crate::collision::UnknownPolicy;
-use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, find_launch};
+use crate::launch::report::write_plan_files;
+use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, classify_region, find_launch};
 use crate::map::OccupancyMap;
 use crate::planning::{PlannerParams, ViewpointRequest, plan, plan_viewpoints, world_from_base};
 
@@ -235,11 +236,7 @@ impl Reconstruct {
         ctx.enter_step("PlanViews");
         // Before the launch region is mapped, the only unknown space the
         // arm must not enter is that region itself.
-        let unknown = UnknownPolicy::ObstacleInside(motion::launch_region(
-            &mission,
-            &self.world_from_base,
-            0.1,
-        ));
+        let unknown = motion::unknown_policy(&carrier, &mission, &self.world_from_base);
         let checker = motion::checker_in(
             &carrier,
             &self.world_from_base,
@@ -535,11 +532,7 @@ impl PlanLaunch {
             .arm
             .named_configuration("rest")
             .unwrap_or(crate::launch::REST_JOINTS);
-        let plate_free = UnknownPolicy::ObstacleInside(motion::launch_region(
-            &mission,
-            &self.world_from_base,
-            0.1,
-        ));
+        let plate_free = motion::unknown_policy(&carrier, &mission, &self.world_from_base);
         let (open, closed) = (motion::open_empty(), motion::closed_with_mav(&carrier));
         let build = |tool: &crate::collision::ToolSetup, plate| {
             motion::checker_in(
@@ -586,11 +579,43 @@ impl PlanLaunch {
         let map = self.map;
         let (c, m) = (carrier.clone(), mission.clone());
         let seed = ctx.seed;
+        let out_dir = ctx.out_dir.clone();
         let searched = compute(move |cancel| {
             let mut setup = LaunchSetup::new(&c, &m, &map, Some(pick_up.lift))?;
             setup.planner.rrt.seed = seed;
             let found = find_launch(&setup.problem(), Some(cancel));
-            Ok::<_, crate::launch::LaunchSetupError>((setup, found, map))
+            // The run folder's plan and figure: the whole region classified
+            // (checks 1-3), as `mavlaunch plan` draws it.
+            let files = out_dir.map(|dir| {
+                let (launch, rejected, examined) = match &found {
+                    Ok(plan) => (Some(plan), plan.rejected, plan.examined),
+                    Err(LaunchError::NoFeasibleLaunch { examined, rejected })
+                    | Err(LaunchError::Cancelled { examined, rejected }) => {
+                        (None, *rejected, *examined)
+                    }
+                };
+                let classified =
+                    classify_region(&setup.problem(), false, Some(cancel), &mut |_, _| {})
+                        .map_err(|e| e.to_string())?;
+                let title = format!(
+                    "Launch region of mission “{}” (carrier “{}”), as mapped",
+                    m.name, c.name
+                );
+                write_plan_files(
+                    &dir,
+                    &title,
+                    &setup,
+                    &map,
+                    launch,
+                    &rejected,
+                    examined,
+                    &classified,
+                    false,
+                    json!({ "mission": m.name, "carrier": c.name, "map": "map.bt" }),
+                )
+                .map_err(|e| e.to_string())
+            });
+            Ok::<_, crate::launch::LaunchSetupError>((setup, found, map, files))
         })
         .await
         .map_err(|e| {
@@ -601,7 +626,7 @@ impl PlanLaunch {
                 e.to_string(),
             )
         })?;
-        let (setup, found, map) = searched.map_err(|e| {
+        let (setup, found, map, files) = searched.map_err(|e| {
             ctx.fault(
                 AbortCause::NoFeasibleLaunch,
                 "set up the launch search",
@@ -609,6 +634,14 @@ impl PlanLaunch {
                 error_chain(&e),
             )
         })?;
+        match files {
+            Some(Ok(paths)) => ctx.note(
+                "wrote the plan and the launch region's figure",
+                json!({ "files": paths }),
+            ),
+            Some(Err(e)) => tracing::error!("writing the plan files: {e}"),
+            None => {}
+        }
         if let Some(dir) = &ctx.out_dir {
             let path = dir.join("map.bt");
             let written = std::fs::File::create(&path)
@@ -692,11 +725,11 @@ impl PickUp {
         let r = ctx.devices.gripper.open().await;
         ctx.command("gripper", "open", &r);
         r.map_err(|e| ctx.device_fault("open the gripper", 1, &e))?;
-        let unknown = UnknownPolicy::ObstacleInside(motion::launch_region(
+        let unknown = motion::unknown_policy(
+            &carrier,
             &mission,
-            &self.choice.setup.attached.world_from_base().clone(),
-            0.1,
-        ));
+            self.choice.setup.attached.world_from_base(),
+        );
         let checker = motion::checker_in(
             &carrier,
             self.choice.setup.attached.world_from_base(),
@@ -889,6 +922,7 @@ impl Release {
         let open_path = format!("{}/Open", StateId::Release);
         // The takeoff runs on while the gripper opens: only disjoint fields
         // of the context are touched until it ends.
+        let mut telemetry = ctx.devices.mav.telemetry();
         let mut takeoff = Box::pin(ctx.devices.mav.takeoff());
         let early = tokio::select! {
             r = &mut takeoff => Some(r),
@@ -924,8 +958,22 @@ impl Release {
         } else {
             None
         };
+        // While the takeoff completes, the telemetry shows the dip.
+        let mut lowest_m = f64::INFINITY;
         let done = match (&early, &opened) {
-            (None, Some(Ok(()))) => Some((&mut takeoff).await),
+            (None, Some(Ok(()))) => loop {
+                tokio::select! {
+                    r = &mut takeoff => break Some(r),
+                    changed = telemetry.changed() => {
+                        if changed.is_err() {
+                            break Some((&mut takeoff).await);
+                        }
+                        if let Some(t) = *telemetry.borrow_and_update() {
+                            lowest_m = lowest_m.min(t.height_m);
+                        }
+                    }
+                }
+            },
             _ => None,
         };
         drop(takeoff);
@@ -953,6 +1001,7 @@ impl Release {
         }
         Ok(ReleaseNext::ConfirmHover(ConfirmHover {
             choice: self.choice,
+            lowest_m,
         }))
     }
 }
@@ -961,6 +1010,9 @@ impl Release {
 #[derive(Debug)]
 pub struct ConfirmHover {
     pub choice: LaunchChoice,
+    /// The lowest height the telemetry showed from the release on,
+    /// relative to the takeoff point.
+    pub lowest_m: f64,
 }
 
 /// What the hover showed against the prediction.
@@ -977,7 +1029,7 @@ impl ConfirmHover {
         let mut rx = ctx.devices.mav.telemetry();
         let tolerance = ctx.mission.release.hover_tolerance_m;
         let predicted = &self.choice.setup.takeoff;
-        let mut lowest = f64::INFINITY;
+        let mut lowest = self.lowest_m;
         let mut settled_for = 0;
         let hover = loop {
             if rx.changed().await.is_err() {

@@ -107,6 +107,11 @@ pub trait Mav: Send {
     /// `ccw` or `cw` in whole degrees.
     async fn rotate(&mut self, yaw_rad: f64) -> Result<()>;
 
+    /// Stops any move and hovers where it is. Tello: `stop`, which the
+    /// SDK accepts at any time (other commands are ignored during a move);
+    /// idempotent, so retried.
+    async fn hover(&mut self) -> Result<()>;
+
     /// Sends a stick command. Tello: `rc a b c d`, which is never answered.
     async fn rc(&mut self, command: RcCommand) -> Result<()>;
 

@@ -714,6 +714,12 @@ impl Mav for TelloDriver {
         self.request_ok("command", true).await
     }
 
+    /// `stop`: SDK 2.0's hover-in-place, which works at any time, also
+    /// during a move. Idempotent, so retried like a read.
+    async fn hover(&mut self) -> Result<()> {
+        self.request_ok("stop", true).await
+    }
+
     /// `streamon` (retried), then a receiver writes every video datagram
     /// into `sink` as it arrives (the sink should be quick: a buffer, a
     /// file, a pipe).

@@ -764,6 +764,22 @@ impl Sim {
                 }
                 return;
             }
+            "stop" => {
+                // SDK 2.0: hover in place, at any time, also during a move
+                // (the interrupted move is never answered).
+                if matches!(self.activity, Activity::Linear { landing: false, .. }) {
+                    self.activity = Activity::Idle;
+                }
+                self.phys.rc = [0; 4];
+                self.log_executed(now, text);
+                let reply = if self.phys.flying {
+                    "ok"
+                } else {
+                    "error Motor stop"
+                };
+                self.reply(from, reply).await;
+                return;
+            }
             "rc" => {
                 let values: Vec<Option<i32>> =
                     args.iter().map(|a| parse_arg(Some(a), -100, 100)).collect();

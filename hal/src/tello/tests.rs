@@ -549,3 +549,31 @@ async fn lost_answers_are_resolved_from_the_telemetry() {
     );
     assert!(!driver.telemetry().borrow().unwrap().motors_running);
 }
+
+#[tokio::test(start_paused = true)]
+async fn hover_interrupts_a_move_so_that_land_is_obeyed() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    // A long climb from another client keeps the drone busy.
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    socket.send_to(b"up 300", sim.addr()).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(sim.state().busy);
+    driver.hover().await.unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(!sim.state().busy, "`stop` ends the move");
+    let height_m = sim.state().height_m;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!(
+        (sim.state().height_m - height_m).abs() < 0.01,
+        "and it hovers"
+    );
+    driver.land().await.unwrap();
+    assert!(!sim.state().motors_on);
+    let commands: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert!(
+        commands.ends_with(&["up 300".to_owned(), "stop".to_owned(), "land".to_owned()]),
+        "{commands:?}"
+    );
+}
