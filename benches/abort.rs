@@ -3,7 +3,8 @@
 //! supervisor's guard and the launch search keeps both cores busy on
 //! blocking threads. 1,000 aborts; p50, p99 and max.
 //!
-//! Run: `cargo bench --bench abort`. The path measured is the runner's:
+//! Run: `cargo bench --bench abort`. The load runs as the supervisor runs
+//! its computations, at the lowest priority. The path measured is the runner's:
 //! the abort channel wakes `guarded`, which drops the state's future; the
 //! dropped `execute` commands the stop.
 
@@ -17,7 +18,7 @@ use mavlaunch::config::{self, Carrier};
 use mavlaunch::launch::{LaunchSetup, find_launch};
 use mavlaunch::map::OccupancyMap;
 use mavlaunch::simulated::sim_config;
-use mavlaunch::supervisor::context::HoldClock;
+use mavlaunch::supervisor::context::{HoldClock, lower_current_thread_priority};
 use mavlaunch::supervisor::{Interrupt, guarded};
 use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
 use mavlaunch_hal::sim::SimCarrier;
@@ -38,6 +39,8 @@ fn main() {
         .map(|_| {
             let (setup, stop) = (setup.clone(), stop.clone());
             std::thread::spawn(move || {
+                // As the supervisor runs its computations (`compute`).
+                lower_current_thread_priority();
                 let mut searches = 0u64;
                 while !stop.load(Ordering::Relaxed) {
                     let _ = find_launch(&setup.problem(), Some(&stop));

@@ -128,9 +128,22 @@ impl Drop for CancelOnDrop {
     }
 }
 
+/// Lowers the calling thread to the lowest time-sharing priority (nice 19
+/// on Linux), so that the supervisor's threads preempt it at once. A
+/// failure is logged: the work still runs, only less politely.
+pub fn lower_current_thread_priority() {
+    if let Err(e) =
+        thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Min)
+    {
+        tracing::debug!("cannot lower a computation thread's priority: {e:?}");
+    }
+}
+
 /// Runs `work` on a blocking thread with a cancellation flag; dropping the
 /// returned future raises the flag. The supervisor never blocks on it: an
-/// abort drops the future and acts at once.
+/// abort drops the future and acts at once. The work runs at the lowest
+/// priority on a thread of its own (a pooled thread's priority would stay
+/// lowered for whatever runs on it next).
 pub async fn compute<T, F>(work: F) -> Result<T, tokio::task::JoinError>
 where
     T: Send + 'static,
@@ -138,7 +151,21 @@ where
 {
     let flag = Arc::new(AtomicBool::new(false));
     let _cancel = CancelOnDrop(flag.clone());
-    tokio::task::spawn_blocking(move || work(&flag)).await
+    tokio::task::spawn_blocking(move || {
+        std::thread::scope(|scope| {
+            let worker = scope.spawn(|| {
+                lower_current_thread_priority();
+                work(&flag)
+            });
+            match worker.join() {
+                Ok(value) => value,
+                // The work panicked: carry the panic to the awaiting task,
+                // which sees it as a JoinError.
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        })
+    })
+    .await
 }
 
 /// [`Ctx::set_custody`] on the context's fields, for a state that holds a
