@@ -194,25 +194,46 @@ async fn mission_in_sim(
     Ok(outcome)
 }
 
-/// The state as it passes, on a terminal.
+/// The states as they pass, with their durations, and a bar for the
+/// current step's progress, on a terminal.
 async fn show_progress(
     mut status: tokio::sync::watch::Receiver<mavlaunch::supervisor::context::Status>,
 ) {
     if !std::io::stderr().is_terminal() {
         return;
     }
-    let bar = indicatif::ProgressBar::new(1000);
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(1000),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{prefix:>14} {msg:32} [{wide_bar}] {elapsed}")
+        indicatif::ProgressStyle::with_template("{prefix:>14} {msg:40} [{wide_bar}] {elapsed}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
+    let mut current = status.borrow().state;
+    let mut since = std::time::Instant::now();
     while status.changed().await.is_ok() {
         let s = status.borrow_and_update().clone();
+        if s.state != current {
+            bar.println(format!(
+                "{:>14}  {:7.2} s",
+                current.name(),
+                since.elapsed().as_secs_f64()
+            ));
+            current = s.state;
+            since = std::time::Instant::now();
+            bar.reset_elapsed();
+        }
         bar.set_prefix(s.state.name());
-        bar.set_message(s.holding.clone().unwrap_or(s.step.clone()));
+        bar.set_message(
+            s.holding
+                .clone()
+                .unwrap_or_else(|| format!("{} (MAV {})", s.step, s.custody)),
+        );
         bar.set_position((s.progress.unwrap_or(0.0) * 1000.0) as u64);
     }
+    bar.finish_and_clear();
 }
 
 fn write_summary(ctx: &Ctx, outcome: &Outcome, out: &Path) -> anyhow::Result<()> {

@@ -12,5 +12,6 @@ mod mission;
 mod parry_oracle;
 mod planning;
 mod readme;
+mod run_cli;
 mod supervisor_motion;
 mod tello_sim_cli;
