@@ -196,6 +196,15 @@ pub fn set_custody_fields(
     status.send_modify(|s| s.custody = next);
 }
 
+/// What returning a gripped MAV to its dock needs: the map the pick-up was
+/// planned in and its joint configurations.
+#[derive(Debug, Clone)]
+pub struct DockReturn {
+    pub world_from_base: mavlaunch_hal::Pose,
+    pub map: crate::map::OccupancyMap,
+    pub pick_up: super::motion::PickUpJoints,
+}
+
 /// The supervisor's working set.
 pub struct Ctx {
     pub devices: Devices,
@@ -216,6 +225,8 @@ pub struct Ctx {
     /// The MAV's motors were commanded on (takeoff) and not seen stopped.
     pub motors_commanded: bool,
     pub seed: u64,
+    /// Set once the pick-up is planned: how to put a gripped MAV back.
+    pub dock_return: Option<DockReturn>,
     state: StateId,
     step: String,
 }
@@ -255,6 +266,7 @@ impl Ctx {
             base_moving: false,
             motors_commanded: false,
             seed,
+            dock_return: None,
             state: StateId::Init,
             step: String::new(),
         };

@@ -310,6 +310,10 @@ async fn run_ladder(
             }
         }
     }
+    // A MAV still in the hand (a return that failed) waits for an operator.
+    if ctx.custody == Custody::Gripped {
+        plan.holds = true;
+    }
     plan
 }
 
@@ -354,14 +358,70 @@ async fn act(ctx: &mut Ctx, action: SafeAction) {
             }
         }
         SafeAction::ReturnToDock => {
-            // Not built yet: say so, and hold (the safe default).
-            tracing::error!("return_to_dock is not built yet: holding the MAV in the gripper");
-            ctx.note(
-                "return_to_dock is not built yet: holding the MAV in the gripper",
-                json!({}),
-            );
+            if let Err(why) = return_to_dock(ctx).await {
+                tracing::error!("return to the dock failed: {why}; holding the MAV");
+                let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.arm.stop()).await;
+                record_action(ctx, "arm", "stop", r);
+                ctx.note(
+                    format!("return to the dock failed: {why}; holding the MAV"),
+                    json!({}),
+                );
+            }
         }
     }
+}
+
+/// Carries the gripped MAV back along a planned path to above its dock,
+/// down into it, opens, backs out: the mission's `return_to_dock`.
+async fn return_to_dock(ctx: &mut Ctx) -> Result<(), String> {
+    use super::motion;
+    let Some(ret) = ctx.dock_return.clone() else {
+        return Err("no pick-up was planned, so no way back is known".into());
+    };
+    let carrier = ctx.carrier.clone();
+    let mission = ctx.mission.clone();
+    let unknown = motion::unknown_policy(&carrier, &mission, &ret.world_from_base);
+    let attached = motion::checker_in(
+        &carrier,
+        &ret.world_from_base,
+        &ret.map,
+        unknown,
+        &motion::closed_with_mav(&carrier),
+        true,
+    )
+    .map_err(|e| e.to_string())?;
+    let q = ctx
+        .devices
+        .arm
+        .state()
+        .await
+        .map_err(|e| e.to_string())?
+        .positions_rad;
+    let j = ret.pick_up;
+    let params = super::states::planner_params(ctx);
+    let path = super::context::compute(move |cancel| {
+        crate::planning::plan(&attached, &q, &[j.lift], &params, Some(cancel))
+    })
+    .await
+    .map_err(|e| e.to_string())?
+    .map_err(|e| format!("no path back above the dock: {e}"))?;
+    let back = motion::to_hal(&path.trajectory).map_err(|e| e.to_string())?;
+    super::states::execute(ctx, &back, "carry the MAV back above its dock")
+        .await
+        .map_err(|f| f.to_string())?;
+    let down = motion::straight(&carrier, &[j.lift, j.grasp]).map_err(|e| e.to_string())?;
+    super::states::execute(ctx, &down, "set the MAV on its dock")
+        .await
+        .map_err(|f| f.to_string())?;
+    let r = ctx.devices.gripper.open().await;
+    ctx.command("gripper", "open (at the dock)", &r);
+    r.map_err(|e| e.to_string())?;
+    ctx.set_custody(Custody::Docked);
+    let out = motion::straight(&carrier, &[j.grasp, j.pregrasp]).map_err(|e| e.to_string())?;
+    super::states::execute(ctx, &out, "back out of the dock")
+        .await
+        .map_err(|f| f.to_string())?;
+    Ok(())
 }
 
 fn record_action(

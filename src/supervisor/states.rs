@@ -478,7 +478,7 @@ impl Reconstruct {
     }
 }
 
-fn planner_params(ctx: &Ctx) -> PlannerParams {
+pub(super) fn planner_params(ctx: &Ctx) -> PlannerParams {
     PlannerParams {
         rrt: crate::planning::RrtParams {
             max_iterations: ctx.mission.planning.planning_iterations,
@@ -492,7 +492,7 @@ fn planner_params(ctx: &Ctx) -> PlannerParams {
 }
 
 /// Executes `trajectory`, recording the command; a fault keeps its kind.
-async fn execute(
+pub(super) async fn execute(
     ctx: &mut Ctx,
     trajectory: &mavlaunch_hal::device::JointTrajectory,
     what: &str,
@@ -664,6 +664,12 @@ impl PlanLaunch {
                     ),
                     json!({ "examined": plan.examined, "predicted_dip_m": setup.takeoff.dip_m }),
                 );
+                // What an abort needs to carry a gripped MAV back.
+                ctx.dock_return = Some(super::context::DockReturn {
+                    world_from_base: self.world_from_base,
+                    map: map.clone(),
+                    pick_up,
+                });
                 Ok(PlanLaunchNext::PickUp(PickUp {
                     choice: LaunchChoice {
                         setup,

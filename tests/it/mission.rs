@@ -426,3 +426,38 @@ async fn an_abort_in_every_state() {
         }
     }
 }
+
+#[tokio::test(start_paused = true)]
+async fn return_to_dock_puts_a_gripped_mav_back() {
+    let (carrier, mut mission) = lab();
+    mission.release.on_abort_gripped = mavlaunch::supervisor::OnAbortGripped::ReturnToDock;
+    let r = run(carrier, mission, Some((StateId::ExecuteLaunch, ""))).await;
+    assert_eq!(r.outcome.state, StateId::Aborted);
+    let plan = r.outcome.abort.as_ref().unwrap();
+    assert_eq!(
+        plan.actions,
+        [
+            SafeAction::StopArm,
+            SafeAction::KeepGripperClosed,
+            SafeAction::ReturnToDock
+        ]
+    );
+    assert_eq!(
+        r.outcome.custody,
+        Custody::Docked,
+        "{:?}",
+        r.events.iter().rev().take(5).collect::<Vec<_>>()
+    );
+    assert!(!plan.holds);
+    assert_eq!(r.custody_history(), ["gripped", "docked"]);
+    // Opened once more, at the dock, after the grasp; never took off.
+    let after_grasp: Vec<_> = r
+        .log
+        .iter()
+        .skip_while(|c| !(c.device == Device::Gripper && c.command == "close"))
+        .filter(|c| c.device == Device::Gripper)
+        .map(|c| c.command.clone())
+        .collect();
+    assert_eq!(after_grasp, ["close", "open"]);
+    assert!(!r.tello_ran("takeoff"));
+}
