@@ -18,7 +18,7 @@ use mavlaunch::config::{self, Carrier};
 use mavlaunch::launch::{LaunchSetup, find_launch};
 use mavlaunch::map::OccupancyMap;
 use mavlaunch::simulated::sim_config;
-use mavlaunch::supervisor::context::{HoldClock, lower_current_thread_priority};
+use mavlaunch::supervisor::context::{Heartbeat, HoldClock, lower_current_thread_priority};
 use mavlaunch::supervisor::{Interrupt, guarded};
 use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
 use mavlaunch_hal::sim::SimCarrier;
@@ -66,6 +66,7 @@ fn main() {
             let trajectory = JointTrajectory::new(0.002, vec![q; 5000]).expect("trajectory");
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
             let clock = HoldClock::default();
+            let heartbeat = Heartbeat::default();
             // Abort 1-4 ms into the motion.
             let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
             let sender = tokio::spawn(async move {
@@ -79,7 +80,7 @@ fn main() {
                     .await
                     .map_err(|_| unreachable_fault())
             };
-            let r = guarded(work, Duration::from_secs(60), &clock, &mut rx).await;
+            let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
             assert!(
                 matches!(r, Err(Interrupt::Abort(_))),
                 "the abort ends the motion"

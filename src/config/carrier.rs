@@ -10,7 +10,9 @@ use serde::Deserialize;
 
 use super::choices::{ArmModel, Backend};
 use super::collision::{CollisionConfig, RawCollision, collision};
-use super::devices::{RawSim, RawTello, SimSettings, sim, tello};
+use super::devices::{
+    DaemonSettings, RawDaemon, RawSim, RawTello, SimSettings, daemon, sim, tello,
+};
 use super::load::Schema;
 use super::mav::{MavConfig, RawMav, mav};
 use super::source::ConfigPath;
@@ -44,6 +46,8 @@ pub struct Carrier {
     pub tello: TelloConfig,
     /// How the simulated carrier behaves (`[sim]`).
     pub sim: SimSettings,
+    /// The daemon's operator socket (`[daemon]`).
+    pub daemon: DaemonSettings,
 }
 
 /// The manipulator.
@@ -133,6 +137,7 @@ impl Carrier {
             collision: CollisionConfig::builtin(),
             tello: TelloConfig::default(),
             sim: SimSettings::default(),
+            daemon: DaemonSettings::default(),
         }
     }
 }
@@ -164,6 +169,7 @@ pub(crate) struct RawCarrier {
     collision: Option<RawCollision>,
     tello: Option<RawTello>,
     sim: Option<RawSim>,
+    daemon: Option<RawDaemon>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -279,6 +285,7 @@ impl Schema for Carrier {
 
         let tello = tello(ck, &root.key("tello"), raw.tello.unwrap_or_default());
         let sim = sim(ck, &root.key("sim"), raw.sim.unwrap_or_default());
+        let daemon = daemon(ck, &root.key("daemon"), raw.daemon.unwrap_or_default());
 
         Carrier {
             name,
@@ -290,6 +297,7 @@ impl Schema for Carrier {
             collision,
             tello,
             sim,
+            daemon,
         }
     }
 }

@@ -65,6 +65,80 @@ pub struct SimSettings {
     pub faults: Vec<FaultSpec>,
 }
 
+/// Who may use the daemon's socket, by the peer's credentials.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Access {
+    pub uids: Vec<u32>,
+    pub gids: Vec<u32>,
+}
+
+impl Access {
+    pub fn admits(&self, uid: u32, gid: u32) -> bool {
+        self.uids.contains(&uid) || self.gids.contains(&gid)
+    }
+}
+
+/// The `[daemon]` table: the operator socket's access and limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DaemonSettings {
+    /// May do everything (start, abort, pause, resume, confirm). The
+    /// daemon's own user and group always may.
+    pub operate: Access,
+    /// May only observe (status, watch).
+    pub observe: Access,
+    /// Clients connected at once; more are refused.
+    pub max_clients: usize,
+    /// A client that sends nothing for this long is disconnected (a
+    /// `watch` stream is not idle).
+    pub idle_timeout: Duration,
+}
+
+impl Default for DaemonSettings {
+    fn default() -> Self {
+        Self {
+            operate: Access::default(),
+            observe: Access::default(),
+            max_clients: 16,
+            idle_timeout: Duration::from_secs(300),
+        }
+    }
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, expecting = "a table")]
+pub(super) struct RawDaemon {
+    operate_uids: Option<Vec<u32>>,
+    operate_gids: Option<Vec<u32>>,
+    observe_uids: Option<Vec<u32>>,
+    observe_gids: Option<Vec<u32>>,
+    max_clients: Option<u64>,
+    idle_timeout_secs: Option<f64>,
+}
+
+/// Validates the `[daemon]` table.
+pub(super) fn daemon(ck: &mut Checker, at: &ConfigPath, raw: RawDaemon) -> DaemonSettings {
+    let d = DaemonSettings::default();
+    DaemonSettings {
+        operate: Access {
+            uids: raw.operate_uids.unwrap_or_default(),
+            gids: raw.operate_gids.unwrap_or_default(),
+        },
+        observe: Access {
+            uids: raw.observe_uids.unwrap_or_default(),
+            gids: raw.observe_gids.unwrap_or_default(),
+        },
+        max_clients: raw.max_clients.map_or(d.max_clients, |n| {
+            ck.count_between(&at.key("max_clients"), n, 1, 1024) as usize
+        }),
+        idle_timeout: timeout(
+            ck,
+            &at.key("idle_timeout_secs"),
+            raw.idle_timeout_secs,
+            d.idle_timeout,
+        ),
+    }
+}
+
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields, expecting = "a table")]
 pub(super) struct RawTello {

@@ -37,7 +37,7 @@ use std::path::Path;
 pub use carrier::{ArmConfig, BaseConfig, CameraConfig, Carrier, GripperConfig};
 pub use choices::{ArmModel, Backend};
 pub use collision::{CarrierBox, CollisionConfig};
-pub use devices::{SimSettings, TelloSimSettings};
+pub use devices::{Access, DaemonSettings, SimSettings, TelloSimSettings};
 pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use mav::MavConfig;
 pub use mission::{

@@ -25,12 +25,18 @@ pub enum AbortCause {
     NoFeasibleLaunch,
     /// A preflight check refused the mission (battery, link, arm state).
     Refused,
+    /// The durable record could not be written (a failed fsync): the
+    /// mission stops, since what happens next could not be recorded.
+    RecordLost,
 }
 
 impl AbortCause {
     /// A safe abort the mission planned for (exit 3), or a fault (exit 1).
     pub fn is_fault(self) -> bool {
-        matches!(self, AbortCause::Timeout | AbortCause::DeviceFault { .. })
+        matches!(
+            self,
+            AbortCause::Timeout | AbortCause::DeviceFault { .. } | AbortCause::RecordLost
+        )
     }
 }
 
@@ -183,7 +189,8 @@ pub fn escalate(running: &AbortPlan, new: AbortPlan) -> Option<AbortPlan> {
 mod tests {
     use super::*;
 
-    const CAUSES: [AbortCause; 6] = [
+    const CAUSES: [AbortCause; 7] = [
+        AbortCause::RecordLost,
         AbortCause::Operator,
         AbortCause::Timeout,
         AbortCause::DeviceFault { arm_stopped: false },
@@ -217,7 +224,7 @@ mod tests {
     #[test]
     fn every_combination_obeys_the_ladder() {
         let cases = every_case();
-        assert_eq!(cases.len(), StateId::ALL.len() * 5 * 2 * 2 * 6 * 2);
+        assert_eq!(cases.len(), StateId::ALL.len() * 5 * 2 * 2 * 7 * 2);
         for (state, custody, motion, cause, policy) in cases {
             let plan = abort_plan(state, custody, motion, cause, policy);
             let ctx = format!("{state:?} {custody:?} {motion:?} {cause:?} {policy:?}: {plan:?}");

@@ -118,6 +118,36 @@ impl HoldClock {
     }
 }
 
+/// The supervisor loop's pulse: beaten while it runs, read by the daemon's
+/// watchdog, so a wedged loop stops the pings and gets restarted.
+#[derive(Debug)]
+pub struct Heartbeat {
+    start: std::time::Instant,
+    last_ms: std::sync::atomic::AtomicU64,
+}
+
+impl Default for Heartbeat {
+    fn default() -> Self {
+        Self {
+            start: std::time::Instant::now(),
+            last_ms: std::sync::atomic::AtomicU64::new(0),
+        }
+    }
+}
+
+impl Heartbeat {
+    pub fn beat(&self) {
+        let ms = self.start.elapsed().as_millis() as u64;
+        self.last_ms.store(ms, Ordering::Relaxed);
+    }
+
+    /// Time since the last beat (wall clock).
+    pub fn age(&self) -> Duration {
+        let now = self.start.elapsed().as_millis() as u64;
+        Duration::from_millis(now.saturating_sub(self.last_ms.load(Ordering::Relaxed)))
+    }
+}
+
 /// Sets a flag when dropped: heavy computations on blocking threads poll
 /// it, so an abort (which drops the state's future) cancels them.
 pub struct CancelOnDrop(pub Arc<AtomicBool>);
@@ -227,6 +257,9 @@ pub struct Ctx {
     pub seed: u64,
     /// Set once the pick-up is planned: how to put a gripped MAV back.
     pub dock_return: Option<DockReturn>,
+    /// True while the operator holds the mission (between states).
+    pub pause: watch::Receiver<bool>,
+    pub heartbeat: Arc<Heartbeat>,
     state: StateId,
     step: String,
 }
@@ -267,6 +300,8 @@ impl Ctx {
             motors_commanded: false,
             seed,
             dock_return: None,
+            pause: watch::channel(false).1,
+            heartbeat: Arc::new(Heartbeat::default()),
             state: StateId::Init,
             step: String::new(),
         };

@@ -59,14 +59,43 @@ pub enum EventKind {
     },
 }
 
-/// Where events go: memory always, a file when the run has a folder.
-#[derive(Debug)]
+impl EventKind {
+    /// Whether the record must be on disk before the next physical action
+    /// (transitions, custody, operator requests, faults, aborts).
+    pub fn is_durable(&self) -> bool {
+        !matches!(self, EventKind::Command { .. } | EventKind::Note { .. })
+    }
+}
+
+/// Somewhere else records go (the daemon's journal, its watchers).
+pub trait EventSink: Send {
+    /// Writes one event; `durable` ones must be on stable storage when this
+    /// returns. An error stops the mission safely: it is not retried.
+    fn write(&mut self, event: &Event, durable: bool) -> Result<(), String>;
+}
+
+/// Where events go: memory always, a file when the run has a folder, and
+/// any sinks.
 pub struct Recorder {
     start: Instant,
     events: Vec<Event>,
     file: Option<BufWriter<File>>,
+    sinks: Vec<Box<dyn EventSink>>,
     /// The first write error, kept: the in-memory record is complete.
     write_error: Option<String>,
+    /// The first sink error: the durable record is lost from there on.
+    sink_error: Option<String>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("events", &self.events.len())
+            .field("sinks", &self.sinks.len())
+            .field("write_error", &self.write_error)
+            .field("sink_error", &self.sink_error)
+            .finish()
+    }
 }
 
 impl Recorder {
@@ -75,7 +104,9 @@ impl Recorder {
             start: Instant::now(),
             events: Vec::new(),
             file: None,
+            sinks: Vec::new(),
             write_error: None,
+            sink_error: None,
         }
     }
 
@@ -108,7 +139,29 @@ impl Recorder {
                 self.write_error.get_or_insert(e.to_string());
             }
         }
+        let durable = event.what.is_durable();
+        for sink in &mut self.sinks {
+            if self.sink_error.is_some() {
+                break;
+            }
+            if let Err(e) = sink.write(&event, durable) {
+                tracing::error!("the durable record failed: {e}");
+                self.sink_error = Some(e);
+            }
+        }
         self.events.push(event);
+    }
+
+    /// Adds a sink for every later event.
+    pub fn with_sink(mut self, sink: Box<dyn EventSink>) -> Self {
+        self.sinks.push(sink);
+        self
+    }
+
+    /// The first sink failure: from there on the durable record is lost and
+    /// the mission must stop.
+    pub fn sink_error(&self) -> Option<&str> {
+        self.sink_error.as_deref()
     }
 
     pub fn events(&self) -> &[Event] {

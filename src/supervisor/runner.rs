@@ -12,7 +12,7 @@ use tokio::time::Instant;
 use tracing::Instrument;
 
 use super::abort::{AbortCause, AbortPlan, Motion, SafeAction, abort_plan, escalate};
-use super::context::{Ctx, Fault, HoldClock};
+use super::context::{Ctx, Fault, Heartbeat, HoldClock};
 use super::custody::Custody;
 use super::events::EventKind;
 use super::graph::StateId;
@@ -23,6 +23,8 @@ use crate::config::Timeouts;
 const STOP_TIMEOUT: Duration = Duration::from_secs(2);
 const LAND_TIMEOUT: Duration = Duration::from_secs(25);
 const HOVER_TIMEOUT: Duration = Duration::from_secs(10);
+/// How often the supervisor loop beats its heartbeat.
+pub const HEARTBEAT_PERIOD: Duration = Duration::from_millis(500);
 const EMERGENCY_TIMEOUT: Duration = Duration::from_secs(12);
 
 /// The exit statuses of a mission.
@@ -81,9 +83,12 @@ pub async fn guarded<T>(
     timeout: Duration,
     clock: &HoldClock,
     aborts: &mut mpsc::UnboundedReceiver<String>,
+    heartbeat: &Heartbeat,
 ) -> Result<T, Interrupt> {
     let started = Instant::now();
     tokio::pin!(work);
+    heartbeat.beat();
+    let mut pulse = tokio::time::interval(HEARTBEAT_PERIOD);
     // With every abort sender gone, no abort can come: the state runs on.
     let mut open = !aborts.is_closed();
     loop {
@@ -96,7 +101,8 @@ pub async fn guarded<T>(
                 None => open = false,
             },
             r = &mut work => return r.map_err(Interrupt::Fault),
-            () = tokio::time::sleep(left) => {
+            _ = pulse.tick() => heartbeat.beat(),
+            () = tokio::time::sleep(left.min(HEARTBEAT_PERIOD)) => {
                 let used = started.elapsed().saturating_sub(clock.held());
                 if used >= timeout {
                     return Err(Interrupt::Timeout);
@@ -104,6 +110,67 @@ pub async fn guarded<T>(
             }
         }
     }
+}
+
+/// The fault an interrupt stands for, recorded.
+fn interrupt_fault(ctx: &mut Ctx, interrupt: Interrupt, id: StateId, timeout: Duration) -> Fault {
+    let fault = match interrupt {
+        Interrupt::Fault(f) => f,
+        Interrupt::Timeout => ctx.fault(
+            AbortCause::Timeout,
+            format!("finish within {:.0} s", timeout.as_secs_f64()),
+            1,
+            vec![format!("{id} timed out")],
+        ),
+        Interrupt::Abort(reason) => {
+            ctx.record(EventKind::Operator {
+                request: format!("abort: {reason}"),
+            });
+            ctx.fault(AbortCause::Operator, "operator abort", 1, vec![reason])
+        }
+    };
+    ctx.record(EventKind::Fault {
+        cause: format!("{:?}", fault.cause),
+        action: fault.action.clone(),
+        attempt: fault.attempt,
+        error: fault.chain.join(": "),
+    });
+    fault
+}
+
+/// Holds before a state while the operator has paused the mission (the
+/// arm is still between states); an abort still ends the hold.
+async fn hold_while_paused(
+    ctx: &mut Ctx,
+    aborts: &mut mpsc::UnboundedReceiver<String>,
+    heartbeat: &Heartbeat,
+) -> Result<(), Interrupt> {
+    if !*ctx.pause.borrow() {
+        return Ok(());
+    }
+    let holding = "paused by the operator: `resume` goes on".to_owned();
+    tracing::info!(state = %ctx.state(), "{holding}");
+    ctx.status.send_modify(|s| s.holding = Some(holding));
+    ctx.record(EventKind::Note {
+        message: "paused".into(),
+        data: json!({}),
+    });
+    let mut pause = ctx.pause.clone();
+    let clock = HoldClock::default();
+    let resumed = async move {
+        // A dropped pause sender resumes: nobody can hold the mission any more.
+        let _ = pause.wait_for(|paused| !paused).await;
+        Ok(())
+    };
+    let r = guarded(resumed, Duration::MAX, &clock, aborts, heartbeat).await;
+    ctx.status.send_modify(|s| s.holding = None);
+    if r.is_ok() {
+        ctx.record(EventKind::Note {
+            message: "resumed".into(),
+            data: json!({}),
+        });
+    }
+    r
 }
 
 /// Runs the mission from Init to Done or Aborted.
@@ -121,13 +188,30 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
         let clock = ctx.hold_clock.clone();
         clock.reset();
         let started = Instant::now();
-        let result = guarded(
-            stage.step(ctx).instrument(span),
-            timeout,
-            &clock,
-            &mut aborts,
-        )
-        .await;
+        let heartbeat = ctx.heartbeat.clone();
+        let result = match hold_while_paused(ctx, &mut aborts, &heartbeat).await {
+            Err(interrupt) => Err(interrupt),
+            Ok(()) => {
+                guarded(
+                    stage.step(ctx).instrument(span),
+                    timeout,
+                    &clock,
+                    &mut aborts,
+                    &heartbeat,
+                )
+                .await
+            }
+        };
+        // A record that could not be made durable stops the mission.
+        let result = match (result, ctx.recorder.sink_error().map(str::to_owned)) {
+            (Ok(_), Some(e)) => Err(Interrupt::Fault(ctx.fault(
+                AbortCause::RecordLost,
+                "record the run",
+                1,
+                vec![e],
+            ))),
+            (r, _) => r,
+        };
         let duration_s = started.elapsed().as_secs_f64();
         durations_s.push((id, duration_s));
         let (next, reason) = match result {
@@ -139,27 +223,7 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
                 (next, reason)
             }
             Err(interrupt) => {
-                let fault = match interrupt {
-                    Interrupt::Fault(f) => f,
-                    Interrupt::Timeout => ctx.fault(
-                        AbortCause::Timeout,
-                        format!("finish within {:.0} s", timeout.as_secs_f64()),
-                        1,
-                        vec![format!("{id} timed out")],
-                    ),
-                    Interrupt::Abort(reason) => {
-                        ctx.record(EventKind::Operator {
-                            request: format!("abort: {reason}"),
-                        });
-                        ctx.fault(AbortCause::Operator, "operator abort", 1, vec![reason])
-                    }
-                };
-                ctx.record(EventKind::Fault {
-                    cause: format!("{:?}", fault.cause),
-                    action: fault.action.clone(),
-                    attempt: fault.attempt,
-                    error: fault.chain.join(": "),
-                });
+                let fault = interrupt_fault(ctx, interrupt, id, timeout);
                 let reason = fault.to_string();
                 (Stage::Aborted(Aborted { fault }), reason)
             }
