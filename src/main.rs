@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod cli;
+mod logging;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -39,13 +40,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("MAVLAUNCH_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    logging::init(mavlaunch::daemon::notify::under_systemd());
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Check(args) => cli::check::run(&args),
