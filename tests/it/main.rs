@@ -14,4 +14,5 @@ mod planning;
 mod readme;
 mod run_cli;
 mod supervisor_motion;
+mod systemd;
 mod tello_sim_cli;
