@@ -1,5 +1,6 @@
 //! The `mavlaunch` binary: parse the command line, set up logging, dispatch.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -35,6 +36,32 @@ enum Command {
     Run(cli::run::RunArgs),
     /// Print the mission flowchart as a Mermaid state diagram.
     Graph,
+    /// Run as the carrier's service: the operator socket, one mission at a time.
+    Daemon(cli::daemon::DaemonArgs),
+    /// The daemon's state: state path, custody, mission, progress, last fault.
+    Status(cli::client::ClientArgs),
+    /// Stream the daemon's events.
+    Watch(cli::client::ClientArgs),
+    /// Start a mission on the daemon.
+    Start {
+        /// The mission file, as the daemon sees it.
+        mission: PathBuf,
+        #[command(flatten)]
+        client: cli::client::ClientArgs,
+    },
+    /// Abort the running mission through the abort ladder.
+    Abort {
+        #[arg(long, default_value = "operator request")]
+        reason: String,
+        #[command(flatten)]
+        client: cli::client::ClientArgs,
+    },
+    /// Hold the running mission before its next state.
+    Pause(cli::client::ClientArgs),
+    /// Go on after a pause.
+    Resume(cli::client::ClientArgs),
+    /// Confirm the gate the mission waits at, or release the daemon's hold.
+    Confirm(cli::client::ClientArgs),
     /// A simulated RYZE Tello (SDK 2.0) on UDP, until Ctrl-C.
     TelloSim(cli::tello_sim::TelloSimArgs),
 }
@@ -49,6 +76,20 @@ fn main() -> ExitCode {
         Command::Plan(args) => cli::plan::run(&args),
         Command::Bench(args) => cli::bench::run(&args),
         Command::Run(args) => cli::run::run(&args),
+        Command::Daemon(args) => cli::daemon::run(&args),
+        Command::Status(c) => cli::client::request(&c, cli::client::message("status", serde_json::json!({}))),
+        Command::Watch(c) => cli::client::request(&c, cli::client::message("watch", serde_json::json!({}))),
+        Command::Start { mission, client } => {
+            // The daemon resolves the path; make it absolute here.
+            let mission = std::path::absolute(&mission).unwrap_or(mission);
+            cli::client::request(&client, cli::client::message("start", serde_json::json!({ "mission": mission })))
+        }
+        Command::Abort { reason, client } => {
+            cli::client::request(&client, cli::client::message("abort", serde_json::json!({ "reason": reason })))
+        }
+        Command::Pause(c) => cli::client::request(&c, cli::client::message("pause", serde_json::json!({}))),
+        Command::Resume(c) => cli::client::request(&c, cli::client::message("resume", serde_json::json!({}))),
+        Command::Confirm(c) => cli::client::request(&c, cli::client::message("confirm", serde_json::json!({}))),
         Command::Graph => {
             print!(
                 "{}",

@@ -3,6 +3,8 @@
 
 pub mod bench;
 pub mod check;
+pub mod client;
+pub mod daemon;
 pub mod kin;
 pub mod map;
 pub mod plan;

@@ -1,4 +1,6 @@
-//! Running as a long-lived service: what the daemon needs from its service
-//! manager (readiness, status, watchdog) lives here.
+//! The carrier daemon: the operator socket and its protocol, the core that
+//! runs one mission at a time, and the service manager's notifications.
 
 pub mod notify;
+pub mod protocol;
+pub mod server;

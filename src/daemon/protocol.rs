@@ -67,7 +67,10 @@ pub struct ProtocolError {
 
 impl ProtocolError {
     pub fn new(code: &'static str, message: impl Into<String>) -> Self {
-        Self { code, message: message.into() }
+        Self {
+            code,
+            message: message.into(),
+        }
     }
 }
 
@@ -75,10 +78,21 @@ impl ProtocolError {
 pub fn parse(line: &[u8]) -> (Option<Value>, Result<Request, ProtocolError>) {
     let value: Value = match serde_json::from_slice(line) {
         Ok(v) => v,
-        Err(e) => return (None, Err(ProtocolError::new("bad_json", format!("not JSON: {e}")))),
+        Err(e) => {
+            return (
+                None,
+                Err(ProtocolError::new("bad_json", format!("not JSON: {e}"))),
+            );
+        }
     };
     let Value::Object(mut object) = value else {
-        return (None, Err(ProtocolError::new("bad_request", "a request is a JSON object")));
+        return (
+            None,
+            Err(ProtocolError::new(
+                "bad_request",
+                "a request is a JSON object",
+            )),
+        );
     };
     let id = object.remove("id");
     (id, request(object))
@@ -88,9 +102,17 @@ fn request(mut o: Map<String, Value>) -> Result<Request, ProtocolError> {
     match o.remove("v") {
         Some(Value::Number(n)) if n.as_u64() == Some(VERSION) => {}
         Some(other) => {
-            return Err(ProtocolError::new("bad_version", format!("protocol version {other} is not supported; this daemon speaks {VERSION}")));
+            return Err(ProtocolError::new(
+                "bad_version",
+                format!("protocol version {other} is not supported; this daemon speaks {VERSION}"),
+            ));
         }
-        None => return Err(ProtocolError::new("bad_version", format!("every message carries \"v\": {VERSION}"))),
+        None => {
+            return Err(ProtocolError::new(
+                "bad_version",
+                format!("every message carries \"v\": {VERSION}"),
+            ));
+        }
     }
     let kind = match o.remove("type") {
         Some(Value::String(s)) => s,
@@ -100,28 +122,43 @@ fn request(mut o: Map<String, Value>) -> Result<Request, ProtocolError> {
     let mut string = |key: &str, required: bool| -> Result<Option<String>, ProtocolError> {
         match o.remove(key) {
             Some(Value::String(s)) => Ok(Some(s)),
-            Some(_) => Err(ProtocolError::new("bad_request", format!("\"{key}\" is a string"))),
-            None if required => Err(ProtocolError::new("missing_field", format!("`{kind}` needs \"{key}\""))),
+            Some(_) => Err(ProtocolError::new(
+                "bad_request",
+                format!("\"{key}\" is a string"),
+            )),
+            None if required => Err(ProtocolError::new(
+                "missing_field",
+                format!("`{kind}` needs \"{key}\""),
+            )),
             None => Ok(None),
         }
     };
     let request = match kind.as_str() {
         "status" => Request::Status,
         "watch" => Request::Watch,
-        "start" => Request::Start { mission: string("mission", true)?.unwrap_or_default() },
-        "abort" => Request::Abort { reason: string("reason", false)?.unwrap_or_else(|| "operator request".into()) },
+        "start" => Request::Start {
+            mission: string("mission", true)?.unwrap_or_default(),
+        },
+        "abort" => Request::Abort {
+            reason: string("reason", false)?.unwrap_or_else(|| "operator request".into()),
+        },
         "pause" => Request::Pause,
         "resume" => Request::Resume,
         "confirm" => Request::Confirm,
         other => {
             return Err(ProtocolError::new(
                 "unknown_type",
-                format!("unknown request type {other:?}; known: status, watch, start, abort, pause, resume, confirm"),
+                format!(
+                    "unknown request type {other:?}; known: status, watch, start, abort, pause, resume, confirm"
+                ),
             ));
         }
     };
     if let Some(key) = o.keys().next() {
-        return Err(ProtocolError::new("unknown_field", format!("`{}` has no field {key:?}", request.name())));
+        return Err(ProtocolError::new(
+            "unknown_field",
+            format!("`{}` has no field {key:?}", request.name()),
+        ));
     }
     Ok(request)
 }
@@ -140,7 +177,8 @@ pub fn ok(id: Option<&Value>, fields: Value) -> Value {
 
 /// `{"v": 1, "ok": false, "error": {code, message}}`.
 pub fn error(id: Option<&Value>, e: &ProtocolError) -> Value {
-    let mut reply = json!({ "v": VERSION, "ok": false, "error": { "code": e.code, "message": e.message } });
+    let mut reply =
+        json!({ "v": VERSION, "ok": false, "error": { "code": e.code, "message": e.message } });
     if let (Some(r), Some(id)) = (reply.as_object_mut(), id) {
         r.insert("id".into(), id.clone());
     }
@@ -158,9 +196,24 @@ mod tests {
     #[test]
     fn requests_parse_with_their_fields() {
         assert_eq!(req(r#"{"v":1,"type":"status"}"#), Ok(Request::Status));
-        assert_eq!(req(r#"{"v":1,"type":"start","mission":"m.toml"}"#), Ok(Request::Start { mission: "m.toml".into() }));
-        assert_eq!(req(r#"{"v":1,"type":"abort","reason":"wind"}"#), Ok(Request::Abort { reason: "wind".into() }));
-        assert_eq!(req(r#"{"v":1,"type":"abort"}"#), Ok(Request::Abort { reason: "operator request".into() }));
+        assert_eq!(
+            req(r#"{"v":1,"type":"start","mission":"m.toml"}"#),
+            Ok(Request::Start {
+                mission: "m.toml".into()
+            })
+        );
+        assert_eq!(
+            req(r#"{"v":1,"type":"abort","reason":"wind"}"#),
+            Ok(Request::Abort {
+                reason: "wind".into()
+            })
+        );
+        assert_eq!(
+            req(r#"{"v":1,"type":"abort"}"#),
+            Ok(Request::Abort {
+                reason: "operator request".into()
+            })
+        );
         let (id, r) = parse(br#"{"v":1,"type":"confirm","id":7}"#);
         assert_eq!((id, r), (Some(json!(7)), Ok(Request::Confirm)));
     }
@@ -174,9 +227,15 @@ mod tests {
         assert_eq!(code(r#"{"v":2,"type":"status"}"#), Err("bad_version"));
         assert_eq!(code(r#"{"v":1}"#), Err("bad_request"));
         assert_eq!(code(r#"{"v":1,"type":"fly"}"#), Err("unknown_type"));
-        assert_eq!(code(r#"{"v":1,"type":"status","verbose":true}"#), Err("unknown_field"));
+        assert_eq!(
+            code(r#"{"v":1,"type":"status","verbose":true}"#),
+            Err("unknown_field")
+        );
         assert_eq!(code(r#"{"v":1,"type":"start"}"#), Err("missing_field"));
-        assert_eq!(code(r#"{"v":1,"type":"start","mission":3}"#), Err("bad_request"));
+        assert_eq!(
+            code(r#"{"v":1,"type":"start","mission":3}"#),
+            Err("bad_request")
+        );
     }
 
     #[test]
@@ -184,6 +243,9 @@ mod tests {
         let r = ok(Some(&json!("a")), json!({ "state": "Init" }));
         assert_eq!(r, json!({ "v": 1, "ok": true, "state": "Init", "id": "a" }));
         let e = error(None, &ProtocolError::new("forbidden", "no"));
-        assert_eq!(e, json!({ "v": 1, "ok": false, "error": { "code": "forbidden", "message": "no" } }));
+        assert_eq!(
+            e,
+            json!({ "v": 1, "ok": false, "error": { "code": "forbidden", "message": "no" } })
+        );
     }
 }

@@ -1,0 +1,127 @@
+//! The operator's client: `mavlaunch status | watch | start MISSION |
+//! abort [--reason R] | pause | resume | confirm`, over the daemon's socket.
+//! Human-readable on a terminal, JSON lines with `--json`.
+
+use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::Args;
+use serde_json::{Value, json};
+
+use mavlaunch::daemon::protocol::VERSION;
+
+/// Where to find the daemon and how to print.
+#[derive(Debug, Args, Clone)]
+pub struct ClientArgs {
+    /// The daemon's socket.
+    #[arg(long, default_value = "/run/mavlaunch/control.sock")]
+    pub socket: PathBuf,
+    /// Print the daemon's JSON replies as they are.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Sends one request and prints the reply (and, for `watch`, the events).
+pub fn request(args: &ClientArgs, request: Value) -> anyhow::Result<ExitCode> {
+    let stream = match UnixStream::connect(&args.socket) {
+        Ok(s) => s,
+        Err(e) if matches!(e.kind(), std::io::ErrorKind::NotFound | std::io::ErrorKind::ConnectionRefused) => {
+            eprintln!("mavlaunch: the daemon is not running (nothing listens at {})", args.socket.display());
+            return Ok(ExitCode::FAILURE);
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {
+            eprintln!("mavlaunch: {}: permission denied (is this user in the daemon's group?)", args.socket.display());
+            return Ok(ExitCode::FAILURE);
+        }
+        Err(e) => return Err(e).with_context(|| format!("connecting to {}", args.socket.display())),
+    };
+    let mut line = request.to_string();
+    line.push('\n');
+    (&stream).write_all(line.as_bytes()).context("sending the request")?;
+    let watching = request["type"] == "watch";
+    let mut reader = BufReader::new(&stream);
+    let human = !args.json && std::io::stdout().is_terminal();
+    let mut first = true;
+    loop {
+        let mut reply = String::new();
+        if reader.read_line(&mut reply).context("reading the reply")? == 0 {
+            if first {
+                eprintln!("mavlaunch: the daemon closed the connection without a reply");
+                return Ok(ExitCode::FAILURE);
+            }
+            return Ok(ExitCode::SUCCESS);
+        }
+        let value: Value = serde_json::from_str(&reply).context("the daemon's reply is not JSON")?;
+        if first && value["ok"] == false {
+            if human || !args.json {
+                eprintln!(
+                    "mavlaunch: {}: {}",
+                    value["error"]["code"].as_str().unwrap_or("error"),
+                    value["error"]["message"].as_str().unwrap_or("")
+                );
+            } else {
+                println!("{value}");
+            }
+            return Ok(ExitCode::FAILURE);
+        }
+        if args.json {
+            println!("{value}");
+        } else {
+            print_human(&value, first);
+        }
+        first = false;
+        if !watching || value.get("dropped").is_some() {
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
+}
+
+fn print_human(value: &Value, first: bool) {
+    if let Some(event) = value.get("event") {
+        let t = event["t_s"].as_f64().unwrap_or(0.0);
+        let state = event["state"].as_str().unwrap_or("");
+        let gist = match event["kind"].as_str() {
+            Some("transition") => format!("{} -> {} ({:.2} s): {}", event["from"].as_str().unwrap_or("?"), event["to"].as_str().unwrap_or("?"), event["duration_s"].as_f64().unwrap_or(0.0), event["reason"].as_str().unwrap_or("")),
+            Some("custody") => format!("custody {} -> {}", event["from"].as_str().unwrap_or("?"), event["to"].as_str().unwrap_or("?")),
+            Some("command") => format!("{}: {} = {}", event["device"].as_str().unwrap_or("?"), event["command"].as_str().unwrap_or("?"), event["result"].as_str().unwrap_or("?")),
+            Some(kind) => format!("{kind}: {}", event.get("message").or(event.get("request")).or(event.get("error")).and_then(Value::as_str).unwrap_or("")),
+            None => event.to_string(),
+        };
+        println!("{t:9.2} s  {state:24} {gist}");
+        return;
+    }
+    if let Some(dropped) = value.get("dropped") {
+        println!("(the daemon dropped this watch: {})", dropped.as_str().unwrap_or("too slow"));
+        return;
+    }
+    if first && value.get("phase").is_some() {
+        for key in ["phase", "mission", "state_path", "custody", "holding", "paused", "progress", "last_fault"] {
+            match &value[key] {
+                Value::Null => {}
+                Value::String(s) => println!("{key:>11}: {s}"),
+                other => println!("{key:>11}: {other}"),
+            }
+        }
+        return;
+    }
+    let mut fields: Vec<String> = value
+        .as_object()
+        .map(|o| o.iter().filter(|(k, _)| !matches!(k.as_str(), "v" | "ok" | "id")).map(|(k, v)| format!("{k}: {}", v.as_str().map_or(v.to_string(), str::to_owned))).collect())
+        .unwrap_or_default();
+    if fields.is_empty() {
+        fields.push("ok".into());
+    }
+    println!("{}", fields.join(", "));
+}
+
+/// The request for a subcommand.
+pub fn message(kind: &str, fields: Value) -> Value {
+    let mut m = json!({ "v": VERSION, "type": kind });
+    if let (Some(m), Value::Object(f)) = (m.as_object_mut(), fields) {
+        m.extend(f);
+    }
+    m
+}

@@ -1,0 +1,565 @@
+//! The daemon: one mission at a time on the carrier's devices, started and
+//! steered over a Unix socket, every run recorded.
+//!
+//! Tasks: the socket's acceptor and one task per client; the core, which
+//! owns the devices between missions and starts each mission's supervisor
+//! task; the signal handler. Clients never wait on the supervisor: aborts
+//! go straight to the running mission's abort channel, watchers read a
+//! broadcast that drops whoever falls behind.
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{UnixListener, UnixStream};
+use tokio::sync::{Semaphore, broadcast, mpsc, oneshot, watch};
+
+use super::protocol::{self, MAX_LINE_BYTES, ProtocolError, Request, Role};
+use crate::config::{self, Carrier};
+use crate::supervisor::context::{Control, Ctx, Devices, Heartbeat, Status};
+use crate::supervisor::events::{Event, EventSink, Recorder};
+use crate::supervisor::{Custody, run_mission};
+
+/// How long a watcher may take to accept one event before it is dropped.
+const WATCH_WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+/// Events buffered per watcher before it counts as too slow.
+const WATCH_BUFFER: usize = 1024;
+
+/// Why the daemon cannot serve.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    #[error("{}: another daemon is listening there", .0.display())]
+    InUse(PathBuf),
+    #[error("{}: {source}", path.display())]
+    Socket {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// A record of the run for watchers (and, through the daemon's sink, the
+/// journal).
+#[derive(Clone)]
+pub struct Watchers {
+    events: broadcast::Sender<Value>,
+}
+
+impl Default for Watchers {
+    fn default() -> Self {
+        Self {
+            events: broadcast::channel(WATCH_BUFFER).0,
+        }
+    }
+}
+
+impl Watchers {
+    pub fn publish(&self, event: Value) {
+        // Nobody watching is fine.
+        let _ = self.events.send(event);
+    }
+
+    pub fn subscribe(&self) -> broadcast::Receiver<Value> {
+        self.events.subscribe()
+    }
+}
+
+/// Forwards the supervisor's events to the watchers.
+pub struct WatchSink(pub Watchers);
+
+impl EventSink for WatchSink {
+    fn write(&mut self, event: &Event, _durable: bool) -> Result<(), String> {
+        self.0
+            .publish(serde_json::to_value(event).unwrap_or(Value::Null));
+        Ok(())
+    }
+}
+
+/// What the daemon is doing, as `status` reports it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Phase {
+    /// Ready for a mission.
+    Idle,
+    /// A mission runs.
+    Running { mission: String },
+    /// Waiting for an operator's decision before anything moves; the MAV's
+    /// last known custody, if known.
+    Holding { reason: String, custody: Option<Custody> },
+}
+
+/// State shared by the socket and the core.
+pub struct Shared {
+    pub phase: Mutex<Phase>,
+    /// The running mission's status, if any.
+    pub status: Mutex<Option<watch::Receiver<Status>>>,
+    pub last_fault: Mutex<Option<String>>,
+    /// The running mission's abort and control channels.
+    pub abort: Mutex<Option<mpsc::UnboundedSender<String>>>,
+    pub control: Mutex<Option<mpsc::UnboundedSender<Control>>>,
+    pub pause: watch::Sender<bool>,
+    pub watchers: Watchers,
+    pub heartbeat: Arc<Heartbeat>,
+    /// Operator requests, with their peers, for the journal.
+    pub operator_log: mpsc::UnboundedSender<Value>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+impl Shared {
+    pub fn new(initial: Phase, operator_log: mpsc::UnboundedSender<Value>) -> Arc<Self> {
+        Arc::new(Self {
+            phase: Mutex::new(initial),
+            status: Mutex::new(None),
+            last_fault: Mutex::new(None),
+            abort: Mutex::new(None),
+            control: Mutex::new(None),
+            pause: watch::channel(false).0,
+            watchers: Watchers::default(),
+            heartbeat: Arc::new(Heartbeat::default()),
+            operator_log,
+        })
+    }
+
+    pub fn phase(&self) -> Phase {
+        lock(&self.phase).clone()
+    }
+
+    pub fn set_phase(&self, phase: Phase) {
+        *lock(&self.phase) = phase;
+    }
+
+    /// The `status` reply's fields.
+    pub fn status_json(&self) -> Value {
+        let phase = self.phase();
+        let status = lock(&self.status).as_ref().map(|s| s.borrow().clone());
+        let paused = *self.pause.borrow();
+        let (phase_name, mission, holding, custody) = match &phase {
+            Phase::Idle => ("idle", None, None, status.as_ref().map(|s| s.custody)),
+            Phase::Running { mission } => (
+                "running",
+                Some(mission.clone()),
+                status.as_ref().and_then(|s| s.holding.clone()),
+                status.as_ref().map(|s| s.custody),
+            ),
+            Phase::Holding { reason, custody } => {
+                ("holding", None, Some(reason.clone()), Some(*custody))
+            }
+        };
+        json!({
+            "phase": phase_name,
+            "mission": mission,
+            "state": status.as_ref().map(|s| s.state),
+            "state_path": status.as_ref().map(|s| if s.step.is_empty() { s.state.name().to_owned() } else { format!("{}/{}", s.state.name(), s.step) }),
+            "custody": custody,
+            "holding": holding,
+            "paused": paused,
+            "progress": status.as_ref().and_then(|s| s.progress),
+            "last_fault": lock(&self.last_fault).clone().or_else(|| status.and_then(|s| s.last_fault)),
+        })
+    }
+}
+
+/// A request to start a mission, for the core.
+pub struct StartRequest {
+    pub mission: PathBuf,
+    pub reply: oneshot::Sender<Result<String, ProtocolError>>,
+}
+
+/// Binds the socket at `path` with mode 0660, removing a stale socket file
+/// (one nobody listens on).
+pub async fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
+    if path.exists() {
+        if UnixStream::connect(path).await.is_ok() {
+            return Err(DaemonError::InUse(path.to_owned()));
+        }
+        std::fs::remove_file(path).map_err(|e| DaemonError::Socket { path: path.to_owned(), source: e })?;
+    }
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir).map_err(|e| DaemonError::Socket { path: dir.to_owned(), source: e })?;
+    }
+    let listener = UnixListener::bind(path).map_err(|e| DaemonError::Socket { path: path.to_owned(), source: e })?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
+        .map_err(|e| DaemonError::Socket { path: path.to_owned(), source: e })?;
+    Ok(listener)
+}
+
+/// Who is allowed what.
+#[derive(Debug, Clone)]
+pub struct AccessPolicy {
+    pub carrier: config::DaemonSettings,
+    /// The daemon's own user and group: always operators.
+    pub own_uid: u32,
+    pub own_gid: u32,
+}
+
+impl AccessPolicy {
+    pub fn role(&self, uid: u32, gid: u32) -> Option<Role> {
+        if uid == self.own_uid || gid == self.own_gid || self.carrier.operate.admits(uid, gid) {
+            Some(Role::Operate)
+        } else if self.carrier.observe.admits(uid, gid) {
+            Some(Role::Observe)
+        } else {
+            None
+        }
+    }
+}
+
+/// Serves the socket until the listener fails.
+pub async fn serve(
+    listener: UnixListener,
+    shared: Arc<Shared>,
+    access: AccessPolicy,
+    starts: mpsc::Sender<StartRequest>,
+) {
+    let limit = Arc::new(Semaphore::new(access.carrier.max_clients));
+    loop {
+        let (stream, _) = match listener.accept().await {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::error!("accepting a client: {e}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let Ok(permit) = limit.clone().try_acquire_owned() else {
+            tracing::warn!(
+                "refused a client: {} clients already",
+                access.carrier.max_clients
+            );
+            tokio::spawn(refuse(
+                stream,
+                ProtocolError::new(
+                    "too_many_clients",
+                    "the daemon serves no more clients at once; try again later",
+                ),
+            ));
+            continue;
+        };
+        let (shared, access, starts) = (shared.clone(), access.clone(), starts.clone());
+        tokio::spawn(async move {
+            client(stream, shared, access, starts).await;
+            drop(permit);
+        });
+    }
+}
+
+async fn refuse(mut stream: UnixStream, e: ProtocolError) {
+    let _ = write_line(&mut stream, &protocol::error(None, &e)).await;
+}
+
+async fn write_line(stream: &mut UnixStream, value: &Value) -> std::io::Result<()> {
+    let mut line = value.to_string();
+    line.push('\n');
+    stream.write_all(line.as_bytes()).await
+}
+
+/// One client: requests in, one reply each.
+async fn client(
+    mut stream: UnixStream,
+    shared: Arc<Shared>,
+    access: AccessPolicy,
+    starts: mpsc::Sender<StartRequest>,
+) {
+    let (uid, gid, pid) = match stream.peer_cred() {
+        Ok(c) => (c.uid(), c.gid(), c.pid()),
+        Err(e) => {
+            tracing::warn!("a client without credentials: {e}");
+            return;
+        }
+    };
+    let peer = format!(
+        "uid {uid} gid {gid} pid {}",
+        pid.map_or("?".into(), |p| p.to_string())
+    );
+    let Some(role) = access.role(uid, gid) else {
+        tracing::warn!("refused a client ({peer}): not in the allow-list");
+        refuse(
+            stream,
+            ProtocolError::new("forbidden", format!("{peer} may not use this daemon")),
+        )
+        .await;
+        return;
+    };
+    let idle = access.carrier.idle_timeout;
+    let mut buffer: Vec<u8> = Vec::with_capacity(1024);
+    let mut chunk = [0u8; 4096];
+    loop {
+        while let Some(newline) = buffer.iter().position(|b| *b == b'\n') {
+            let line: Vec<u8> = buffer.drain(..=newline).collect();
+            let line = &line[..line.len() - 1];
+            if line.iter().all(u8::is_ascii_whitespace) {
+                continue;
+            }
+            let (id, parsed) = protocol::parse(line);
+            let reply = match parsed {
+                Err(e) => protocol::error(id.as_ref(), &e),
+                Ok(request) if request.role() > role => {
+                    tracing::warn!("refused `{}` from {peer}: observe only", request.name());
+                    protocol::error(
+                        id.as_ref(),
+                        &ProtocolError::new(
+                            "forbidden",
+                            format!(
+                                "`{}` needs the operate role; {peer} may only observe",
+                                request.name()
+                            ),
+                        ),
+                    )
+                }
+                Ok(Request::Watch) => {
+                    let reply = protocol::ok(id.as_ref(), json!({ "watching": true }));
+                    if write_line(&mut stream, &reply).await.is_ok() {
+                        watch_stream(stream, &shared).await;
+                    }
+                    return;
+                }
+                Ok(request) => {
+                    if request.role() == Role::Operate {
+                        let _ = shared.operator_log.send(
+                            json!({ "kind": "operator", "request": request.name(), "peer": peer }),
+                        );
+                    }
+                    tracing::info!("{} from {peer}", request.name());
+                    match handle(request, &shared, &starts).await {
+                        Ok(fields) => protocol::ok(id.as_ref(), fields),
+                        Err(e) => protocol::error(id.as_ref(), &e),
+                    }
+                }
+            };
+            if write_line(&mut stream, &reply).await.is_err() {
+                return;
+            }
+        }
+        if buffer.len() > MAX_LINE_BYTES {
+            let e = ProtocolError::new(
+                "line_too_long",
+                format!("a request line is at most {MAX_LINE_BYTES} bytes"),
+            );
+            tracing::warn!("dropped a client ({peer}): a line over {MAX_LINE_BYTES} bytes");
+            let _ = write_line(&mut stream, &protocol::error(None, &e)).await;
+            return;
+        }
+        match tokio::time::timeout(idle, stream.read(&mut chunk)).await {
+            Err(_) => {
+                let e = ProtocolError::new("idle", format!("no request for {} s", idle.as_secs()));
+                let _ = write_line(&mut stream, &protocol::error(None, &e)).await;
+                return;
+            }
+            Ok(Ok(0) | Err(_)) => return,
+            Ok(Ok(n)) => buffer.extend_from_slice(&chunk[..n]),
+        }
+    }
+}
+
+/// Streams events to a watcher until it goes or falls behind.
+async fn watch_stream(mut stream: UnixStream, shared: &Shared) {
+    let mut events = shared.watchers.subscribe();
+    loop {
+        let message = match events.recv().await {
+            Ok(event) => json!({ "v": protocol::VERSION, "event": event }),
+            Err(broadcast::error::RecvError::Lagged(n)) => {
+                let marker = json!({ "v": protocol::VERSION, "dropped": format!("too slow: {n} events missed") });
+                let _ = tokio::time::timeout(WATCH_WRITE_TIMEOUT, write_line(&mut stream, &marker))
+                    .await;
+                return;
+            }
+            Err(broadcast::error::RecvError::Closed) => return,
+        };
+        match tokio::time::timeout(WATCH_WRITE_TIMEOUT, write_line(&mut stream, &message)).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => return,
+            Err(_) => {
+                let marker = json!({ "v": protocol::VERSION, "dropped": "too slow: an event waited over 1 s" });
+                let _ = tokio::time::timeout(
+                    Duration::from_millis(100),
+                    write_line(&mut stream, &marker),
+                )
+                .await;
+                return;
+            }
+        }
+    }
+}
+
+async fn handle(
+    request: Request,
+    shared: &Shared,
+    starts: &mpsc::Sender<StartRequest>,
+) -> Result<Value, ProtocolError> {
+    match request {
+        Request::Status => Ok(shared.status_json()),
+        Request::Watch => Ok(json!({})),
+        Request::Abort { reason } => {
+            let sender = lock(&shared.abort).clone();
+            match sender {
+                Some(tx) if tx.send(reason.clone()).is_ok() => Ok(json!({ "aborting": reason })),
+                _ => Err(ProtocolError::new("not_running", "no mission is running")),
+            }
+        }
+        Request::Start { mission } => {
+            let (reply, answer) = oneshot::channel();
+            starts
+                .send(StartRequest {
+                    mission: PathBuf::from(mission),
+                    reply,
+                })
+                .await
+                .map_err(|_| ProtocolError::new("shutting_down", "the daemon is shutting down"))?;
+            let run = answer.await.map_err(|_| {
+                ProtocolError::new("shutting_down", "the daemon is shutting down")
+            })??;
+            Ok(json!({ "run": run }))
+        }
+        Request::Pause => {
+            if !matches!(shared.phase(), Phase::Running { .. }) {
+                return Err(ProtocolError::new("not_running", "no mission is running"));
+            }
+            shared.pause.send_replace(true);
+            Ok(
+                json!({ "paused": true, "note": "the mission holds before its next state, the arm stopped" }),
+            )
+        }
+        Request::Resume => {
+            shared.pause.send_replace(false);
+            Ok(json!({ "paused": false }))
+        }
+        Request::Confirm => {
+            if let Phase::Holding { reason, custody } = shared.phase() {
+                shared.set_phase(Phase::Idle);
+                tracing::warn!(
+                    "the operator confirmed the hold ({reason}; MAV last {custody}): missions may start"
+                );
+                return Ok(json!({ "released_hold": reason }));
+            }
+            let sender = lock(&shared.control).clone();
+            match sender {
+                Some(tx) if tx.send(Control::Confirm).is_ok() => Ok(json!({ "confirmed": true })),
+                _ => Err(ProtocolError::new(
+                    "nothing_to_confirm",
+                    "nothing waits for a confirmation",
+                )),
+            }
+        }
+    }
+}
+
+/// What the core needs to run missions.
+pub struct Core {
+    pub carrier: Arc<Carrier>,
+    pub devices: Option<Devices>,
+    pub shared: Arc<Shared>,
+    pub seed: u64,
+    /// Makes each run's record sink (the journal) and its id.
+    pub open_run: Box<dyn FnMut(&str) -> Result<(String, Box<dyn EventSink>), String> + Send>,
+}
+
+impl Core {
+    /// Starts `mission` if the daemon is idle; returns the run's id.
+    pub fn start(
+        &mut self,
+        path: &Path,
+    ) -> Result<
+        (
+            String,
+            tokio::task::JoinHandle<(Ctx, crate::supervisor::Outcome)>,
+        ),
+        ProtocolError,
+    > {
+        match self.shared.phase() {
+            Phase::Idle => {}
+            Phase::Running { mission } => {
+                return Err(ProtocolError::new(
+                    "busy",
+                    format!("mission {mission:?} is running"),
+                ));
+            }
+            Phase::Holding { reason, .. } => {
+                return Err(ProtocolError::new(
+                    "holding",
+                    format!("holding for an operator's decision ({reason}); `confirm` first"),
+                ));
+            }
+        }
+        let mission = config::load_mission(path).map_err(|errors| {
+            ProtocolError::new(
+                "bad_mission",
+                errors
+                    .iter()
+                    .map(ToString::to_string)
+                    .collect::<Vec<_>>()
+                    .join("\n"),
+            )
+        })?;
+        let Some(devices) = self.devices.take() else {
+            return Err(ProtocolError::new(
+                "no_devices",
+                "the devices are not connected",
+            ));
+        };
+        let (run_id, sink) = match (self.open_run)(&mission.name) {
+            Ok(r) => r,
+            Err(e) => {
+                self.devices = Some(devices);
+                return Err(ProtocolError::new(
+                    "journal",
+                    format!("cannot open the run's journal: {e}"),
+                ));
+            }
+        };
+        let recorder = Recorder::in_memory()
+            .with_sink(sink)
+            .with_sink(Box::new(WatchSink(self.shared.watchers.clone())));
+        let (control_tx, control_rx) = mpsc::unbounded_channel();
+        let (abort_tx, abort_rx) = mpsc::unbounded_channel();
+        let (mut ctx, status) = Ctx::new(
+            devices,
+            self.carrier.clone(),
+            Arc::new(mission.clone()),
+            recorder,
+            control_rx,
+            false,
+            None,
+            self.seed,
+        );
+        ctx.pause = self.shared.pause.subscribe();
+        ctx.heartbeat = self.shared.heartbeat.clone();
+        self.shared.pause.send_replace(false);
+        *lock(&self.shared.status) = Some(status);
+        *lock(&self.shared.abort) = Some(abort_tx);
+        *lock(&self.shared.control) = Some(control_tx);
+        *lock(&self.shared.last_fault) = None;
+        self.shared.set_phase(Phase::Running {
+            mission: mission.name.clone(),
+        });
+        let task = tokio::spawn(async move {
+            let outcome = run_mission(&mut ctx, abort_rx).await;
+            (ctx, outcome)
+        });
+        Ok((run_id, task))
+    }
+
+    /// Takes the devices back after a mission and settles the phase.
+    pub fn finish(&mut self, ctx: Ctx, outcome: &crate::supervisor::Outcome) {
+        *lock(&self.shared.abort) = None;
+        *lock(&self.shared.control) = None;
+        *lock(&self.shared.last_fault) = outcome.fault.as_ref().map(ToString::to_string);
+        let holds = outcome.abort.as_ref().is_some_and(|a| a.holds);
+        let phase = if holds {
+            Phase::Holding {
+                reason: format!("the mission ended in {} holding", outcome.state),
+                custody: outcome.custody,
+            }
+        } else {
+            Phase::Idle
+        };
+        self.shared.set_phase(phase);
+        self.devices = Some(ctx.devices);
+    }
+}
