@@ -8,6 +8,7 @@
 
 pub mod collision;
 pub mod config;
+pub mod journal;
 pub mod launch;
 pub mod map;
 pub mod planning;

@@ -1,0 +1,497 @@
+//! The durable run journal: every record of a run, appended to one file,
+//! framed and checksummed, fsynced when the caller says it must survive a
+//! power cut.
+//!
+//! Layout: `<state-dir>/runs/<run-id>/journal.mlj`, one file per run. A
+//! run id is `YYYYMMDDTHHMMSSZ-<mission>` ([`run_id`]), so run ids sort in
+//! time order and [`latest_run`] is the greatest.
+//!
+//! Format: see [`frame`]. Each record is a JSON object; the journal adds
+//! `seq` (0, 1, 2, … in file order) and `wall_ms` (unix milliseconds).
+//!
+//! Damage, precisely (see [`frame::scan`]): the first record that fails
+//! its framing, checksums, JSON or sequence check ends the good prefix.
+//! - **Torn tail**: no well-framed record starts anywhere after that
+//!   record's first byte — the damage is confined to the last record
+//!   (an incomplete header, a length past the end, a checksum mismatch, or
+//!   trailing junk). This is what an interrupted append leaves.
+//!   [`recover`] copies the damaged bytes to `journal.mlj.torn-<offset>`
+//!   and truncates the file to the good prefix.
+//! - **Mid-file corruption**: a well-framed record starts after it. The
+//!   file was damaged, not torn; [`verify`], [`recover`] and
+//!   [`read_records`] refuse it with [`JournalError::Corrupt`] and its byte
+//!   offset, and nothing is repaired automatically.
+
+pub mod frame;
+
+use std::fs::{self, File};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use serde_json::{Map, Value};
+
+pub use frame::{Damage, Ending, Record, Scan};
+
+/// The directory of runs under a state directory.
+pub const RUNS_DIR: &str = "runs";
+/// The journal's file name in a run's directory.
+pub const JOURNAL_FILE: &str = "journal.mlj";
+/// The fields the journal adds to every record.
+pub const RESERVED_FIELDS: [&str; 2] = ["seq", "wall_ms"];
+
+#[derive(Debug, thiserror::Error)]
+pub enum JournalError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: io::Error },
+    #[error("{}: fsync failed; the journal refuses every later append: {source}", path.display())]
+    Fsync { path: PathBuf, source: io::Error },
+    #[error("{}: the journal is poisoned ({reason}); no further appends", path.display())]
+    Poisoned { path: PathBuf, reason: String },
+    #[error("invalid run id {0:?}: use letters, digits, '-', '_' and '.', not starting with '.'")]
+    InvalidRunId(String),
+    #[error("a journal record must be a JSON object")]
+    NotAnObject,
+    #[error("the record field {0:?} is reserved for the journal")]
+    ReservedField(String),
+    #[error("a record of {0} bytes is over the limit")]
+    TooLarge(usize),
+    #[error(
+        "{}: corrupt at byte {offset_bytes}: {damage}; good records follow it, so this is not a torn tail and is not repaired automatically",
+        path.display()
+    )]
+    Corrupt {
+        path: PathBuf,
+        offset_bytes: u64,
+        damage: Damage,
+    },
+    #[error("serialising a record: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+type Result<T> = std::result::Result<T, JournalError>;
+
+fn io_err(path: &Path) -> impl FnOnce(io::Error) -> JournalError + '_ {
+    move |source| JournalError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// How far an append goes before it returns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Durability {
+    /// Written and `fsync`ed (`sync_data`): on disk when `append` returns.
+    /// For transitions and custody changes, before the next physical action.
+    Sync,
+    /// Written to the kernel only; made durable by the next `Sync` append
+    /// or [`Journal::sync`].
+    Buffered,
+}
+
+/// The flushes the journal needs, behind a trait so that tests can make
+/// them fail. [`OsFsync`] is the real one.
+pub trait Fsync: Send + std::fmt::Debug {
+    /// Makes the file's written data durable (`fdatasync`).
+    fn sync_file(&mut self, file: &File) -> io::Result<()>;
+    /// Makes a directory's entries durable.
+    fn sync_dir(&mut self, dir: &Path) -> io::Result<()>;
+}
+
+/// `File::sync_data`, and `sync_all` on the directory opened read-only.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct OsFsync;
+
+impl Fsync for OsFsync {
+    fn sync_file(&mut self, file: &File) -> io::Result<()> {
+        file.sync_data()
+    }
+    fn sync_dir(&mut self, dir: &Path) -> io::Result<()> {
+        File::open(dir)?.sync_all()
+    }
+}
+
+/// One run's journal, open for appending. Owned by whoever writes the run.
+///
+/// After any failed write or fsync the journal is *poisoned*: every later
+/// append and sync fails. A failed fsync is never retried, because after
+/// one the kernel may already have dropped the dirty pages (and cleared
+/// the error), so a retry that succeeds would claim durability for data
+/// that never reached the disk. The run must stop relying on this file.
+#[derive(Debug)]
+pub struct Journal {
+    path: PathBuf,
+    file: File,
+    next_seq: u64,
+    poisoned: Option<String>,
+    fsync: Box<dyn Fsync>,
+}
+
+impl Journal {
+    /// Creates `<state_dir>/runs/<run_id>/journal.mlj` (the run directory
+    /// must not exist yet) and fsyncs the directories that gained entries.
+    /// Returns the journal and the file's path.
+    pub fn create(state_dir: &Path, run_id: &str) -> Result<(Self, PathBuf)> {
+        Self::create_with_fsync(state_dir, run_id, Box::new(OsFsync))
+    }
+
+    /// [`Journal::create`] with the given flushes.
+    pub fn create_with_fsync(
+        state_dir: &Path,
+        run_id: &str,
+        mut fsync: Box<dyn Fsync>,
+    ) -> Result<(Self, PathBuf)> {
+        validate_run_id(run_id)?;
+        let runs = state_dir.join(RUNS_DIR);
+        fs::create_dir_all(&runs).map_err(io_err(&runs))?;
+        let run_dir = runs.join(run_id);
+        fs::create_dir(&run_dir).map_err(io_err(&run_dir))?;
+        let path = run_dir.join(JOURNAL_FILE);
+        let file = File::options()
+            .append(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        // The new file's entry, then the new run directory's entry.
+        for dir in [run_dir.as_path(), runs.as_path(), state_dir] {
+            fsync.sync_dir(dir).map_err(|source| JournalError::Fsync {
+                path: dir.to_owned(),
+                source,
+            })?;
+        }
+        let journal = Self {
+            path: path.clone(),
+            file,
+            next_seq: 0,
+            poisoned: None,
+            fsync,
+        };
+        Ok((journal, path))
+    }
+
+    /// Reopens an existing journal to append to it (after a restart):
+    /// [`recover`]s it first, then continues its sequence.
+    pub fn open_append(path: &Path) -> Result<(Self, RecoverReport)> {
+        let report = recover(path)?;
+        let file = File::options()
+            .append(true)
+            .open(path)
+            .map_err(io_err(path))?;
+        let journal = Self {
+            path: path.to_owned(),
+            file,
+            next_seq: report.verify.records,
+            poisoned: None,
+            fsync: Box::new(OsFsync),
+        };
+        Ok((journal, report))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The `seq` the next record will get.
+    pub fn next_seq(&self) -> u64 {
+        self.next_seq
+    }
+
+    /// Why the journal refuses appends, if it does.
+    pub fn poisoned(&self) -> Option<&str> {
+        self.poisoned.as_deref()
+    }
+
+    /// Appends `record` (a JSON object without `seq` or `wall_ms`) with the
+    /// next `seq` and the current wall-clock time; returns its `seq`.
+    /// Bad records are refused without touching the file or the journal.
+    pub fn append(&mut self, record: &Value, durability: Durability) -> Result<u64> {
+        self.check_poisoned()?;
+        let Value::Object(fields) = record else {
+            return Err(JournalError::NotAnObject);
+        };
+        if let Some(f) = RESERVED_FIELDS.iter().find(|f| fields.contains_key(**f)) {
+            return Err(JournalError::ReservedField((*f).to_owned()));
+        }
+        let seq = self.next_seq;
+        let mut full = Map::new();
+        full.insert("seq".into(), seq.into());
+        full.insert("wall_ms".into(), unix_ms().into());
+        full.extend(fields.iter().map(|(k, v)| (k.clone(), v.clone())));
+        let payload = serde_json::to_vec(&Value::Object(full))?;
+        let framed = frame::encode(&payload).ok_or(JournalError::TooLarge(payload.len()))?;
+        if let Err(source) = self.file.write_all(&framed) {
+            // Part of the record may be in the file: later records would
+            // follow a torn one, which reads as corruption. Stop here.
+            self.poisoned = Some(format!("a write failed: {source}"));
+            return Err(JournalError::Io {
+                path: self.path.clone(),
+                source,
+            });
+        }
+        self.next_seq += 1;
+        if durability == Durability::Sync {
+            self.sync()?;
+        }
+        Ok(seq)
+    }
+
+    /// Makes every record appended so far durable.
+    pub fn sync(&mut self) -> Result<()> {
+        self.check_poisoned()?;
+        if let Err(source) = self.fsync.sync_file(&self.file) {
+            self.poisoned = Some(format!("an fsync failed: {source}"));
+            return Err(JournalError::Fsync {
+                path: self.path.clone(),
+                source,
+            });
+        }
+        Ok(())
+    }
+
+    fn check_poisoned(&self) -> Result<()> {
+        match &self.poisoned {
+            Some(reason) => Err(JournalError::Poisoned {
+                path: self.path.clone(),
+                reason: reason.clone(),
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX))
+}
+
+/// The damaged end of a journal.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TornTail {
+    pub offset_bytes: u64,
+    pub len_bytes: u64,
+    pub damage: Damage,
+}
+
+/// A journal that can be used: its good records and a torn tail, if any.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct VerifyReport {
+    pub records: u64,
+    pub good_len_bytes: u64,
+    pub file_len_bytes: u64,
+    pub torn: Option<TornTail>,
+}
+
+/// What [`recover`] did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecoverReport {
+    /// The journal as found.
+    pub verify: VerifyReport,
+    /// Where the torn tail's bytes were copied, if there was one.
+    pub aside: Option<PathBuf>,
+}
+
+/// Reads and scans a journal file without judging it.
+pub fn scan_file(path: &Path) -> Result<Scan> {
+    let bytes = fs::read(path).map_err(io_err(path))?;
+    Ok(frame::scan(&bytes))
+}
+
+fn report_of(path: &Path, scan: &Scan) -> Result<VerifyReport> {
+    let torn = match scan.ending {
+        Ending::Clean => None,
+        Ending::Torn {
+            offset_bytes,
+            damage,
+        } => Some(TornTail {
+            offset_bytes,
+            len_bytes: scan.file_len_bytes - offset_bytes,
+            damage,
+        }),
+        Ending::Corrupt {
+            offset_bytes,
+            damage,
+        } => {
+            return Err(JournalError::Corrupt {
+                path: path.to_owned(),
+                offset_bytes,
+                damage,
+            });
+        }
+    };
+    Ok(VerifyReport {
+        records: scan.records.len() as u64,
+        good_len_bytes: scan.good_len_bytes,
+        file_len_bytes: scan.file_len_bytes,
+        torn,
+    })
+}
+
+/// Checks a journal without changing it: mid-file corruption is an error,
+/// a torn tail is reported.
+pub fn verify(path: &Path) -> Result<VerifyReport> {
+    report_of(path, &scan_file(path)?)
+}
+
+/// [`verify`], then, for a torn tail, copies the damaged bytes to
+/// `<file>.torn-<offset>`, truncates the file to its good records and
+/// fsyncs both and the directory. Mid-file corruption is refused.
+pub fn recover(path: &Path) -> Result<RecoverReport> {
+    let bytes = fs::read(path).map_err(io_err(path))?;
+    let scan = frame::scan(&bytes);
+    let verify = report_of(path, &scan)?;
+    let Some(torn) = &verify.torn else {
+        return Ok(RecoverReport {
+            verify,
+            aside: None,
+        });
+    };
+    let mut aside_name = path.as_os_str().to_owned();
+    aside_name.push(format!(".torn-{}", torn.offset_bytes));
+    let aside = PathBuf::from(aside_name);
+    let tail = usize::try_from(torn.offset_bytes)
+        .ok()
+        .and_then(|at| bytes.get(at..))
+        .unwrap_or_default();
+    let mut copy = File::create(&aside).map_err(io_err(&aside))?;
+    copy.write_all(tail).map_err(io_err(&aside))?;
+    copy.sync_all().map_err(io_err(&aside))?;
+    let file = File::options()
+        .write(true)
+        .open(path)
+        .map_err(io_err(path))?;
+    file.set_len(torn.offset_bytes).map_err(io_err(path))?;
+    file.sync_all().map_err(io_err(path))?;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty());
+    let dir = dir.unwrap_or(Path::new("."));
+    OsFsync.sync_dir(dir).map_err(io_err(dir))?;
+    Ok(RecoverReport {
+        verify,
+        aside: Some(aside),
+    })
+}
+
+/// The good records of a journal, after verification: mid-file corruption
+/// is an error; the records before a torn tail are returned (the file is
+/// not changed).
+pub fn read_records(path: &Path) -> Result<Vec<Value>> {
+    let scan = scan_file(path)?;
+    report_of(path, &scan)?;
+    Ok(scan.records.into_iter().map(|r| r.value).collect())
+}
+
+/// One run in a state directory.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunInfo {
+    pub run_id: String,
+    pub journal: PathBuf,
+}
+
+/// `<state_dir>/runs/<run_id>/journal.mlj`.
+pub fn journal_path(state_dir: &Path, run_id: &str) -> PathBuf {
+    state_dir.join(RUNS_DIR).join(run_id).join(JOURNAL_FILE)
+}
+
+/// The runs with a journal under `state_dir`, oldest first (by run id);
+/// none when there is no `runs` directory.
+pub fn list_runs(state_dir: &Path) -> Result<Vec<RunInfo>> {
+    let runs = state_dir.join(RUNS_DIR);
+    let entries = match fs::read_dir(&runs) {
+        Ok(e) => e,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io_err(&runs)(e)),
+    };
+    let mut out = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(io_err(&runs))?;
+        let Some(run_id) = entry.file_name().to_str().map(str::to_owned) else {
+            continue;
+        };
+        let journal = entry.path().join(JOURNAL_FILE);
+        if validate_run_id(&run_id).is_ok() && journal.is_file() {
+            out.push(RunInfo { run_id, journal });
+        }
+    }
+    out.sort_by(|a, b| a.run_id.cmp(&b.run_id));
+    Ok(out)
+}
+
+/// The newest run under `state_dir` (the greatest run id), if any.
+pub fn latest_run(state_dir: &Path) -> Result<Option<RunInfo>> {
+    Ok(list_runs(state_dir)?.pop())
+}
+
+/// A run id: `YYYYMMDDTHHMMSSZ-<mission>` for `unix_s` seconds since the
+/// epoch (UTC), the mission name with anything but ASCII letters, digits
+/// and `-` replaced by `_`.
+pub fn run_id(unix_s: u64, mission: &str) -> String {
+    let safe: String = mission
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("{}-{safe}", utc_stamp(unix_s))
+}
+
+/// `YYYYMMDDTHHMMSSZ` for seconds since the epoch.
+pub fn utc_stamp(unix_s: u64) -> String {
+    let (y, m, d) = civil_from_days(unix_s / 86_400);
+    let rem = unix_s % 86_400;
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// `YYYY-MM-DDTHH:MM:SS.mmmZ` for milliseconds since the epoch.
+pub fn utc_iso_ms(unix_ms: u64) -> String {
+    let secs = unix_ms / 1000;
+    let (y, m, d) = civil_from_days(secs / 86_400);
+    let rem = secs % 86_400;
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{:03}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60,
+        unix_ms % 1000
+    )
+}
+
+/// Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+fn civil_from_days(days: u64) -> (i64, i64, i64) {
+    let z = i64::try_from(days).unwrap_or(i64::MAX / 2) + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+/// A run id names one directory: letters, digits, `-`, `_`, `.`, not
+/// starting with `.`, at most 200 bytes.
+pub fn validate_run_id(run_id: &str) -> Result<()> {
+    let ok = !run_id.is_empty()
+        && run_id.len() <= 200
+        && !run_id.starts_with('.')
+        && run_id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(JournalError::InvalidRunId(run_id.to_owned()))
+    }
+}
+
+#[cfg(test)]
+mod tests;
