@@ -36,6 +36,8 @@ enum Command {
     Graph,
     /// A simulated RYZE Tello (SDK 2.0) on UDP, until Ctrl-C.
     TelloSim(cli::tello_sim::TelloSimArgs),
+    /// Read a run's durable journal (`journal show RUN`).
+    Journal(cli::journal::JournalArgs),
 }
 
 fn main() -> ExitCode {
@@ -62,6 +64,7 @@ fn main() -> ExitCode {
             Ok(ExitCode::SUCCESS)
         }
         Command::TelloSim(args) => cli::tello_sim::run(&args),
+        Command::Journal(args) => cli::journal::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod check;
+pub mod journal;
 pub mod kin;
 pub mod map;
 pub mod plan;

@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod config;
+mod journal;
 mod kin;
 mod launch;
 mod launch_cli;

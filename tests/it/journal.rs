@@ -1,0 +1,220 @@
+//! `mavlaunch journal show`: a journal written through the library, shown
+//! readable and as JSON lines, torn and corrupted.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use mavlaunch::journal::{Durability, Journal};
+use mavlaunch::supervisor::events::{Event, EventKind};
+use serde_json::{Value, json};
+
+const BIN: &str = env!("CARGO_BIN_EXE_mavlaunch");
+const RUN: &str = "20240501T120000Z-lab-mockup";
+
+fn events() -> Vec<Event> {
+    let e = |t_s: f64, state: &str, what| Event {
+        t_s,
+        state: state.to_owned(),
+        what,
+    };
+    vec![
+        e(
+            0.0,
+            "Init",
+            EventKind::Note {
+                message: "run started".into(),
+                data: json!({"seed": 3}),
+            },
+        ),
+        e(
+            1.25,
+            "PickUp/Grasp",
+            EventKind::Transition {
+                from: "PickUp/Approach".into(),
+                to: "PickUp/Grasp".into(),
+                duration_s: 1.25,
+                reason: "at the dock".into(),
+            },
+        ),
+        e(
+            1.5,
+            "PickUp/Grasp",
+            EventKind::Command {
+                device: "gripper".into(),
+                command: "grasp".into(),
+                result: "ok".into(),
+            },
+        ),
+        e(
+            1.6,
+            "PickUp/Grasp",
+            EventKind::Custody {
+                from: "docked".into(),
+                to: "gripped".into(),
+            },
+        ),
+        e(
+            2.0,
+            "Hover",
+            EventKind::Operator {
+                request: "pause".into(),
+            },
+        ),
+        e(
+            2.5,
+            "Hover",
+            EventKind::Fault {
+                cause: "link lost".into(),
+                action: "retry".into(),
+                attempt: 2,
+                error: "timeout".into(),
+            },
+        ),
+        e(
+            3.0,
+            "Hover",
+            EventKind::Abort {
+                actions: vec!["stop arm".into(), "land".into()],
+                severity: "safe".into(),
+                holds: true,
+            },
+        ),
+    ]
+}
+
+/// A state directory with one run's journal, and the journal's path.
+fn state_dir() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut j, path) = Journal::create(dir.path(), RUN).unwrap();
+    for e in events() {
+        j.append(&serde_json::to_value(&e).unwrap(), Durability::Sync)
+            .unwrap();
+    }
+    (dir, path)
+}
+
+fn show(args: &[&str], state: &Path) -> Output {
+    Command::new(BIN)
+        .args(["journal", "show"])
+        .args(args)
+        .arg("--state-dir")
+        .arg(state)
+        .output()
+        .unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn journal_show_prints_one_readable_line_per_record() {
+    let (dir, path) = state_dir();
+    for run in [RUN, "latest", path.to_str().unwrap()] {
+        let out = show(&[run], dir.path());
+        let stdout = text(&out.stdout);
+        assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
+        let lines: Vec<&str> = stdout.lines().collect();
+        assert_eq!(lines.len(), 7, "{stdout}");
+        for (line, want) in lines.iter().zip([
+            "note        run started {\"seed\":3}",
+            "transition  PickUp/Approach -> PickUp/Grasp after 1.250 s: at the dock",
+            "command     gripper grasp: ok",
+            "custody     docked -> gripped",
+            "operator    pause",
+            "fault       link lost: retry (attempt 2): timeout",
+            "abort       safe, holds: stop arm, land",
+        ]) {
+            assert!(line.ends_with(want), "{line:?} should end with {want:?}");
+            assert!(line.contains("Z "), "a UTC time: {line}");
+        }
+        assert!(lines[1].contains("1.250s") && lines[1].contains("PickUp/Grasp"));
+    }
+}
+
+#[test]
+fn journal_show_json_prints_the_records() {
+    let (dir, _) = state_dir();
+    let out = show(&[RUN, "--json"], dir.path());
+    assert_eq!(out.status.code(), Some(0));
+    let records: Vec<Value> = text(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(records.len(), 7);
+    for (i, (r, e)) in records.iter().zip(events()).enumerate() {
+        assert_eq!(r["seq"], i as u64);
+        assert!(r["wall_ms"].as_u64().is_some());
+        let want = serde_json::to_value(&e).unwrap();
+        let mut got = r.clone();
+        got.as_object_mut().unwrap().remove("seq");
+        got.as_object_mut().unwrap().remove("wall_ms");
+        assert_eq!(got, want);
+    }
+}
+
+#[test]
+fn journal_show_reports_a_torn_tail_and_changes_nothing() {
+    let (dir, path) = state_dir();
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes.truncate(bytes.len() - 5);
+    std::fs::write(&path, &bytes).unwrap();
+    let out = show(&[RUN], dir.path());
+    assert_eq!(out.status.code(), Some(0));
+    assert_eq!(text(&out.stdout).lines().count(), 6);
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("torn tail at byte"), "{stderr}");
+    assert_eq!(std::fs::read(&path).unwrap(), bytes, "show is read-only");
+    assert_eq!(
+        std::fs::read_dir(path.parent().unwrap()).unwrap().count(),
+        1
+    );
+}
+
+#[test]
+fn journal_show_refuses_mid_file_corruption_with_its_offset() {
+    let (dir, path) = state_dir();
+    let offsets: Vec<u64> = mavlaunch::journal::scan_file(&path)
+        .unwrap()
+        .records
+        .iter()
+        .map(|r| r.offset_bytes)
+        .collect();
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[usize::try_from(offsets[3]).unwrap() + 30] ^= 0x04;
+    std::fs::write(&path, &bytes).unwrap();
+    for json in [false, true] {
+        let mut args = vec![RUN];
+        if json {
+            args.push("--json");
+        }
+        let out = show(&args, dir.path());
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains(&format!("corrupt at byte {}", offsets[3])),
+            "{stderr}"
+        );
+        // The good records before the damage are still shown.
+        assert_eq!(text(&out.stdout).lines().count(), 3);
+    }
+}
+
+#[test]
+fn journal_show_exits_2_for_a_missing_or_invalid_path() {
+    let (dir, _) = state_dir();
+    let foreign = dir.path().join("notes.txt");
+    std::fs::write(&foreign, "not a journal\n").unwrap();
+    let empty = tempfile::tempdir().unwrap();
+    for (run, state) in [
+        ("20990101T000000Z-none", dir.path()),
+        ("no/such/file.mlj", dir.path()),
+        (foreign.to_str().unwrap(), dir.path()),
+        ("latest", empty.path()),
+        (dir.path().to_str().unwrap(), dir.path()),
+    ] {
+        let out = show(&[run], state);
+        assert_eq!(out.status.code(), Some(2), "{run}: {}", text(&out.stderr));
+        assert!(out.stdout.is_empty());
+    }
+}
