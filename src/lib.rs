@@ -9,6 +9,7 @@
 pub mod collision;
 pub mod config;
 pub mod daemon;
+pub mod journal;
 pub mod launch;
 pub mod map;
 pub mod planning;

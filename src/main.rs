@@ -64,6 +64,8 @@ enum Command {
     Confirm(cli::client::ClientArgs),
     /// A simulated RYZE Tello (SDK 2.0) on UDP, until Ctrl-C.
     TelloSim(cli::tello_sim::TelloSimArgs),
+    /// Read a run's durable journal (`journal show RUN`).
+    Journal(cli::journal::JournalArgs),
 }
 
 fn main() -> ExitCode {
@@ -77,19 +79,33 @@ fn main() -> ExitCode {
         Command::Bench(args) => cli::bench::run(&args),
         Command::Run(args) => cli::run::run(&args),
         Command::Daemon(args) => cli::daemon::run(&args),
-        Command::Status(c) => cli::client::request(&c, cli::client::message("status", serde_json::json!({}))),
-        Command::Watch(c) => cli::client::request(&c, cli::client::message("watch", serde_json::json!({}))),
+        Command::Status(c) => {
+            cli::client::request(&c, cli::client::message("status", serde_json::json!({})))
+        }
+        Command::Watch(c) => {
+            cli::client::request(&c, cli::client::message("watch", serde_json::json!({})))
+        }
         Command::Start { mission, client } => {
             // The daemon resolves the path; make it absolute here.
             let mission = std::path::absolute(&mission).unwrap_or(mission);
-            cli::client::request(&client, cli::client::message("start", serde_json::json!({ "mission": mission })))
+            cli::client::request(
+                &client,
+                cli::client::message("start", serde_json::json!({ "mission": mission })),
+            )
         }
-        Command::Abort { reason, client } => {
-            cli::client::request(&client, cli::client::message("abort", serde_json::json!({ "reason": reason })))
+        Command::Abort { reason, client } => cli::client::request(
+            &client,
+            cli::client::message("abort", serde_json::json!({ "reason": reason })),
+        ),
+        Command::Pause(c) => {
+            cli::client::request(&c, cli::client::message("pause", serde_json::json!({})))
         }
-        Command::Pause(c) => cli::client::request(&c, cli::client::message("pause", serde_json::json!({}))),
-        Command::Resume(c) => cli::client::request(&c, cli::client::message("resume", serde_json::json!({}))),
-        Command::Confirm(c) => cli::client::request(&c, cli::client::message("confirm", serde_json::json!({}))),
+        Command::Resume(c) => {
+            cli::client::request(&c, cli::client::message("resume", serde_json::json!({})))
+        }
+        Command::Confirm(c) => {
+            cli::client::request(&c, cli::client::message("confirm", serde_json::json!({})))
+        }
         Command::Graph => {
             print!(
                 "{}",
@@ -98,6 +114,7 @@ fn main() -> ExitCode {
             Ok(ExitCode::SUCCESS)
         }
         Command::TelloSim(args) => cli::tello_sim::run(&args),
+        Command::Journal(args) => cli::journal::run(&args),
     };
     match result {
         Ok(code) => code,

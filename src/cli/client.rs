@@ -28,19 +28,34 @@ pub struct ClientArgs {
 pub fn request(args: &ClientArgs, request: Value) -> anyhow::Result<ExitCode> {
     let stream = match UnixStream::connect(&args.socket) {
         Ok(s) => s,
-        Err(e) if matches!(e.kind(), std::io::ErrorKind::NotFound | std::io::ErrorKind::ConnectionRefused) => {
-            eprintln!("mavlaunch: the daemon is not running (nothing listens at {})", args.socket.display());
+        Err(e)
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::NotFound | std::io::ErrorKind::ConnectionRefused
+            ) =>
+        {
+            eprintln!(
+                "mavlaunch: the daemon is not running (nothing listens at {})",
+                args.socket.display()
+            );
             return Ok(ExitCode::FAILURE);
         }
         Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {
-            eprintln!("mavlaunch: {}: permission denied (is this user in the daemon's group?)", args.socket.display());
+            eprintln!(
+                "mavlaunch: {}: permission denied (is this user in the daemon's group?)",
+                args.socket.display()
+            );
             return Ok(ExitCode::FAILURE);
         }
-        Err(e) => return Err(e).with_context(|| format!("connecting to {}", args.socket.display())),
+        Err(e) => {
+            return Err(e).with_context(|| format!("connecting to {}", args.socket.display()));
+        }
     };
     let mut line = request.to_string();
     line.push('\n');
-    (&stream).write_all(line.as_bytes()).context("sending the request")?;
+    (&stream)
+        .write_all(line.as_bytes())
+        .context("sending the request")?;
     let watching = request["type"] == "watch";
     let mut reader = BufReader::new(&stream);
     let human = !args.json && std::io::stdout().is_terminal();
@@ -54,7 +69,8 @@ pub fn request(args: &ClientArgs, request: Value) -> anyhow::Result<ExitCode> {
             }
             return Ok(ExitCode::SUCCESS);
         }
-        let value: Value = serde_json::from_str(&reply).context("the daemon's reply is not JSON")?;
+        let value: Value =
+            serde_json::from_str(&reply).context("the daemon's reply is not JSON")?;
         if first && value["ok"] == false {
             if human || !args.json {
                 eprintln!(
@@ -84,21 +100,56 @@ fn print_human(value: &Value, first: bool) {
         let t = event["t_s"].as_f64().unwrap_or(0.0);
         let state = event["state"].as_str().unwrap_or("");
         let gist = match event["kind"].as_str() {
-            Some("transition") => format!("{} -> {} ({:.2} s): {}", event["from"].as_str().unwrap_or("?"), event["to"].as_str().unwrap_or("?"), event["duration_s"].as_f64().unwrap_or(0.0), event["reason"].as_str().unwrap_or("")),
-            Some("custody") => format!("custody {} -> {}", event["from"].as_str().unwrap_or("?"), event["to"].as_str().unwrap_or("?")),
-            Some("command") => format!("{}: {} = {}", event["device"].as_str().unwrap_or("?"), event["command"].as_str().unwrap_or("?"), event["result"].as_str().unwrap_or("?")),
-            Some(kind) => format!("{kind}: {}", event.get("message").or(event.get("request")).or(event.get("error")).and_then(Value::as_str).unwrap_or("")),
+            Some("transition") => format!(
+                "{} -> {} ({:.2} s): {}",
+                event["from"].as_str().unwrap_or("?"),
+                event["to"].as_str().unwrap_or("?"),
+                event["duration_s"].as_f64().unwrap_or(0.0),
+                event["reason"].as_str().unwrap_or("")
+            ),
+            Some("custody") => format!(
+                "custody {} -> {}",
+                event["from"].as_str().unwrap_or("?"),
+                event["to"].as_str().unwrap_or("?")
+            ),
+            Some("command") => format!(
+                "{}: {} = {}",
+                event["device"].as_str().unwrap_or("?"),
+                event["command"].as_str().unwrap_or("?"),
+                event["result"].as_str().unwrap_or("?")
+            ),
+            Some(kind) => format!(
+                "{kind}: {}",
+                event
+                    .get("message")
+                    .or(event.get("request"))
+                    .or(event.get("error"))
+                    .and_then(Value::as_str)
+                    .unwrap_or("")
+            ),
             None => event.to_string(),
         };
         println!("{t:9.2} s  {state:24} {gist}");
         return;
     }
     if let Some(dropped) = value.get("dropped") {
-        println!("(the daemon dropped this watch: {})", dropped.as_str().unwrap_or("too slow"));
+        println!(
+            "(the daemon dropped this watch: {})",
+            dropped.as_str().unwrap_or("too slow")
+        );
         return;
     }
     if first && value.get("phase").is_some() {
-        for key in ["phase", "mission", "state_path", "custody", "holding", "paused", "progress", "last_fault"] {
+        for key in [
+            "phase",
+            "mission",
+            "state_path",
+            "custody",
+            "holding",
+            "paused",
+            "progress",
+            "last_fault",
+        ] {
             match &value[key] {
                 Value::Null => {}
                 Value::String(s) => println!("{key:>11}: {s}"),
@@ -109,7 +160,12 @@ fn print_human(value: &Value, first: bool) {
     }
     let mut fields: Vec<String> = value
         .as_object()
-        .map(|o| o.iter().filter(|(k, _)| !matches!(k.as_str(), "v" | "ok" | "id")).map(|(k, v)| format!("{k}: {}", v.as_str().map_or(v.to_string(), str::to_owned))).collect())
+        .map(|o| {
+            o.iter()
+                .filter(|(k, _)| !matches!(k.as_str(), "v" | "ok" | "id"))
+                .map(|(k, v)| format!("{k}: {}", v.as_str().map_or(v.to_string(), str::to_owned)))
+                .collect()
+        })
         .unwrap_or_default();
     if fields.is_empty() {
         fields.push("ok".into());

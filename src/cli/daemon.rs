@@ -19,9 +19,9 @@ use mavlaunch::config::{self, Carrier};
 use mavlaunch::daemon::notify::Notifier;
 use mavlaunch::daemon::server::{self, AccessPolicy, Core, Phase, Shared};
 use mavlaunch::journal::{self, Durability, Journal, JournalError};
+use mavlaunch::simulated;
 use mavlaunch::supervisor::Custody;
 use mavlaunch::supervisor::events::{Event, EventSink};
-use mavlaunch::simulated;
 
 const BAD_INPUT: u8 = 2;
 
@@ -54,9 +54,19 @@ struct JournalSink(SharedJournal);
 impl EventSink for JournalSink {
     fn write(&mut self, event: &Event, durable: bool) -> Result<(), String> {
         let value = serde_json::to_value(event).map_err(|e| e.to_string())?;
-        let durability = if durable { Durability::Sync } else { Durability::Buffered };
-        let mut journal = self.0.lock().map_err(|_| "the journal's lock is poisoned".to_owned())?;
-        journal.append(&value, durability).map(|_| ()).map_err(|e| e.to_string())
+        let durability = if durable {
+            Durability::Sync
+        } else {
+            Durability::Buffered
+        };
+        let mut journal = self
+            .0
+            .lock()
+            .map_err(|_| "the journal's lock is poisoned".to_owned())?;
+        journal
+            .append(&value, durability)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -95,11 +105,18 @@ pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError>
                     run.run_id,
                     torn.offset_bytes,
                     torn.damage,
-                    report.aside.as_ref().map_or(String::new(), |p| format!("; its bytes are kept in {}", p.display()))
+                    report.aside.as_ref().map_or(String::new(), |p| format!(
+                        "; its bytes are kept in {}",
+                        p.display()
+                    ))
                 );
             }
         }
-        Err(JournalError::Corrupt { offset_bytes, damage, .. }) => {
+        Err(JournalError::Corrupt {
+            offset_bytes,
+            damage,
+            ..
+        }) => {
             return Ok(Some(Phase::Holding {
                 reason: format!(
                     "run {}: its journal is corrupt at byte {offset_bytes} ({damage}); it is not used automatically",
@@ -114,19 +131,28 @@ pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError>
     if records.last().is_some_and(|r| r["kind"] == "run_end") {
         return Ok(None);
     }
-    let custody = records.iter().rev().find(|r| r["kind"] == "custody").map_or(Some(Custody::Docked), |r| {
-        match r["to"].as_str() {
+    let custody = records
+        .iter()
+        .rev()
+        .find(|r| r["kind"] == "custody")
+        .map_or(Some(Custody::Docked), |r| match r["to"].as_str() {
             Some("docked") => Some(Custody::Docked),
             Some("gripped") => Some(Custody::Gripped),
             Some("released") => Some(Custody::Released),
             Some("airborne") => Some(Custody::Airborne),
             Some("landed") => Some(Custody::Landed),
             _ => None,
-        }
-    });
-    let last_state = records.iter().rev().find_map(|r| r["state"].as_str().map(str::to_owned)).unwrap_or_else(|| "?".into());
+        });
+    let last_state = records
+        .iter()
+        .rev()
+        .find_map(|r| r["state"].as_str().map(str::to_owned))
+        .unwrap_or_else(|| "?".into());
     Ok(Some(Phase::Holding {
-        reason: format!("run {} was cut off in {last_state} (crash, kill or power loss); nothing moves until an operator confirms", run.run_id),
+        reason: format!(
+            "run {} was cut off in {last_state} (crash, kill or power loss); nothing moves until an operator confirms",
+            run.run_id
+        ),
         custody,
     }))
 }
@@ -156,13 +182,20 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
         },
         None => open_floor(),
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
     runtime.block_on(serve(args, carrier, scene))?;
     runtime.shutdown_timeout(Duration::from_secs(1));
     Ok(ExitCode::SUCCESS)
 }
 
-async fn serve(args: &DaemonArgs, carrier: Carrier, scene: mavlaunch_hal::Scene) -> anyhow::Result<()> {
+async fn serve(
+    args: &DaemonArgs,
+    carrier: Carrier,
+    scene: mavlaunch_hal::Scene,
+) -> anyhow::Result<()> {
     let notifier = match Notifier::from_env() {
         Ok(n) => n,
         Err(e) => {
@@ -178,18 +211,32 @@ async fn serve(args: &DaemonArgs, carrier: Carrier, scene: mavlaunch_hal::Scene)
         }
     };
     status("recovering the journal");
-    std::fs::create_dir_all(&args.state_dir).with_context(|| format!("creating {}", args.state_dir.display()))?;
+    std::fs::create_dir_all(&args.state_dir)
+        .with_context(|| format!("creating {}", args.state_dir.display()))?;
     let initial = recover_last_run(&args.state_dir).context("recovering the journal")?;
     if let Some(Phase::Holding { reason, custody }) = &initial {
-        tracing::warn!("holding: {reason}; the MAV was last {}", custody.map_or("unknown".into(), |c| c.to_string()));
+        tracing::warn!(
+            "holding: {reason}; the MAV was last {}",
+            custody.map_or("unknown".into(), |c| c.to_string())
+        );
     }
 
     status("connecting the devices");
     let release_height_m = 1.0;
-    let mut sim = simulated::start(&carrier, scene, mavlaunch_hal::Pose::identity(), release_height_m, args.seed)
+    let mut sim = simulated::start(
+        &carrier,
+        scene,
+        mavlaunch_hal::Pose::identity(),
+        release_height_m,
+        args.seed,
+    )
+    .await
+    .context("starting the simulated carrier")?;
+    sim.devices
+        .mav
+        .connect()
         .await
-        .context("starting the simulated carrier")?;
-    sim.devices.mav.connect().await.context("connecting to the MAV")?;
+        .context("connecting to the MAV")?;
 
     let listener = server::bind(&args.socket).await?;
     let (op_tx, mut op_rx) = mpsc::unbounded_channel();
@@ -211,9 +258,12 @@ async fn serve(args: &DaemonArgs, carrier: Carrier, scene: mavlaunch_hal::Scene)
         shared: shared.clone(),
         seed: args.seed,
         open_run: Box::new(move |mission: &str| {
-            let now_s = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+            let now_s = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
             let run_id = journal::run_id(now_s, mission);
-            let (journal, _path) = Journal::create(&state_dir, &run_id).map_err(|e| e.to_string())?;
+            let (journal, _path) =
+                Journal::create(&state_dir, &run_id).map_err(|e| e.to_string())?;
             let journal = Arc::new(Mutex::new(journal));
             if let Ok(mut s) = slot.lock() {
                 *s = Some(journal.clone());
@@ -231,7 +281,9 @@ async fn serve(args: &DaemonArgs, carrier: Carrier, scene: mavlaunch_hal::Scene)
     }
     tracing::info!("ready: listening on {}", args.socket.display());
     status("ready");
-    let watchdog = notifier.as_ref().and_then(Notifier::watchdog_interval);
+    let watchdog = notifier
+        .as_ref()
+        .and(mavlaunch::daemon::notify::watchdog_interval());
     let mut pulse = tokio::time::interval(watchdog.map_or(Duration::from_secs(1), |w| w / 3));
     let mut sigterm = signal(SignalKind::terminate()).context("waiting for SIGTERM")?;
     let mut sigint = signal(SignalKind::interrupt()).context("waiting for SIGINT")?;
@@ -312,7 +364,9 @@ async fn serve(args: &DaemonArgs, carrier: Carrier, scene: mavlaunch_hal::Scene)
 }
 
 /// The running mission's end (never, when none runs).
-async fn wait_for<T>(task: &mut Option<tokio::task::JoinHandle<T>>) -> Result<T, tokio::task::JoinError> {
+async fn wait_for<T>(
+    task: &mut Option<tokio::task::JoinHandle<T>>,
+) -> Result<T, tokio::task::JoinError> {
     match task {
         Some(t) => t.await,
         None => std::future::pending().await,

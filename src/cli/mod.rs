@@ -5,6 +5,7 @@ pub mod bench;
 pub mod check;
 pub mod client;
 pub mod daemon;
+pub mod journal;
 pub mod kin;
 pub mod map;
 pub mod plan;

@@ -87,7 +87,10 @@ pub enum Phase {
     Running { mission: String },
     /// Waiting for an operator's decision before anything moves; the MAV's
     /// last known custody, if known.
-    Holding { reason: String, custody: Option<Custody> },
+    Holding {
+        reason: String,
+        custody: Option<Custody>,
+    },
 }
 
 /// State shared by the socket and the core.
@@ -146,9 +149,7 @@ impl Shared {
                 status.as_ref().and_then(|s| s.holding.clone()),
                 status.as_ref().map(|s| s.custody),
             ),
-            Phase::Holding { reason, custody } => {
-                ("holding", None, Some(reason.clone()), Some(*custody))
-            }
+            Phase::Holding { reason, custody } => ("holding", None, Some(reason.clone()), *custody),
         };
         json!({
             "phase": phase_name,
@@ -177,16 +178,29 @@ pub async fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
         if UnixStream::connect(path).await.is_ok() {
             return Err(DaemonError::InUse(path.to_owned()));
         }
-        std::fs::remove_file(path).map_err(|e| DaemonError::Socket { path: path.to_owned(), source: e })?;
+        std::fs::remove_file(path).map_err(|e| DaemonError::Socket {
+            path: path.to_owned(),
+            source: e,
+        })?;
     }
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
-        std::fs::create_dir_all(dir).map_err(|e| DaemonError::Socket { path: dir.to_owned(), source: e })?;
+        std::fs::create_dir_all(dir).map_err(|e| DaemonError::Socket {
+            path: dir.to_owned(),
+            source: e,
+        })?;
     }
-    let listener = UnixListener::bind(path).map_err(|e| DaemonError::Socket { path: path.to_owned(), source: e })?;
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
-        .map_err(|e| DaemonError::Socket { path: path.to_owned(), source: e })?;
+    let listener = UnixListener::bind(path).map_err(|e| DaemonError::Socket {
+        path: path.to_owned(),
+        source: e,
+    })?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660)).map_err(|e| {
+        DaemonError::Socket {
+            path: path.to_owned(),
+            source: e,
+        }
+    })?;
     Ok(listener)
 }
 
@@ -433,6 +447,7 @@ async fn handle(
         Request::Confirm => {
             if let Phase::Holding { reason, custody } = shared.phase() {
                 shared.set_phase(Phase::Idle);
+                let custody = custody.map_or("unknown".to_owned(), |c| c.to_string());
                 tracing::warn!(
                     "the operator confirmed the hold ({reason}; MAV last {custody}): missions may start"
                 );
@@ -450,6 +465,9 @@ async fn handle(
     }
 }
 
+/// Opens a run's durable record for a mission's name: its id and sink.
+pub type OpenRun = dyn FnMut(&str) -> Result<(String, Box<dyn EventSink>), String> + Send;
+
 /// What the core needs to run missions.
 pub struct Core {
     pub carrier: Arc<Carrier>,
@@ -457,7 +475,7 @@ pub struct Core {
     pub shared: Arc<Shared>,
     pub seed: u64,
     /// Makes each run's record sink (the journal) and its id.
-    pub open_run: Box<dyn FnMut(&str) -> Result<(String, Box<dyn EventSink>), String> + Send>,
+    pub open_run: Box<OpenRun>,
 }
 
 impl Core {
@@ -554,7 +572,7 @@ impl Core {
         let phase = if holds {
             Phase::Holding {
                 reason: format!("the mission ended in {} holding", outcome.state),
-                custody: outcome.custody,
+                custody: Some(outcome.custody),
             }
         } else {
             Phase::Idle
