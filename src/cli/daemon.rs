@@ -289,6 +289,7 @@ async fn serve(
     let mut sigint = signal(SignalKind::interrupt()).context("waiting for SIGINT")?;
     let mut running: Option<tokio::task::JoinHandle<_>> = None;
     let mut stopping = false;
+    let mut shown_status = String::new();
     loop {
         tokio::select! {
             Some(request) = start_rx.recv() => {
@@ -345,6 +346,17 @@ async fn serve(
             _ = pulse.tick() => {
                 if running.is_none() {
                     shared.heartbeat.beat();
+                }
+                // STATUS= the current state, for `systemctl status`.
+                let now = shared.status_json();
+                let text = match (&now["phase"], &now["state_path"], &now["custody"]) {
+                    (Value::String(p), Value::String(s), Value::String(c)) if p == "running" => format!("{s} (MAV {c})"),
+                    (Value::String(p), _, _) => p.clone(),
+                    _ => String::new(),
+                };
+                if text != shown_status {
+                    status(&text);
+                    shown_status = text;
                 }
                 if let (Some(n), Some(w)) = (&notifier, watchdog)
                     && shared.heartbeat.age() < w

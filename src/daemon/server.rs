@@ -19,7 +19,7 @@ use tokio::sync::{Semaphore, broadcast, mpsc, oneshot, watch};
 
 use super::protocol::{self, MAX_LINE_BYTES, ProtocolError, Request, Role};
 use crate::config::{self, Carrier};
-use crate::supervisor::context::{Control, Ctx, Devices, Heartbeat, Status};
+use crate::supervisor::context::{Control, Ctx, Devices, Heartbeat, Status, WAITING_FOR_CONFIRM};
 use crate::supervisor::events::{Event, EventSink, Recorder};
 use crate::supervisor::{Custody, run_mission};
 
@@ -453,9 +453,15 @@ async fn handle(
                 );
                 return Ok(json!({ "released_hold": reason }));
             }
+            let waiting = lock(&shared.status)
+                .as_ref()
+                .and_then(|s| s.borrow().holding.clone())
+                .filter(|h| h.starts_with(WAITING_FOR_CONFIRM));
             let sender = lock(&shared.control).clone();
-            match sender {
-                Some(tx) if tx.send(Control::Confirm).is_ok() => Ok(json!({ "confirmed": true })),
+            match (waiting, sender) {
+                (Some(gate), Some(tx)) if tx.send(Control::Confirm).is_ok() => {
+                    Ok(json!({ "confirmed": gate }))
+                }
                 _ => Err(ProtocolError::new(
                     "nothing_to_confirm",
                     "nothing waits for a confirmation",

@@ -235,6 +235,9 @@ pub struct DockReturn {
     pub pick_up: super::motion::PickUpJoints,
 }
 
+/// How a status's `holding` begins while a gate waits for `confirm`.
+pub const WAITING_FOR_CONFIRM: &str = "waiting for the operator to confirm";
+
 /// The supervisor's working set.
 pub struct Ctx {
     pub devices: Devices,
@@ -441,7 +444,11 @@ impl Ctx {
             });
             return Ok(());
         }
-        let holding = format!("waiting for the operator to confirm {what}");
+        // A confirmation sent before this gate was reached is not for it.
+        while let Ok(stale) = self.control.try_recv() {
+            tracing::warn!("discarded {stale:?}: sent before the gate `{what}` was reached");
+        }
+        let holding = format!("{WAITING_FOR_CONFIRM} {what}");
         tracing::info!(state = %self.state_path(), "{holding}");
         self.status
             .send_modify(|s| s.holding = Some(holding.clone()));

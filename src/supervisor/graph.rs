@@ -113,7 +113,7 @@ pub fn substeps(state: StateId) -> &'static [&'static str] {
         StateId::Reconstruct => &["PlanViews", "MoveToView", "Capture", "Integrate"],
         StateId::PickUp => &["ConfirmPickUp", "Approach", "Grasp", "Verify", "Lift"],
         StateId::Release => &["ConfirmRelease", "Takeoff", "Open"],
-        StateId::Scout => &["Fly", "Land"],
+        StateId::Scout => &["Fly", "Land", "Retract"],
         _ => &[],
     }
 }

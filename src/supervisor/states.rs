@@ -1181,6 +1181,7 @@ impl Scout {
         r.map_err(|e| ctx.device_fault("land", 1, &e))?;
         ctx.motors_commanded = false;
         ctx.set_custody(Custody::Landed);
+        self.retract(ctx).await?;
         let stats = if video {
             let r = ctx.devices.mav.video_off().await;
             ctx.command("mav", "streamoff", &r);
@@ -1194,6 +1195,63 @@ impl Scout {
             video: stats,
             launch: Some(self.choice),
         }))
+    }
+}
+
+impl Scout {
+    /// The arm goes back to rest, the gripper open and empty, on a path
+    /// planned in the launch's map, so the carrier is ready for the next
+    /// mission. No path is recorded and left to the next preflight, which
+    /// refuses an arm away from rest.
+    async fn retract(&self, ctx: &mut Ctx) -> Result<(), Fault> {
+        ctx.enter_step("Retract");
+        let rest = ctx
+            .devices
+            .arm
+            .named_configuration("rest")
+            .unwrap_or(crate::launch::REST_JOINTS);
+        let q = ctx
+            .devices
+            .arm
+            .state()
+            .await
+            .map_err(|e| ctx.device_fault("read the arm's state", 1, &e))?
+            .positions_rad;
+        if at_joints(&q, &rest) {
+            return Ok(());
+        }
+        let checker = self.choice.setup.released.clone();
+        let params = planner_params(ctx);
+        let planned = compute(move |cancel| plan(&checker, &q, &[rest], &params, Some(cancel)))
+            .await
+            .map_err(|e| {
+                fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "plan the retract",
+                    e.to_string(),
+                )
+            })?;
+        match planned {
+            Ok(p) => {
+                let t = motion::to_hal(&p.trajectory).map_err(|e| {
+                    fault_msg(
+                        ctx,
+                        AbortCause::DeviceFault { arm_stopped: false },
+                        "time the retract",
+                        e.to_string(),
+                    )
+                })?;
+                execute(ctx, &t, "retract to rest").await
+            }
+            Err(e) => {
+                ctx.note(
+                    format!("no path back to rest ({e}): the arm stays at the launch pose"),
+                    json!({}),
+                );
+                Ok(())
+            }
+        }
     }
 }
 

@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod config;
+mod daemon;
 mod journal;
 mod kin;
 mod launch;

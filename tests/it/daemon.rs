@@ -1,0 +1,500 @@
+//! The daemon end to end: the operator socket against a daemon on the
+//! simulated carrier (real time), bad input, access, and crash recovery.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+const BIN: &str = env!("CARGO_BIN_EXE_mavlaunch");
+
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+    state: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn spawn_in(dir: tempfile::TempDir, carrier: Option<&Path>) -> Daemon {
+    let socket = dir.path().join("control.sock");
+    let state = dir.path().join("state");
+    let mut cmd = Command::new(BIN);
+    cmd.args([
+        "daemon",
+        "--scene",
+        "missions/scenes/lab-mockup.toml",
+        "--socket",
+    ])
+    .arg(&socket)
+    .arg("--state-dir")
+    .arg(&state)
+    .stdout(Stdio::null())
+    .stderr(Stdio::null());
+    if let Some(c) = carrier {
+        cmd.arg("--carrier").arg(c);
+    }
+    let child = cmd.spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while UnixStream::connect(&socket).is_err() {
+        assert!(Instant::now() < deadline, "the daemon never listened");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    Daemon {
+        child,
+        socket,
+        state,
+        _dir: dir,
+    }
+}
+
+fn spawn() -> Daemon {
+    spawn_in(tempfile::tempdir().unwrap(), None)
+}
+
+/// One request, one reply.
+fn ask(socket: &Path, request: Value) -> Value {
+    let mut stream = UnixStream::connect(socket).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    writeln!(stream, "{request}").unwrap();
+    let mut line = String::new();
+    BufReader::new(&stream).read_line(&mut line).unwrap();
+    serde_json::from_str(&line).unwrap()
+}
+
+fn req(kind: &str) -> Value {
+    json!({ "v": 1, "type": kind })
+}
+
+fn status(d: &Daemon) -> Value {
+    ask(&d.socket, req("status"))
+}
+
+fn mission() -> String {
+    std::fs::canonicalize("missions/lab-mockup.toml")
+        .unwrap()
+        .display()
+        .to_string()
+}
+
+fn start(d: &Daemon) -> Value {
+    ask(
+        &d.socket,
+        json!({ "v": 1, "type": "start", "mission": mission() }),
+    )
+}
+
+/// Polls status until `pred` holds.
+fn wait_status(d: &Daemon, what: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let s = status(d);
+        if pred(&s) {
+            return s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "waited {timeout:?} for {what}; last status {s}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
+    let d = spawn();
+    let s = status(&d);
+    assert_eq!(
+        (s["v"].clone(), s["ok"].clone(), s["phase"].clone()),
+        (json!(1), json!(true), json!("idle"))
+    );
+
+    // A watcher sees the run's events.
+    let watcher = UnixStream::connect(&d.socket).unwrap();
+    writeln!(&watcher, "{}", req("watch")).unwrap();
+    let mut watch = BufReader::new(watcher.try_clone().unwrap());
+    let mut line = String::new();
+    watch.read_line(&mut line).unwrap();
+    assert_eq!(
+        serde_json::from_str::<Value>(&line).unwrap()["watching"],
+        true
+    );
+
+    let started = start(&d);
+    assert_eq!(started["ok"], true, "{started}");
+    // A second start while one runs is refused.
+    let busy = start(&d);
+    assert_eq!(busy["error"]["code"], "busy");
+    // A confirm nothing waits for is refused (and not kept for later).
+    assert_eq!(
+        ask(&d.socket, req("confirm"))["error"]["code"],
+        "nothing_to_confirm"
+    );
+
+    // Pause holds before the next state; resume goes on.
+    assert_eq!(ask(&d.socket, req("pause"))["ok"], true);
+    let held = wait_status(&d, "the pause", Duration::from_secs(60), |s| {
+        s["holding"].as_str().is_some_and(|h| h.contains("paused"))
+    });
+    let held_at = held["state_path"].clone();
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(
+        status(&d)["state_path"],
+        held_at,
+        "nothing moves while paused"
+    );
+    assert_eq!(ask(&d.socket, req("resume"))["ok"], true);
+
+    // The mission holds at the release gate until confirmed.
+    let gate = wait_status(&d, "the release gate", Duration::from_secs(120), |s| {
+        s["holding"]
+            .as_str()
+            .is_some_and(|h| h.contains("confirm the release"))
+    });
+    assert_eq!(gate["custody"], "gripped");
+    assert_eq!(gate["state_path"], "Release/ConfirmRelease");
+    let confirmed = ask(&d.socket, req("confirm"));
+    assert_eq!(confirmed["ok"], true, "{confirmed}");
+    wait_status(&d, "the scouting flight", Duration::from_secs(60), |s| {
+        s["state"] == "scout"
+    });
+    let aborted = ask(
+        &d.socket,
+        json!({ "v": 1, "type": "abort", "reason": "test: wind" }),
+    );
+    assert_eq!(aborted["ok"], true, "{aborted}");
+    let end = wait_status(&d, "the abort", Duration::from_secs(60), |s| {
+        s["phase"] != "running"
+    });
+    assert_eq!(end["state_path"], "Aborted");
+    assert_eq!(
+        end["custody"], "landed",
+        "the abort in Scout lands the MAV: {end}"
+    );
+    assert!(end["last_fault"].as_str().unwrap().contains("test: wind"));
+
+    // The watcher saw the transitions, the custody changes and the abort.
+    watcher
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let mut kinds = Vec::new();
+    loop {
+        line.clear();
+        match watch.read_line(&mut line) {
+            Ok(0) | Err(_) => break,
+            Ok(_) => {
+                let v: Value = serde_json::from_str(&line).unwrap();
+                assert_eq!(v["v"], 1);
+                kinds.push(v["event"]["kind"].as_str().unwrap_or("").to_owned());
+                if v["event"]["kind"] == "abort" {
+                    break;
+                }
+            }
+        }
+    }
+    for kind in ["transition", "custody", "command", "operator", "abort"] {
+        assert!(
+            kinds.iter().any(|k| k == kind),
+            "the watch lacks {kind}: {kinds:?}"
+        );
+    }
+    // The run's journal holds the whole run and verifies.
+    let shown = Command::new(BIN)
+        .args(["journal", "show", "latest", "--json", "--state-dir"])
+        .arg(&d.state)
+        .output()
+        .unwrap();
+    assert_eq!(
+        shown.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&shown.stderr)
+    );
+    let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(
+        records
+            .iter()
+            .any(|r| r["kind"] == "operator" && r["request"] == "confirm")
+    );
+    assert_eq!(records.last().unwrap()["kind"], "run_end");
+}
+
+#[test]
+fn bad_input_is_refused_while_a_mission_runs() {
+    let d = spawn();
+    assert_eq!(start(&d)["ok"], true);
+    let raw = |bytes: &[u8]| -> Value {
+        let mut s = UnixStream::connect(&d.socket).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let _ = s.write_all(bytes);
+        let mut line = String::new();
+        BufReader::new(&s).read_line(&mut line).unwrap();
+        serde_json::from_str(&line).unwrap()
+    };
+    assert_eq!(raw(b"{nope\n")["error"]["code"], "bad_json");
+    assert_eq!(
+        raw(b"{\"v\":1,\"type\":\"launch\"}\n")["error"]["code"],
+        "unknown_type"
+    );
+    assert_eq!(
+        raw(b"{\"v\":1,\"type\":\"status\",\"x\":1}\n")["error"]["code"],
+        "unknown_field"
+    );
+    assert_eq!(
+        raw(b"{\"v\":9,\"type\":\"status\"}\n")["error"]["code"],
+        "bad_version"
+    );
+    let mut long = vec![b'a'; 70 * 1024];
+    long.push(b'\n');
+    assert_eq!(raw(&long)["error"]["code"], "line_too_long");
+    // The connection goes on after a bad line.
+    let mut s = UnixStream::connect(&d.socket).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    writeln!(s, "garbage").unwrap();
+    writeln!(s, "{}", req("status")).unwrap();
+    let mut r = BufReader::new(s.try_clone().unwrap());
+    let (mut a, mut b) = (String::new(), String::new());
+    r.read_line(&mut a).unwrap();
+    r.read_line(&mut b).unwrap();
+    assert_eq!(serde_json::from_str::<Value>(&a).unwrap()["ok"], false);
+    assert_eq!(
+        serde_json::from_str::<Value>(&b).unwrap()["phase"],
+        "running"
+    );
+    // A flood of clients: past the limit, refused.
+    let flood: Vec<UnixStream> = (0..40)
+        .map(|_| UnixStream::connect(&d.socket).unwrap())
+        .collect();
+    std::thread::sleep(Duration::from_millis(500));
+    let mut refused = 0;
+    for c in &flood {
+        c.set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+        let mut line = String::new();
+        if BufReader::new(c).read_line(&mut line).is_ok_and(|n| n > 0) {
+            let v: Value = serde_json::from_str(&line).unwrap();
+            assert_eq!(v["error"]["code"], "too_many_clients");
+            refused += 1;
+        }
+    }
+    assert!(refused >= 40 - 16, "only {refused} refused");
+    drop(flood);
+    std::thread::sleep(Duration::from_millis(300));
+    // The mission carried on.
+    let s = status(&d);
+    assert_eq!(s["phase"], "running", "{s}");
+    assert_eq!(ask(&d.socket, req("abort"))["ok"], true);
+}
+
+/// `setpriv` runs a client as another user.
+fn setpriv() -> Option<PathBuf> {
+    ["/usr/bin/setpriv", "/bin/setpriv"]
+        .iter()
+        .map(PathBuf::from)
+        .find(|p| p.exists())
+}
+
+#[test]
+fn peers_are_checked_against_the_allow_list() {
+    let Some(setpriv) = setpriv() else {
+        assert!(std::env::var_os("CI").is_none(), "setpriv is needed in CI");
+        eprintln!("skipped: no setpriv to run a client as another user");
+        return;
+    };
+    if !nix_is_root() {
+        eprintln!("skipped: needs root to run a client as another user");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let carrier = dir.path().join("carrier.toml");
+    // uid 65534 may observe; uid 65533 nothing.
+    std::fs::write(&carrier, "[daemon]\nobserve_uids = [65534]\n").unwrap();
+    let d = spawn_in(dir, Some(&carrier));
+    // Open the socket to everyone, so that the daemon's own check decides.
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&d.socket, std::fs::Permissions::from_mode(0o666)).unwrap();
+    std::fs::set_permissions(
+        d.socket.parent().unwrap(),
+        std::fs::Permissions::from_mode(0o755),
+    )
+    .unwrap();
+    let as_user = |uid: &str, cmd: &str| -> (Option<i32>, String) {
+        let out = Command::new(&setpriv)
+            .args([
+                &format!("--reuid={uid}"),
+                &format!("--regid={uid}"),
+                "--clear-groups",
+                BIN,
+                cmd,
+                "--json",
+                "--socket",
+            ])
+            .arg(&d.socket)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).to_string(),
+        )
+    };
+    let (code, out) = as_user("65534", "status");
+    assert_eq!(code, Some(0), "{out}");
+    let (code, out) = as_user("65534", "abort");
+    assert_eq!(code, Some(1));
+    assert!(out.contains("forbidden"), "{out}");
+    let (code, out) = as_user("65533", "status");
+    assert_eq!(code, Some(1));
+    assert!(out.contains("forbidden"), "{out}");
+}
+
+fn nix_is_root() -> bool {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0)
+}
+
+/// kill -9 at seeded instants of a mission: the journal verifies up to the
+/// last record, the restarted daemon holds with the last custody, and
+/// nothing starts until an operator confirms.
+#[test]
+fn killed_anywhere_it_restarts_holding() {
+    let dir = tempfile::tempdir().unwrap();
+    let keep = dir.path().to_owned();
+    let mut d = spawn_in(dir, None);
+    // Seeded instants (seconds into the mission): early, mid, late.
+    let mut seed: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut instants = Vec::new();
+    for range in [(0.5, 8.0), (8.0, 20.0), (20.0, 30.0)] {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        let f = (seed % 1000) as f64 / 1000.0;
+        instants.push(range.0 + f * (range.1 - range.0));
+    }
+    for t in instants {
+        assert_eq!(start(&d)["ok"], true);
+        std::thread::sleep(Duration::from_secs_f64(t));
+        let before = status(&d);
+        let _ = d.child.kill();
+        let _ = d.child.wait();
+        // The journal verifies up to its last record.
+        let shown = Command::new(BIN)
+            .args(["journal", "show", "latest", "--json", "--state-dir"])
+            .arg(&d.state)
+            .output()
+            .unwrap();
+        assert_eq!(
+            shown.status.code(),
+            Some(0),
+            "killed at {t:.1} s: {}",
+            String::from_utf8_lossy(&shown.stderr)
+        );
+        let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let last_custody = records
+            .iter()
+            .rev()
+            .find(|r| r["kind"] == "custody")
+            .map_or(json!("docked"), |r| r["to"].clone());
+        // Restart in the same state dir.
+        let socket = d.socket.clone();
+        let state = d.state.clone();
+        let child = Command::new(BIN)
+            .args([
+                "daemon",
+                "--scene",
+                "missions/scenes/lab-mockup.toml",
+                "--socket",
+            ])
+            .arg(&socket)
+            .arg("--state-dir")
+            .arg(&state)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        d.child = child;
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while UnixStream::connect(&socket).is_err() {
+            assert!(Instant::now() < deadline);
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let s = status(&d);
+        assert_eq!(s["phase"], "holding", "killed at {t:.1} s ({before}): {s}");
+        assert_eq!(s["custody"], last_custody, "killed at {t:.1} s: {s}");
+        // Nothing moves without an operator.
+        let refused = start(&d);
+        assert_eq!(refused["error"]["code"], "holding", "{refused}");
+        std::thread::sleep(Duration::from_millis(500));
+        assert_eq!(status(&d)["phase"], "holding");
+        // The operator's decision releases the hold.
+        assert_eq!(ask(&d.socket, req("confirm"))["ok"], true);
+        assert_eq!(status(&d)["phase"], "idle");
+    }
+    drop(keep);
+}
+
+#[test]
+fn sigterm_runs_the_abort_ladder_then_exits_and_a_second_does_not_skip_it() {
+    let mut d = spawn();
+    assert_eq!(start(&d)["ok"], true);
+    wait_status(&d, "the mapping", Duration::from_secs(60), |s| {
+        s["state"] == "reconstruct"
+    });
+    let pid = d.child.id().to_string();
+    for _ in 0..2 {
+        assert!(
+            Command::new("kill")
+                .args(["-TERM", &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let code = loop {
+        if let Some(status) = d.child.try_wait().unwrap() {
+            break status.code();
+        }
+        assert!(Instant::now() < deadline, "the daemon did not stop");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(code, Some(0));
+    let shown = Command::new(BIN)
+        .args(["journal", "show", "latest", "--json", "--state-dir"])
+        .arg(&d.state)
+        .output()
+        .unwrap();
+    let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let abort = records
+        .iter()
+        .find(|r| r["kind"] == "abort")
+        .expect("the ladder ran");
+    assert_eq!(abort["actions"][0], "stop the arm");
+    assert!(
+        records
+            .iter()
+            .any(|r| r["kind"] == "command" && r["command"] == "stop (abort)")
+    );
+    assert_eq!(records.last().unwrap()["kind"], "run_end");
+    assert!(!d.socket.exists(), "the socket is removed on a clean stop");
+}
