@@ -70,6 +70,20 @@ impl EventSink for JournalSink {
     }
 }
 
+fn append_to_latest(state_dir: &Path, record: &Value) {
+    let opened = journal::latest_run(state_dir)
+        .and_then(|run| run.map(|r| Journal::open_append(&r.journal)).transpose());
+    match opened {
+        Ok(Some((mut j, _))) => {
+            if let Err(e) = j.append(record, Durability::Sync) {
+                tracing::error!("journal: {e}");
+            }
+        }
+        Ok(None) => tracing::debug!("no run to journal {record} in"),
+        Err(e) => tracing::error!("journal: {e}"),
+    }
+}
+
 fn append(journal: &SharedJournal, record: &Value) {
     match journal.lock() {
         Ok(mut j) => {
@@ -128,8 +142,16 @@ pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError>
         Err(e) => return Err(e),
     }
     let records = journal::read_records(&run.journal)?;
-    if records.last().is_some_and(|r| r["kind"] == "run_end") {
-        return Ok(None);
+    match records.last().map(|r| (r["kind"].as_str(), r)) {
+        // An operator released the last hold.
+        Some((Some("hold_released"), _)) => return Ok(None),
+        Some((Some("run_end"), end)) => {
+            return Ok(end["hold"].as_str().map(|reason| Phase::Holding {
+                reason: format!("run {}: {reason}", run.run_id),
+                custody: custody_named(end["custody"].as_str()),
+            }));
+        }
+        _ => {}
     }
     let custody = records
         .iter()
@@ -155,6 +177,10 @@ pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError>
         ),
         custody,
     }))
+}
+
+fn custody_named(name: Option<&str>) -> Option<Custody> {
+    Custody::ALL.into_iter().find(|c| Some(c.name()) == name)
 }
 
 pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
@@ -241,6 +267,16 @@ async fn serve(
     let listener = server::bind(&args.socket).await?;
     let (op_tx, mut op_rx) = mpsc::unbounded_channel();
     let shared = Shared::new(initial.unwrap_or(Phase::Idle), op_tx);
+    // On the simulated carrier a released hold stands for the person who
+    // put the MAV back on its dock.
+    let world = sim.sim.world();
+    if let Ok(mut f) = shared.on_release_hold.lock() {
+        *f = Some(Box::new(move || {
+            if !world.redock() {
+                tracing::warn!("the simulated MAV is in the gripper: it stays there");
+            }
+        }));
+    }
     let access = AccessPolicy {
         carrier: carrier.daemon.clone(),
         own_uid: nix_free_uid(),
@@ -312,6 +348,7 @@ async fn serve(
                                 "custody": outcome.custody,
                                 "exit_code": outcome.exit_code,
                                 "fault": outcome.fault.as_ref().map(ToString::to_string),
+                                "hold": server::hold_after(&outcome),
                             }));
                         }
                         core.finish(ctx, &outcome);
@@ -329,8 +366,11 @@ async fn serve(
                 }
             }
             Some(record) = op_rx.recv() => {
-                if let Some(j) = current.lock().ok().and_then(|s| s.clone()) {
-                    append(&j, &record);
+                match current.lock().ok().and_then(|s| s.clone()) {
+                    Some(j) => append(&j, &record),
+                    // Between missions: the last run's journal takes it (a
+                    // released hold must survive a restart).
+                    None => append_to_latest(&args.state_dir, &record),
                 }
             }
             _ = sigterm.recv() => {

@@ -107,6 +107,9 @@ pub struct Shared {
     pub heartbeat: Arc<Heartbeat>,
     /// Operator requests, with their peers, for the journal.
     pub operator_log: mpsc::UnboundedSender<Value>,
+    /// What releasing a hold does to the world: on the simulated carrier,
+    /// the person's part (the MAV back on its dock).
+    pub on_release_hold: Mutex<Option<Box<dyn Fn() + Send>>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -125,6 +128,7 @@ impl Shared {
             watchers: Watchers::default(),
             heartbeat: Arc::new(Heartbeat::default()),
             operator_log,
+            on_release_hold: Mutex::new(None),
         })
     }
 
@@ -435,6 +439,15 @@ async fn handle(
             if !matches!(shared.phase(), Phase::Running { .. }) {
                 return Err(ProtocolError::new("not_running", "no mission is running"));
             }
+            // A flying MAV cannot wait on the ground's pause: it would land
+            // by itself within 15 s while the mission believed it airborne.
+            let custody = lock(&shared.status).as_ref().map(|s| s.borrow().custody);
+            if matches!(custody, Some(Custody::Released | Custody::Airborne)) {
+                return Err(ProtocolError::new(
+                    "flying",
+                    "the MAV is flying: a pause is refused; abort lands it",
+                ));
+            }
             shared.pause.send_replace(true);
             Ok(
                 json!({ "paused": true, "note": "the mission holds before its next state, the arm stopped" }),
@@ -446,6 +459,14 @@ async fn handle(
         }
         Request::Confirm => {
             if let Phase::Holding { reason, custody } = shared.phase() {
+                // The operator's decision: the carrier is safe and the MAV is
+                // back on its dock. Journaled, so a restart does not hold again.
+                let _ = shared
+                    .operator_log
+                    .send(json!({ "kind": "hold_released", "reason": reason }));
+                if let Some(f) = lock(&shared.on_release_hold).as_ref() {
+                    f();
+                }
                 shared.set_phase(Phase::Idle);
                 let custody = custody.map_or("unknown".to_owned(), |c| c.to_string());
                 tracing::warn!(
@@ -473,6 +494,30 @@ async fn handle(
 
 /// Opens a run's durable record for a mission's name: its id and sink.
 pub type OpenRun = dyn FnMut(&str) -> Result<(String, Box<dyn EventSink>), String> + Send;
+
+/// Why the daemon must hold after a mission, if it must: the ladder held
+/// (a gripped MAV, a stopped arm), or the MAV is not on its dock (it landed
+/// somewhere), so the next mission cannot start until a person re-docks it
+/// and confirms. Idle always means: the MAV is docked.
+pub fn hold_after(outcome: &crate::supervisor::Outcome) -> Option<String> {
+    if outcome.abort.as_ref().is_some_and(|a| a.holds)
+        || outcome
+            .fault
+            .as_ref()
+            .is_some_and(|_| outcome.custody == Custody::Gripped)
+    {
+        return Some(format!(
+            "the mission ended in {} holding, the MAV {}",
+            outcome.state, outcome.custody
+        ));
+    }
+    (outcome.custody != Custody::Docked).then(|| {
+        format!(
+            "the MAV is {} away from its dock: put it back on the dock, then confirm",
+            outcome.custody
+        )
+    })
+}
 
 /// What the core needs to run missions.
 pub struct Core {
@@ -574,14 +619,12 @@ impl Core {
         *lock(&self.shared.abort) = None;
         *lock(&self.shared.control) = None;
         *lock(&self.shared.last_fault) = outcome.fault.as_ref().map(ToString::to_string);
-        let holds = outcome.abort.as_ref().is_some_and(|a| a.holds);
-        let phase = if holds {
-            Phase::Holding {
-                reason: format!("the mission ended in {} holding", outcome.state),
+        let phase = match hold_after(outcome) {
+            Some(reason) => Phase::Holding {
+                reason,
                 custody: Some(outcome.custody),
-            }
-        } else {
-            Phase::Idle
+            },
+            None => Phase::Idle,
         };
         self.shared.set_phase(phase);
         self.devices = Some(ctx.devices);

@@ -262,6 +262,9 @@ pub struct Ctx {
     pub dock_return: Option<DockReturn>,
     /// True while the operator holds the mission (between states).
     pub pause: watch::Receiver<bool>,
+    /// A grasp ended without a known outcome (an error or a cancelled
+    /// close): the MAV may be between the fingers, so an abort holds.
+    pub custody_uncertain: bool,
     pub heartbeat: Arc<Heartbeat>,
     state: StateId,
     step: String,
@@ -304,6 +307,7 @@ impl Ctx {
             seed,
             dock_return: None,
             pause: watch::channel(false).1,
+            custody_uncertain: false,
             heartbeat: Arc::new(Heartbeat::default()),
             state: StateId::Init,
             step: String::new(),

@@ -85,6 +85,7 @@ pub struct Recorder {
     write_error: Option<String>,
     /// The first sink error: the durable record is lost from there on.
     sink_error: Option<String>,
+    failed_sinks: Vec<usize>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -107,6 +108,7 @@ impl Recorder {
             sinks: Vec::new(),
             write_error: None,
             sink_error: None,
+            failed_sinks: Vec::new(),
         }
     }
 
@@ -140,13 +142,16 @@ impl Recorder {
             }
         }
         let durable = event.what.is_durable();
-        for sink in &mut self.sinks {
-            if self.sink_error.is_some() {
-                break;
+        for (i, sink) in self.sinks.iter_mut().enumerate() {
+            // A failed sink is not written again (a failed fsync is never
+            // retried); the others go on.
+            if self.failed_sinks.contains(&i) {
+                continue;
             }
             if let Err(e) = sink.write(&event, durable) {
                 tracing::error!("the durable record failed: {e}");
-                self.sink_error = Some(e);
+                self.failed_sinks.push(i);
+                self.sink_error.get_or_insert(e);
             }
         }
         self.events.push(event);

@@ -130,6 +130,23 @@ pub fn checker_in(
     .map_err(|e| MotionError::Model(e.to_string()))
 }
 
+/// [`checker_in`] on a blocking thread: building the obstacle grid and its
+/// distance field takes milliseconds, which the supervisor's loop must not
+/// spend (an abort could not be served meanwhile).
+pub async fn checker_in_background(
+    carrier: &Carrier,
+    world_from_base: &Pose,
+    map: &OccupancyMap,
+    unknown: UnknownPolicy,
+    tool: &ToolSetup,
+    with_dock_plate: bool,
+) -> Result<CollisionChecker, MotionError> {
+    let (c, w, m, t) = (carrier.clone(), *world_from_base, map.clone(), tool.clone());
+    super::context::compute(move |_| checker_in(&c, &w, &m, unknown, &t, with_dock_plate))
+        .await
+        .map_err(|e| MotionError::Model(e.to_string()))?
+}
+
 pub fn open_empty() -> ToolSetup {
     ToolSetup {
         gripper: GripperState::Open,

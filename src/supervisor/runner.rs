@@ -354,8 +354,44 @@ async fn run_ladder(
         holds: plan.holds,
     });
     let mut queue: std::collections::VecDeque<SafeAction> = plan.actions.iter().copied().collect();
+    let heartbeat = ctx.heartbeat.clone();
     while let Some(action) = queue.pop_front() {
-        act(ctx, action).await;
+        if action == SafeAction::ReturnToDock {
+            // The return is a motion: another abort stops it and holds.
+            let interrupted = {
+                let ret = beating(return_to_dock(ctx), &heartbeat);
+                tokio::pin!(ret);
+                tokio::select! {
+                    r = &mut ret => Err(r),
+                    Some(reason) = aborts.recv() => Ok(reason),
+                }
+            };
+            match interrupted {
+                Ok(reason) => {
+                    ctx.record(EventKind::Operator {
+                        request: format!("abort during the return to the dock: {reason}"),
+                    });
+                    let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.arm.stop()).await;
+                    record_action(ctx, "arm", "stop", r);
+                    ctx.note(
+                        "the return to the dock was aborted: holding the MAV",
+                        json!({}),
+                    );
+                }
+                Err(Ok(())) => {}
+                Err(Err(why)) => {
+                    tracing::error!("return to the dock failed: {why}; holding the MAV");
+                    let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.arm.stop()).await;
+                    record_action(ctx, "arm", "stop", r);
+                    ctx.note(
+                        format!("return to the dock failed: {why}; holding the MAV"),
+                        json!({}),
+                    );
+                }
+            }
+            continue;
+        }
+        beating(act(ctx, action), &heartbeat).await;
         // A second abort: harmless unless the situation got worse.
         while let Ok(reason) = aborts.try_recv() {
             ctx.record(EventKind::Operator {
@@ -374,8 +410,9 @@ async fn run_ladder(
             }
         }
     }
-    // A MAV still in the hand (a return that failed) waits for an operator.
-    if ctx.custody == Custody::Gripped {
+    // A MAV still in the hand (a return that failed), or one whose grasp
+    // ended unknown, waits for an operator.
+    if ctx.custody == Custody::Gripped || ctx.custody_uncertain {
         plan.holds = true;
     }
     plan
@@ -421,16 +458,20 @@ async fn act(ctx: &mut Ctx, action: SafeAction) {
                 );
             }
         }
-        SafeAction::ReturnToDock => {
-            if let Err(why) = return_to_dock(ctx).await {
-                tracing::error!("return to the dock failed: {why}; holding the MAV");
-                let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.arm.stop()).await;
-                record_action(ctx, "arm", "stop", r);
-                ctx.note(
-                    format!("return to the dock failed: {why}; holding the MAV"),
-                    json!({}),
-                );
-            }
+        // Run by the ladder itself, abortable (see `run_ladder`).
+        SafeAction::ReturnToDock => {}
+    }
+}
+
+/// Runs `work` while beating the heartbeat, so a long ladder action (a
+/// landing, a return to the dock) does not look like a wedged loop.
+async fn beating<T>(work: impl Future<Output = T>, heartbeat: &Heartbeat) -> T {
+    tokio::pin!(work);
+    let mut pulse = tokio::time::interval(HEARTBEAT_PERIOD);
+    loop {
+        tokio::select! {
+            r = &mut work => return r,
+            _ = pulse.tick() => heartbeat.beat(),
         }
     }
 }
@@ -445,7 +486,7 @@ async fn return_to_dock(ctx: &mut Ctx) -> Result<(), String> {
     let carrier = ctx.carrier.clone();
     let mission = ctx.mission.clone();
     let unknown = motion::unknown_policy(&carrier, &mission, &ret.world_from_base);
-    let attached = motion::checker_in(
+    let attached = motion::checker_in_background(
         &carrier,
         &ret.world_from_base,
         &ret.map,
@@ -453,6 +494,7 @@ async fn return_to_dock(ctx: &mut Ctx) -> Result<(), String> {
         &motion::closed_with_mav(&carrier),
         true,
     )
+    .await
     .map_err(|e| e.to_string())?;
     let q = ctx
         .devices

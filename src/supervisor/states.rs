@@ -112,9 +112,6 @@ impl Init {
         let r = ctx.devices.mav.connect().await;
         ctx.command("mav", "connect", &r);
         r.map_err(|e| ctx.device_fault("connect to the MAV", 1, &e))?;
-        let r = ctx.devices.gripper.activate().await;
-        ctx.command("gripper", "activate", &r);
-        r.map_err(|e| ctx.device_fault("activate the gripper", 1, &e))?;
 
         ctx.enter_step("Preflight");
         let arm = ctx
@@ -147,6 +144,11 @@ impl Init {
                 ),
             ));
         }
+        // Activating a Robotiq re-homes its fingers (a full stroke): only
+        // once the arm is known to be at rest and not stopped.
+        let r = ctx.devices.gripper.activate().await;
+        ctx.command("gripper", "activate", &r);
+        r.map_err(|e| ctx.device_fault("activate the gripper", 1, &e))?;
         let battery = ctx.devices.mav.battery_pct().await;
         ctx.command("mav", "battery?", &battery);
         let battery = battery.map_err(|e| ctx.device_fault("read the MAV's battery", 1, &e))?;
@@ -237,7 +239,7 @@ impl Reconstruct {
         // Before the launch region is mapped, the only unknown space the
         // arm must not enter is that region itself.
         let unknown = motion::unknown_policy(&carrier, &mission, &self.world_from_base);
-        let checker = motion::checker_in(
+        let checker = motion::checker_in_background(
             &carrier,
             &self.world_from_base,
             &map,
@@ -245,6 +247,7 @@ impl Reconstruct {
             &motion::open_empty(),
             true,
         )
+        .await
         .map_err(|e| {
             fault_msg(
                 ctx,
@@ -370,7 +373,7 @@ impl Reconstruct {
         params: &PlannerParams,
         label: &str,
     ) -> Result<bool, Fault> {
-        let checker = motion::checker_in(
+        let checker = motion::checker_in_background(
             &ctx.carrier,
             &self.world_from_base,
             map,
@@ -378,6 +381,7 @@ impl Reconstruct {
             &motion::open_empty(),
             true,
         )
+        .await
         .map_err(|e| {
             fault_msg(
                 ctx,
@@ -449,20 +453,45 @@ impl Reconstruct {
                 * carrier.arm.base_from_arm
                 * carrier.arm_kinematics().base_from_tool(&arm.positions_rad)
                 * carrier.camera.gripper_from_camera;
+            // Off the runtime: a frame's integration takes milliseconds.
             let to_world = world_from_camera.cast::<f32>();
-            let points: Vec<Point3<f32>> = frame
-                .points_in_camera
-                .points
-                .iter()
-                .filter(|p| p.coords.iter().all(|c| c.is_finite()))
-                .map(|p| to_world * p)
-                .collect();
-            let origin = to_world * Point3::origin();
-            let stats =
-                map.insert_point_cloud(&points, origin, Some(ctx.mission.mapping.max_range_m));
+            let max_range_m = ctx.mission.mapping.max_range_m;
+            let resolution_m = map.resolution_m();
+            let placeholder = OccupancyMap::new(resolution_m).map_err(|e| {
+                fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "integrate the frame",
+                    e.to_string(),
+                )
+            })?;
+            let mut owned = std::mem::replace(map, placeholder);
+            let cloud = frame.points_in_camera;
+            let integrated = compute(move |_| {
+                let points: Vec<Point3<f32>> = cloud
+                    .points
+                    .iter()
+                    .filter(|p| p.coords.iter().all(|c| c.is_finite()))
+                    .map(|p| to_world * p)
+                    .collect();
+                let origin = to_world * Point3::origin();
+                let stats = owned.insert_point_cloud(&points, origin, Some(max_range_m));
+                (owned, stats, points.len())
+            })
+            .await
+            .map_err(|e| {
+                fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "integrate the frame",
+                    e.to_string(),
+                )
+            })?;
+            let (owned, stats, count) = integrated;
+            *map = owned;
             report.views_captured += 1;
             ctx.note(
-                format!("integrated {} points from {label}", points.len()),
+                format!("integrated {count} points from {label}"),
                 json!({ "stats": format!("{stats:?}") }),
             );
             return Ok(());
@@ -533,47 +562,44 @@ impl PlanLaunch {
             .named_configuration("rest")
             .unwrap_or(crate::launch::REST_JOINTS);
         let plate_free = motion::unknown_policy(&carrier, &mission, &self.world_from_base);
-        let (open, closed) = (motion::open_empty(), motion::closed_with_mav(&carrier));
-        let build = |tool: &crate::collision::ToolSetup, plate| {
-            motion::checker_in(
-                &carrier,
-                &self.world_from_base,
-                &self.map,
-                plate_free,
-                tool,
-                plate,
-            )
-        };
-        let checkers = (|| {
-            Ok::<_, motion::MotionError>((
+        // The pick-up's checkers and joints, off the runtime.
+        let (c, m, w, map) = (
+            carrier.clone(),
+            mission.clone(),
+            self.world_from_base,
+            self.map.clone(),
+        );
+        let found = compute(move |_| {
+            let (open, closed) = (motion::open_empty(), motion::closed_with_mav(&c));
+            let build = |tool: &crate::collision::ToolSetup, plate| {
+                motion::checker_in(&c, &w, &map, plate_free, tool, plate)
+            };
+            let (open_plate, open_free, closed_free) = (
                 build(&open, true)?,
                 build(&open, false)?,
                 build(&closed, false)?,
-            ))
-        })()
+            );
+            motion::pick_up_joints(&c, &m, &open_plate, &open_free, &closed_free, &rest)
+        })
+        .await
         .map_err(|e| {
             fault_msg(
                 ctx,
                 AbortCause::DeviceFault { arm_stopped: false },
-                "build the collision model",
-                e.to_string(),
-            )
-        })?;
-        let pick_up = motion::pick_up_joints(
-            &carrier,
-            &mission,
-            &checkers.0,
-            &checkers.1,
-            &checkers.2,
-            &rest,
-        )
-        .map_err(|e| {
-            fault_msg(
-                ctx,
-                AbortCause::NoFeasibleLaunch,
                 "plan the pick-up",
                 e.to_string(),
             )
+        })?;
+        let pick_up = found.map_err(|e| {
+            let cause = match e {
+                motion::MotionError::Model(_) | motion::MotionError::Timing(_) => {
+                    AbortCause::DeviceFault { arm_stopped: false }
+                }
+                motion::MotionError::Unreachable(_) | motion::MotionError::Blocked(_) => {
+                    AbortCause::NoFeasibleLaunch
+                }
+            };
+            fault_msg(ctx, cause, "plan the pick-up", e.to_string())
         })?;
 
         let map = self.map;
@@ -736,7 +762,7 @@ impl PickUp {
             &mission,
             self.choice.setup.attached.world_from_base(),
         );
-        let checker = motion::checker_in(
+        let checker = motion::checker_in_background(
             &carrier,
             self.choice.setup.attached.world_from_base(),
             &self.map,
@@ -744,6 +770,7 @@ impl PickUp {
             &motion::open_empty(),
             true,
         )
+        .await
         .map_err(|e| {
             fault_msg(
                 ctx,
@@ -799,6 +826,9 @@ impl PickUp {
         let mut grasped = false;
         for attempt in 1..=attempts {
             ctx.enter_step("Grasp");
+            // Until the gripper says what it found, the MAV may be between
+            // closed fingers (a cancelled or failed close): an abort holds.
+            ctx.custody_uncertain = true;
             let r = ctx
                 .devices
                 .gripper
@@ -816,6 +846,7 @@ impl PickUp {
                 &r,
             );
             let outcome = r.map_err(|e| ctx.device_fault("grasp the MAV", attempt, &e))?;
+            ctx.custody_uncertain = false;
             ctx.enter_step("Verify");
             match outcome {
                 GraspOutcome::Grasped { width_m } => {
@@ -935,6 +966,16 @@ impl Release {
             () = tokio::time::sleep(delay) => None,
         };
         let opened = if early.is_none() {
+            // Custody turns at the open command, before the fingers move: from
+            // here an abort lands the MAV (it may be flying free) and never cuts
+            // its motors. A failed open is a fault that lands it too.
+            super::context::set_custody_fields(
+                &mut ctx.custody,
+                &mut ctx.recorder,
+                &ctx.status,
+                &open_path,
+                Custody::Released,
+            );
             let r = ctx.devices.gripper.open().await;
             let result = match &r {
                 Ok(()) => "ok".to_owned(),
@@ -949,17 +990,6 @@ impl Release {
                     result,
                 },
             );
-            if r.is_ok() {
-                // Custody follows the fingers at once: an abort from here on
-                // lands the MAV, it never cuts its motors.
-                super::context::set_custody_fields(
-                    &mut ctx.custody,
-                    &mut ctx.recorder,
-                    &ctx.status,
-                    &open_path,
-                    Custody::Released,
-                );
-            }
             Some(r)
         } else {
             None
@@ -1123,8 +1153,28 @@ impl Scout {
             }
             _ => false,
         };
-        // The MAV's frame at launch: the chosen launch pose.
-        let world_from_launch = self.choice.plan.candidate.world_from_mav;
+        // The video stops whatever happens to the flight.
+        let flown = self.flight(ctx, &mission).await;
+        let stats = if video {
+            let r = ctx.devices.mav.video_off().await;
+            ctx.command("mav", "streamoff", &r);
+            r.ok()
+        } else {
+            None
+        };
+        flown?;
+        ctx.note("scout flight done", json!({ "video": stats.map(|s| json!({ "bytes": s.bytes, "frames": s.frames, "datagrams": s.datagrams })) }));
+        Ok(ScoutNext::Done(Done {
+            hover: Some(self.hover),
+            video: stats,
+            launch: Some(self.choice),
+        }))
+    }
+}
+
+impl Scout {
+    /// The waypoints, the landing and the arm's retract.
+    async fn flight(&self, ctx: &mut Ctx, mission: &crate::config::Mission) -> Result<(), Fault> {
         let mut yaw_rad = 0.0;
         let mut at = Vector3::zeros();
         for (i, w) in mission.scout.waypoints.iter().enumerate() {
@@ -1174,7 +1224,6 @@ impl Scout {
             ctx.command("mav", "keep-alive", &r);
             r.map_err(|e| ctx.device_fault("keep the MAV's link alive", 1, &e))?;
         }
-        let _ = world_from_launch;
         ctx.enter_step("Land");
         let r = ctx.devices.mav.land().await;
         ctx.command("mav", "land", &r);
@@ -1182,23 +1231,9 @@ impl Scout {
         ctx.motors_commanded = false;
         ctx.set_custody(Custody::Landed);
         self.retract(ctx).await?;
-        let stats = if video {
-            let r = ctx.devices.mav.video_off().await;
-            ctx.command("mav", "streamoff", &r);
-            r.ok()
-        } else {
-            None
-        };
-        ctx.note("scout flight done", json!({ "video": stats.map(|s| json!({ "bytes": s.bytes, "frames": s.frames, "datagrams": s.datagrams })) }));
-        Ok(ScoutNext::Done(Done {
-            hover: Some(self.hover),
-            video: stats,
-            launch: Some(self.choice),
-        }))
+        Ok(())
     }
-}
 
-impl Scout {
     /// The arm goes back to rest, the gripper open and empty, on a path
     /// planned in the launch's map, so the carrier is ready for the next
     /// mission. No path is recorded and left to the next preflight, which

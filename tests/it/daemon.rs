@@ -348,7 +348,11 @@ fn peers_are_checked_against_the_allow_list() {
             .unwrap();
         (
             out.status.code(),
-            String::from_utf8_lossy(&out.stdout).to_string(),
+            format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ),
         )
     };
     let (code, out) = as_user("65534", "status");

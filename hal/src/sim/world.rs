@@ -243,6 +243,17 @@ impl SimWorld {
     /// Puts the MAV somewhere in the world (the drone simulator, once it
     /// flies). Ignored while the gripper holds it: the fingers win.
     /// Returns whether the MAV was moved.
+    /// A person puts the MAV back on its dock (after a flight, or after an
+    /// abort left it somewhere). Refused while the gripper holds it.
+    pub fn redock(&self) -> bool {
+        let mut w = lock(&self.shared.world);
+        if w.mav == MavLocation::Held {
+            return false;
+        }
+        w.mav = MavLocation::Docked;
+        true
+    }
+
     pub fn set_world_from_mav(&self, world_from_mav: Pose) -> bool {
         let mut w = lock(&self.shared.world);
         if w.mav == MavLocation::Held {

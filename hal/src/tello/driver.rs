@@ -613,7 +613,11 @@ impl Mav for TelloDriver {
             if now >= until {
                 break;
             }
-            self.send_once("emergency").await?;
+            // A send that fails (the link re-associating) is tried again at
+            // the next resend: giving up here would leave the motors on.
+            if let Err(e) = self.send_once("emergency").await {
+                tracing::warn!("`emergency` not sent ({e}); resending");
+            }
             let next = until.min(now + resend);
             while Instant::now() < next {
                 if self.stopped_since(start) {
