@@ -142,7 +142,10 @@ pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError>
         Err(e) => return Err(e),
     }
     let records = journal::read_records(&run.journal)?;
-    match records.last().map(|r| (r["kind"].as_str(), r)) {
+    // Operator requests made between runs follow the run's end: they say
+    // nothing of how the run ended.
+    let last = records.iter().rev().find(|r| r["kind"] != "operator");
+    match last.map(|r| (r["kind"].as_str(), r)) {
         // An operator released the last hold.
         Some((Some("hold_released"), _)) => return Ok(None),
         Some((Some("run_end"), end)) => {

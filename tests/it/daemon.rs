@@ -183,6 +183,12 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
         "the abort in Scout lands the MAV: {end}"
     );
     assert!(end["last_fault"].as_str().unwrap().contains("test: wind"));
+    // The MAV landed away from its dock: nothing starts until a person
+    // re-docks it and confirms.
+    assert_eq!(end["phase"], "holding", "{end}");
+    assert_eq!(start(&d)["error"]["code"], "holding");
+    assert_eq!(ask(&d.socket, req("confirm"))["ok"], true);
+    assert_eq!(status(&d)["phase"], "idle");
 
     // The watcher saw the transitions, the custody changes and the abort.
     watcher
@@ -209,6 +215,8 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
             "the watch lacks {kind}: {kinds:?}"
         );
     }
+    // The daemon journals the released hold as it answers; let it land.
+    std::thread::sleep(Duration::from_millis(500));
     // The run's journal holds the whole run and verifies.
     let shown = Command::new(BIN)
         .args(["journal", "show", "latest", "--json", "--state-dir"])
@@ -230,7 +238,16 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
             .iter()
             .any(|r| r["kind"] == "operator" && r["request"] == "confirm")
     );
-    assert_eq!(records.last().unwrap()["kind"], "run_end");
+    // The run's end, then (among the operator's requests) the release of
+    // the hold it left.
+    let kinds: Vec<&str> = records
+        .iter()
+        .rev()
+        .map(|r| r["kind"].as_str().unwrap())
+        .filter(|k| *k != "operator")
+        .take(2)
+        .collect();
+    assert_eq!(kinds, ["hold_released", "run_end"]);
 }
 
 #[test]
