@@ -300,7 +300,14 @@ async fn serve(
             let now_s = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs());
-            let run_id = journal::run_id(now_s, mission);
+            // Two runs in one second get distinct ids.
+            let base = journal::run_id(now_s, mission);
+            let mut run_id = base.clone();
+            let mut n = 1;
+            while journal::journal_path(&state_dir, &run_id).exists() {
+                n += 1;
+                run_id = format!("{base}-{n}");
+            }
             let (journal, _path) =
                 Journal::create(&state_dir, &run_id).map_err(|e| e.to_string())?;
             let journal = Arc::new(Mutex::new(journal));

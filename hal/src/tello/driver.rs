@@ -74,6 +74,8 @@ pub const CLIMB_ENDED_M_S: f64 = 0.1;
 const LINK_POLL: Duration = Duration::from_millis(100);
 /// Rotation rate assumed when sizing a turn's timeout, degrees per second.
 const SLOWEST_YAW_RATE_DEG_S: f64 = 30.0;
+/// No Tello turns faster than this: a turn's own `ok` cannot come sooner.
+const FASTEST_YAW_RATE_DEG_S: f64 = 360.0;
 
 /// What the background receivers have counted.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -390,12 +392,29 @@ impl TelloDriver {
 
     /// A motion other than takeoff and land: sent once, `ok` within
     /// `timeout`, else `Timeout` (outcome unknown).
-    async fn motion(&mut self, command: &str, timeout: Duration) -> Result<()> {
+    ///
+    /// An `ok` sooner than `min_duration` after the send cannot be this
+    /// motion's (the drone cannot have got there): it is a late or
+    /// duplicated answer to an earlier command, and is ignored.
+    async fn motion(
+        &mut self,
+        command: &str,
+        timeout: Duration,
+        min_duration: Duration,
+    ) -> Result<()> {
         self.ensure_link(&format!("`{command}`"))?;
+        let sent = Instant::now();
         self.send_once(command).await?;
-        let until = Instant::now() + timeout;
+        let until = sent + timeout;
         while let Some(reply) = self.next_reply(command, until, true).await? {
             if reply == "ok" {
+                if sent.elapsed() < min_duration {
+                    tracing::debug!(
+                        "`{command}`: an `ok` after {:?} is too soon to be its own; ignored",
+                        sent.elapsed()
+                    );
+                    continue;
+                }
                 return Ok(());
             }
             if is_error_reply(&reply) {
@@ -670,8 +689,14 @@ impl Mav for TelloDriver {
             cm.x as i32, cm.y as i32, cm.z as i32, speed_cm_s as i32
         );
         let duration = Duration::from_secs_f64(cm.norm() / speed_cm_s);
-        self.motion(&command, self.config.command_timeout + duration)
-            .await
+        // The drone flies at most at the commanded speed: half the nominal
+        // time is a safe floor for its own `ok`.
+        self.motion(
+            &command,
+            self.config.command_timeout + duration,
+            duration / 2,
+        )
+        .await
     }
 
     /// `ccw` (positive) or `cw` (negative), whole degrees, 1-360; a turn
@@ -693,7 +718,8 @@ impl Mav for TelloDriver {
             format!("cw {}", -deg as i32)
         };
         let duration = Duration::from_secs_f64(deg.abs() / SLOWEST_YAW_RATE_DEG_S);
-        self.motion(&command, self.config.command_timeout + duration)
+        let fastest = Duration::from_secs_f64(deg.abs() / FASTEST_YAW_RATE_DEG_S);
+        self.motion(&command, self.config.command_timeout + duration, fastest)
             .await
     }
 

@@ -577,3 +577,22 @@ async fn hover_interrupts_a_move_so_that_land_is_obeyed() {
         "{commands:?}"
     );
 }
+
+#[tokio::test(start_paused = true)]
+async fn an_instant_ok_does_not_fake_a_move() {
+    // The fake drone answers everything `ok` at once and never moves: a
+    // 1 m `go` at 0.5 m/s cannot be done in no time, so its `ok`s are stale
+    // and the move times out (outcome unknown) instead of "arriving".
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let drone = scripted_drone(driver.state_port(), false, true).await;
+    driver.set_drone_addr(drone);
+    driver.connect().await.unwrap();
+    let start = Instant::now();
+    let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.5).await;
+    assert_eq!(moved.unwrap_err().kind(), ErrorKind::Timeout);
+    assert!(
+        start.elapsed() >= Duration::from_secs(2),
+        "{:?}",
+        start.elapsed()
+    );
+}
