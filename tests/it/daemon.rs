@@ -395,10 +395,17 @@ fn killed_anywhere_it_restarts_holding() {
     let dir = tempfile::tempdir().unwrap();
     let keep = dir.path().to_owned();
     let mut d = spawn_in(dir, None);
-    // Seeded instants (seconds into the mission): early, mid, late.
+    // Seeded instants (seconds into the mission), one in each stretch: from
+    // Init to the last waypoints.
     let mut seed: u64 = 0x9e37_79b9_7f4a_7c15;
     let mut instants = Vec::new();
-    for range in [(0.5, 8.0), (8.0, 20.0), (20.0, 30.0)] {
+    for range in [
+        (0.5, 4.0),
+        (4.0, 10.0),
+        (10.0, 17.0),
+        (17.0, 24.0),
+        (24.0, 32.0),
+    ] {
         seed ^= seed << 13;
         seed ^= seed >> 7;
         seed ^= seed << 17;
@@ -407,7 +414,18 @@ fn killed_anywhere_it_restarts_holding() {
     }
     for t in instants {
         assert_eq!(start(&d)["ok"], true);
-        std::thread::sleep(Duration::from_secs_f64(t));
+        // Run to the instant, confirming the release gate on the way so that
+        // the late instants fall in the flight.
+        let until = Instant::now() + Duration::from_secs_f64(t);
+        while Instant::now() < until {
+            if status(&d)["holding"]
+                .as_str()
+                .is_some_and(|h| h.contains("confirm the release"))
+            {
+                ask(&d.socket, req("confirm"));
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
         let before = status(&d);
         let _ = d.child.kill();
         let _ = d.child.wait();
