@@ -53,9 +53,13 @@ pub fn request(args: &ClientArgs, request: Value) -> anyhow::Result<ExitCode> {
     };
     let mut line = request.to_string();
     line.push('\n');
-    (&stream)
-        .write_all(line.as_bytes())
-        .context("sending the request")?;
+    // A daemon that refuses a peer answers and closes at once, maybe before
+    // the request is written: read its answer all the same.
+    if let Err(e) = (&stream).write_all(line.as_bytes())
+        && e.kind() != std::io::ErrorKind::BrokenPipe
+    {
+        return Err(e).context("sending the request");
+    }
     let watching = request["type"] == "watch";
     let mut reader = BufReader::new(&stream);
     let human = !args.json && std::io::stdout().is_terminal();
