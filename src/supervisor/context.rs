@@ -339,13 +339,23 @@ impl Ctx {
         });
     }
 
-    pub fn enter_step(&mut self, step: &str) {
+    /// Enters a step of the current state. A step is where the next
+    /// physical action starts, so it is where a lost durable record stops
+    /// the mission: what follows could not be recorded.
+    pub fn enter_step(&mut self, step: &str) -> Result<(), Fault> {
         step.clone_into(&mut self.step);
         tracing::debug!(state = %self.state, step, "step");
         self.status.send_modify(|s| {
             step.clone_into(&mut s.step);
             s.progress = None;
         });
+        match self.recorder.sink_error() {
+            Some(e) => {
+                let e = e.to_owned();
+                Err(self.fault(AbortCause::RecordLost, "record the run", 1, vec![e]))
+            }
+            None => Ok(()),
+        }
     }
 
     /// A progress sink whose reports show in the status.

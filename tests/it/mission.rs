@@ -70,6 +70,15 @@ fn lab() -> (Carrier, Mission) {
 /// requests an operator abort as soon as the supervisor enters that state
 /// (and, if given, that step).
 async fn run(carrier: Carrier, mission: Mission, abort_in: Option<(StateId, &'static str)>) -> Run {
+    run_with(carrier, mission, abort_in, Recorder::in_memory()).await
+}
+
+async fn run_with(
+    carrier: Carrier,
+    mission: Mission,
+    abort_in: Option<(StateId, &'static str)>,
+    recorder: Recorder,
+) -> Run {
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let release_height_m = (world_from_base(&mission) * mission.launch.base_from_l0)
         .translation
@@ -87,7 +96,7 @@ async fn run(carrier: Carrier, mission: Mission, abort_in: Option<(StateId, &'st
         devices,
         Arc::new(carrier),
         Arc::new(mission),
-        Recorder::in_memory(),
+        recorder,
         control_rx,
         true,
         None,
@@ -460,4 +469,47 @@ async fn return_to_dock_puts_a_gripped_mav_back() {
         .collect();
     assert_eq!(after_grasp, ["close", "open"]);
     assert!(!r.tello_ran("takeoff"));
+}
+
+/// A durable record that stops working partway (a failed fsync).
+struct FailingSink {
+    durable_left: usize,
+}
+
+impl mavlaunch::supervisor::events::EventSink for FailingSink {
+    fn write(
+        &mut self,
+        _event: &mavlaunch::supervisor::events::Event,
+        durable: bool,
+    ) -> Result<(), String> {
+        if !durable {
+            return Ok(());
+        }
+        if self.durable_left == 0 {
+            return Err("fsync: input/output error".into());
+        }
+        self.durable_left -= 1;
+        Ok(())
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_durable_record_stops_the_mission_at_its_next_step() {
+    let (carrier, mission) = lab();
+    // The record fails after the first few durable records (Init's).
+    let recorder = Recorder::in_memory().with_sink(Box::new(FailingSink { durable_left: 2 }));
+    let r = run_with(carrier, mission, None, recorder).await;
+    assert_eq!(r.outcome.state, StateId::Aborted);
+    assert_eq!(r.outcome.exit_code, 1);
+    let fault = r.outcome.fault.as_ref().unwrap();
+    assert_eq!(
+        fault.cause,
+        mavlaunch::supervisor::AbortCause::RecordLost,
+        "{fault:?}"
+    );
+    assert!(fault.chain.join(" ").contains("fsync"), "{fault:?}");
+    // Nothing was picked up, nothing took off.
+    assert_eq!(r.count(Device::Gripper, "close"), 0);
+    assert!(!r.tello_ran("takeoff"));
+    assert_eq!(r.outcome.custody, Custody::Docked);
 }
