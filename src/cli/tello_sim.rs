@@ -10,8 +10,9 @@
 //! run with `MAVLAUNCH_LOG=info` to see them.
 //!
 //! A client on the same host must not bind its own command socket to the
-//! simulator's port (a stock client that binds port 8889 locally needs the
-//! simulator on another host or address).
+//! simulator's port. A stock client that binds the Tello's ports on every
+//! address (djitellopy) needs the simulator in another network namespace:
+//! `benches/peers/tello/stock_client.sh` sets that up.
 
 use std::net::SocketAddr;
 use std::process::ExitCode;
