@@ -630,3 +630,89 @@ impl Core {
         self.devices = Some(ctx.devices);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::io::{AsyncBufReadExt, BufReader};
+
+    async fn lines_until_closed(stream: UnixStream) -> Vec<Value> {
+        let mut lines = BufReader::new(stream).lines();
+        let mut out = Vec::new();
+        while let Some(line) = lines.next_line().await.unwrap() {
+            out.push(serde_json::from_str(&line).unwrap());
+        }
+        out
+    }
+
+    /// A watcher that stops reading fills its socket, falls behind the
+    /// broadcast and is cut off: what it had, in order, then the marker,
+    /// then the end of the stream. The publisher never waits on it.
+    #[tokio::test(start_paused = true)]
+    async fn a_watcher_that_stops_reading_is_dropped_with_a_marker() {
+        let (log, _log_rx) = mpsc::unbounded_channel();
+        let shared = Shared::new(Phase::Idle, log);
+        let (server, client) = UnixStream::pair().unwrap();
+        let watcher = tokio::spawn({
+            let shared = Arc::clone(&shared);
+            async move { watch_stream(server, &shared).await }
+        });
+        while shared.watchers.events.receiver_count() == 0 {
+            tokio::task::yield_now().await;
+        }
+        let published = 4 * WATCH_BUFFER;
+        let pad = "x".repeat(512);
+        for chunk in 0..published / 64 {
+            for seq in chunk * 64..(chunk + 1) * 64 {
+                // Synchronous: a send into the broadcast, whoever reads.
+                shared.watchers.publish(json!({ "seq": seq, "pad": pad }));
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        // The client was away for a while; now it reads what is there.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let lines = lines_until_closed(client).await;
+        watcher.await.unwrap();
+
+        let (marker, events) = lines.split_last().unwrap();
+        assert_eq!(marker["v"], protocol::VERSION);
+        let why = marker["dropped"].as_str().unwrap();
+        assert!(why.starts_with("too slow"), "{why}");
+        assert!(
+            !events.is_empty() && events.len() < published,
+            "{} of {published} events before the drop",
+            events.len()
+        );
+        for (seq, line) in events.iter().enumerate() {
+            assert_eq!(line["event"]["seq"], seq, "events arrive in order, none skipped");
+        }
+    }
+
+    /// A watcher that never reads again is still let go: the marker's
+    /// write is bounded too, so its task ends and holds no receiver.
+    #[tokio::test(start_paused = true)]
+    async fn a_watcher_that_never_reads_again_is_let_go() {
+        let (log, _log_rx) = mpsc::unbounded_channel();
+        let shared = Shared::new(Phase::Idle, log);
+        let (server, _client) = UnixStream::pair().unwrap();
+        let watcher = tokio::spawn({
+            let shared = Arc::clone(&shared);
+            async move { watch_stream(server, &shared).await }
+        });
+        while shared.watchers.events.receiver_count() == 0 {
+            tokio::task::yield_now().await;
+        }
+        let pad = "x".repeat(512);
+        for seq in 0..4 * WATCH_BUFFER {
+            shared.watchers.publish(json!({ "seq": seq, "pad": pad }));
+            if seq % 64 == 0 {
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+        }
+        tokio::time::timeout(Duration::from_secs(10), watcher)
+            .await
+            .expect("the stalled watcher's task ended")
+            .unwrap();
+        assert_eq!(shared.watchers.events.receiver_count(), 0);
+    }
+}
