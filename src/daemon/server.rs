@@ -684,7 +684,10 @@ mod tests {
             events.len()
         );
         for (seq, line) in events.iter().enumerate() {
-            assert_eq!(line["event"]["seq"], seq, "events arrive in order, none skipped");
+            assert_eq!(
+                line["event"]["seq"], seq,
+                "events arrive in order, none skipped"
+            );
         }
     }
 

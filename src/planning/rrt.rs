@@ -177,6 +177,10 @@ pub fn rrt_connect(
             first: first_goal_collision.unwrap_or(Collision::Limits { joint: 0 }),
         });
     }
+    // A flag set before the call is honoured before any search.
+    if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+        return Err(PlanError::Cancelled { iterations: 0 });
+    }
     let mut start_tree = Tree::new();
     start_tree.add(*start, ROOT);
     // A direct connection first: free space is common around a launch pose.

@@ -11,8 +11,8 @@ use mavlaunch_hal::{Pose, Scene, SceneBox};
 
 use super::*;
 use crate::collision::{
-    CollisionChecker, Environment, GripperState, RobotGeometry, ToolSetup, UnknownPolicy,
-    robot_bodies,
+    Collision, CollisionChecker, Environment, GripperState, RobotGeometry, ToolSetup,
+    UnknownPolicy, robot_bodies,
 };
 use crate::map::{Aabb, OccupancyMap};
 
@@ -101,12 +101,19 @@ fn plans_into_the_pocket_and_back() {
 fn failures_are_typed() {
     let c = checker();
     let params = PlannerParams::default();
-    let inside_box = [0.0, -0.3, 0.3, 0.0, 0.0, 0.0];
+    // The upper arm pitched 1 rad below the horizontal reaches down into
+    // the platform in front of the arm.
+    let into_the_box = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+    assert!(!c.config_free(&into_the_box));
+    let r = plan(&c, &into_the_box, &[UP], &params, None);
     assert!(
         matches!(
-            plan(&c, &inside_box, &[UP], &params, None),
-            Err(PlanningError::Plan(PlanError::StartInCollision(_)))
-        ) || c.config_free(&inside_box)
+            r,
+            Err(PlanningError::Plan(PlanError::StartInCollision(
+                Collision::Environment { .. }
+            )))
+        ),
+        "{r:?}"
     );
     let too_far = Pose::translation(3.0, 0.0, 0.5);
     assert!(matches!(
@@ -127,7 +134,10 @@ fn failures_are_typed() {
     let far_goal = [std::f64::consts::PI, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0];
     let r = plan(&c, &UP, &[far_goal], &params, Some(&cancel));
     assert!(
-        matches!(r, Err(PlanningError::Plan(PlanError::Cancelled { .. }))) || r.is_ok(),
+        matches!(
+            r,
+            Err(PlanningError::Plan(PlanError::Cancelled { iterations: 0 }))
+        ),
         "{r:?}"
     );
 }
