@@ -612,7 +612,7 @@ impl PlanLaunch {
             let found = find_launch(&setup.problem(), Some(cancel));
             // The run folder's plan and figure: the whole region classified
             // (checks 1-3), as `mavlaunch plan` draws it.
-            let files = out_dir.map(|dir| {
+            let files = out_dir.as_ref().map(|dir| {
                 let (launch, rejected, examined) = match &found {
                     Ok(plan) => (Some(plan), plan.rejected, plan.examined),
                     Err(LaunchError::NoFeasibleLaunch { examined, rejected })
@@ -628,7 +628,7 @@ impl PlanLaunch {
                     m.name, c.name
                 );
                 write_plan_files(
-                    &dir,
+                    dir,
                     &title,
                     &setup,
                     &map,
@@ -641,6 +641,17 @@ impl PlanLaunch {
                 )
                 .map_err(|e| e.to_string())
             });
+            // The map as OctoMap reads it, written here too: off the
+            // supervisor's thread.
+            if let Some(dir) = &out_dir {
+                let path = dir.join("map.bt");
+                let written = std::fs::File::create(&path).and_then(|f| {
+                    crate::map::write_bt(&map, std::io::BufWriter::new(f)).map(|_| ())
+                });
+                if let Err(e) = written {
+                    tracing::error!("writing {}: {e}", path.display());
+                }
+            }
             Ok::<_, crate::launch::LaunchSetupError>((setup, found, map, files))
         })
         .await
@@ -667,14 +678,6 @@ impl PlanLaunch {
             ),
             Some(Err(e)) => tracing::error!("writing the plan files: {e}"),
             None => {}
-        }
-        if let Some(dir) = &ctx.out_dir {
-            let path = dir.join("map.bt");
-            let written = std::fs::File::create(&path)
-                .and_then(|f| crate::map::write_bt(&map, std::io::BufWriter::new(f)).map(|_| ()));
-            if let Err(e) = written {
-                tracing::error!("writing {}: {e}", path.display());
-            }
         }
         match found {
             Ok(plan) => {
