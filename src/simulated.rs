@@ -6,7 +6,9 @@
 use std::net::SocketAddr;
 
 use mavlaunch_hal::sim::{CommandLog, SimCarrier, SimCarrierConfig, SimHandles};
-use mavlaunch_hal::tello::{FaultConfig, TelloDriver, TelloSim, TelloSimConfig, TelloSimHandle};
+use mavlaunch_hal::tello::{
+    FaultConfig, Grip, TelloDriver, TelloSim, TelloSimConfig, TelloSimHandle,
+};
 use mavlaunch_hal::{Pose, Scene};
 
 use crate::config::Carrier;
@@ -67,19 +69,21 @@ pub fn sim_config(
 }
 
 /// Starts the simulated carrier: the devices, and the Tello simulator on
-/// an ephemeral loopback port with the driver pointed at it. The drone is
-/// released `release_height_m` above the ground (the launch pose's height).
+/// an ephemeral loopback port with the driver pointed at it. The drone
+/// feels the simulated gripper: held while the fingers hold it, and a
+/// takeoff in the hand starts as high above the surface under it as the
+/// arm has carried it.
 pub async fn start(
     carrier: &Carrier,
     scene: Scene,
     world_from_base_start: Pose,
-    release_height_m: f64,
     seed: u64,
 ) -> Result<SimulatedCarrier, SimStartError> {
     let config = sim_config(carrier, scene, world_from_base_start, seed);
     let sim = SimCarrier::new(config).map_err(|e| SimStartError::Config(e.to_string()))?;
     let handles = sim.handles();
-    let held = sim.mav_held();
+    let world = handles.world();
+    let grip = Grip::new(sim.mav_held(), move || world.mav_clearance_m());
 
     let loopback = |port| SocketAddr::from(([127, 0, 0, 1], port));
     let mut tello_config = carrier.tello.clone();
@@ -96,7 +100,6 @@ pub async fn start(
         video_port: driver.video_port(),
         battery_pct: s.battery_pct,
         takeoff: carrier.mav.takeoff_params(),
-        gripper_height_m: release_height_m.max(0.05),
         faults: FaultConfig {
             loss_pct: s.loss_pct,
             dup_pct: s.duplicate_pct,
@@ -109,7 +112,7 @@ pub async fn start(
         },
         ..TelloSimConfig::default()
     };
-    let tello = TelloSim::spawn(tello_sim, Some(held))
+    let tello = TelloSim::spawn(tello_sim, Some(grip))
         .await
         .map_err(SimStartError::TelloSim)?;
     driver.set_drone_addr(tello.addr());

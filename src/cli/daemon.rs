@@ -251,16 +251,9 @@ async fn serve(
     }
 
     status("connecting the devices");
-    let release_height_m = 1.0;
-    let mut sim = simulated::start(
-        &carrier,
-        scene,
-        mavlaunch_hal::Pose::identity(),
-        release_height_m,
-        args.seed,
-    )
-    .await
-    .context("starting the simulated carrier")?;
+    let mut sim = simulated::start(&carrier, scene, mavlaunch_hal::Pose::identity(), args.seed)
+        .await
+        .context("starting the simulated carrier")?;
     sim.devices
         .mav
         .connect()

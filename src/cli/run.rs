@@ -11,10 +11,10 @@ use clap::Args;
 use serde_json::json;
 
 use mavlaunch::config::{self, Carrier, Mission};
+use mavlaunch::simulated;
 use mavlaunch::supervisor::context::Ctx;
 use mavlaunch::supervisor::events::{EventKind, Recorder};
 use mavlaunch::supervisor::{Outcome, run_mission};
-use mavlaunch::{planning, simulated};
 
 /// Exit status for bad input (files, arguments).
 const BAD_INPUT: u8 = 2;
@@ -149,18 +149,9 @@ async fn mission_in_sim(
     out: PathBuf,
     seed: u64,
 ) -> anyhow::Result<Outcome> {
-    let release_height_m = (planning::world_from_base(&mission) * mission.launch.base_from_l0)
-        .translation
-        .z;
-    let sim = simulated::start(
-        &carrier,
-        scene,
-        mavlaunch_hal::Pose::identity(),
-        release_height_m,
-        seed,
-    )
-    .await
-    .context("starting the simulated carrier")?;
+    let sim = simulated::start(&carrier, scene, mavlaunch_hal::Pose::identity(), seed)
+        .await
+        .context("starting the simulated carrier")?;
     let recorder = Recorder::to_file(&out.join("events.jsonl"))
         .with_context(|| format!("creating {}", out.join("events.jsonl").display()))?;
     let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();

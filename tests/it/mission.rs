@@ -6,7 +6,6 @@
 use std::sync::Arc;
 
 use mavlaunch::config::{self, Carrier, Mission};
-use mavlaunch::planning::world_from_base;
 use mavlaunch::simulated::{self, SimulatedCarrier};
 use mavlaunch::supervisor::context::{Ctx, Status};
 use mavlaunch::supervisor::events::{EventKind, Recorder};
@@ -80,14 +79,11 @@ async fn run_with(
     recorder: Recorder,
 ) -> Run {
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
-    let release_height_m = (world_from_base(&mission) * mission.launch.base_from_l0)
-        .translation
-        .z;
     let SimulatedCarrier {
         devices,
         sim,
         tello,
-    } = simulated::start(&carrier, scene, Pose::identity(), release_height_m, 7)
+    } = simulated::start(&carrier, scene, Pose::identity(), 7)
         .await
         .unwrap();
     let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();

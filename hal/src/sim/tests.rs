@@ -149,6 +149,7 @@ async fn pick_up_scan_and_release() {
     let dock = world.world_from_dock();
     assert!(pose_close(&world.world_from_mav(), &dock, 1e-12));
     assert!((dock.translation.vector.x - 0.75).abs() < 1e-9);
+    assert!((world.mav_clearance_m() - 0.45).abs() < 1e-9);
 
     c.gripper.activate().await.expect("activate");
 
@@ -185,6 +186,8 @@ async fn pick_up_scan_and_release() {
         1e-12
     ));
     assert!((mav.translation.vector - dock.translation.vector).norm() > 0.3);
+    // Over open floor, what its time-of-flight sensor would read.
+    assert!((world.mav_clearance_m() - mav.translation.vector.z).abs() < 1e-9);
 
     // Scan the crate ahead.
     let camera_pose = world.world_from_camera();
@@ -219,6 +222,9 @@ async fn pick_up_scan_and_release() {
     assert!(held.has_changed().is_ok());
     assert!(matches!(world.mav_location(), MavLocation::Free(p) if pose_close(&p, &mav, 1e-12)));
     assert!((world.gripper_opening_m() - 0.14).abs() < 1e-12);
+    // Above the crate (top at 1.5 m) the surface below is the crate's.
+    assert!(world.set_world_from_mav(Pose::translation(3.5, 0.0, 2.1)));
+    assert!((world.mav_clearance_m() - 0.6).abs() < 1e-9);
 
     let lines = log.lines();
     assert_eq!(

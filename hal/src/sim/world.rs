@@ -4,6 +4,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use nalgebra::{Point3, Vector3};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -240,9 +241,17 @@ impl SimWorld {
         self.read(|s, w| s.world_from_mav(w))
     }
 
-    /// Puts the MAV somewhere in the world (the drone simulator, once it
-    /// flies). Ignored while the gripper holds it: the fingers win.
-    /// Returns whether the MAV was moved.
+    /// How far the MAV is above the surface straight below it, metres:
+    /// what its time-of-flight sensor reads (a ray cast down through the
+    /// scene from the MAV's origin; the height above z = 0 when nothing is
+    /// below).
+    pub fn mav_clearance_m(&self) -> f64 {
+        let origin = Point3::from(self.world_from_mav().translation.vector);
+        self.scene()
+            .ray_cast(&origin, &-Vector3::z())
+            .unwrap_or(origin.z)
+    }
+
     /// A person puts the MAV back on its dock (after a flight, or after an
     /// abort left it somewhere). Refused while the gripper holds it.
     pub fn redock(&self) -> bool {
@@ -254,6 +263,9 @@ impl SimWorld {
         true
     }
 
+    /// Puts the MAV somewhere in the world (the drone simulator, once it
+    /// flies). Ignored while the gripper holds it: the fingers win.
+    /// Returns whether the MAV was moved.
     pub fn set_world_from_mav(&self, world_from_mav: Pose) -> bool {
         let mut w = lock(&self.shared.world);
         if w.mav == MavLocation::Held {

@@ -10,7 +10,8 @@ pub mod video;
 pub use config::TelloConfig;
 pub use driver::{TelloCounters, TelloDriver};
 pub use sim::{
-    ExecutedCommand, FaultConfig, SimCounters, SimState, TelloSim, TelloSimConfig, TelloSimHandle,
+    ExecutedCommand, FaultConfig, Grip, SimCounters, SimState, TelloSim, TelloSimConfig,
+    TelloSimHandle,
 };
 pub use state::{MissionPad, StateParseError, TelloState};
 pub use video::FrameCounter;

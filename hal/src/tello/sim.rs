@@ -21,8 +21,8 @@
 //!   to the ground, `time` the whole seconds of motor-on time.
 //!
 //! Physics: a takeoff from the ground climbs to `takeoff_height_m`; a
-//! takeoff while the `held` input is true (a gripper holds the drone)
-//! starts the motors, and on release the height follows
+//! takeoff while a [`Grip`] holds the drone starts the motors, the ground
+//! as far below as the grip says, and on release the height follows
 //! [`predict_takeoff`]: the dip below the release point, then hover. Thrust
 //! starts `thrust_delay_s` after release minus the time the motors have
 //! already been spinning, never less than 0.
@@ -122,8 +122,6 @@ pub struct TelloSimConfig {
     /// The speed of `up`, `forward` … until `speed` sets it.
     pub default_speed_cm_s: f64,
     pub yaw_rate_deg_s: f64,
-    /// How high above the ground the gripper holds the drone, metres.
-    pub gripper_height_m: f64,
     /// Auto-land after this long without a command while flying.
     pub auto_land_s: f64,
     pub state_period_s: f64,
@@ -148,7 +146,6 @@ impl Default for TelloSimConfig {
             descent_speed_m_s: 0.5,
             default_speed_cm_s: 50.0,
             yaw_rate_deg_s: 90.0,
-            gripper_height_m: 1.0,
             auto_land_s: 15.0,
             state_period_s: 0.1,
             video_loops: None,
@@ -254,19 +251,61 @@ impl Drop for TelloSimHandle {
     }
 }
 
+/// The gripper as the simulated drone feels it: whether it is held, and
+/// how high above what is under it (asked when it takes off in the hand).
+#[derive(Clone)]
+pub struct Grip {
+    /// True while a gripper holds the drone.
+    pub held: watch::Receiver<bool>,
+    clearance_m: Arc<dyn Fn() -> f64 + Send + Sync>,
+}
+
+impl Grip {
+    /// `clearance_m` gives the held drone's height above the surface under
+    /// it now, metres (on the simulated carrier: a ray cast down through
+    /// the scene from where the gripper holds it).
+    pub fn new(
+        held: watch::Receiver<bool>,
+        clearance_m: impl Fn() -> f64 + Send + Sync + 'static,
+    ) -> Self {
+        Self {
+            held,
+            clearance_m: Arc::new(clearance_m),
+        }
+    }
+
+    /// A gripper that always holds the drone `height_m` above the ground.
+    pub fn at_height(held: watch::Receiver<bool>, height_m: f64) -> Self {
+        Self::new(held, move || height_m)
+    }
+
+    /// The held drone's clearance now, metres; never below 5 cm (a drone
+    /// held lower would be resting on the surface).
+    fn clearance_now_m(&self) -> f64 {
+        let c = (self.clearance_m)();
+        if c.is_finite() { c.max(0.05) } else { 0.05 }
+    }
+}
+
+impl std::fmt::Debug for Grip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Grip")
+            .field("held", &*self.held.borrow())
+            .finish_non_exhaustive()
+    }
+}
+
 /// The simulator.
 pub struct TelloSim;
 
 impl TelloSim {
     /// Binds `config.bind` and runs the simulator in a spawned task.
-    /// `held` is true while a gripper holds the drone (`None`: never).
+    /// `grip` tells whether a gripper holds the drone and how high
+    /// (`None`: nothing ever holds it).
     ///
     /// # Errors
     /// The bind's I/O error.
-    pub async fn spawn(
-        config: TelloSimConfig,
-        held: Option<watch::Receiver<bool>>,
-    ) -> io::Result<TelloSimHandle> {
+    pub async fn spawn(config: TelloSimConfig, grip: Option<Grip>) -> io::Result<TelloSimHandle> {
         let socket = UdpSocket::bind(config.bind).await?;
         let addr = socket.local_addr()?;
         let now = Instant::now();
@@ -277,7 +316,7 @@ impl TelloSim {
                 ground_clearance_m: 0.0,
                 motors_on: false,
                 flying: false,
-                held: held.as_ref().is_some_and(|h| *h.borrow()),
+                held: grip.as_ref().is_some_and(|g| *g.held.borrow()),
                 busy: false,
                 motor_time_s: 0.0,
                 battery_pct: config.battery_pct,
@@ -303,7 +342,7 @@ impl TelloSim {
             },
             config,
             socket,
-            held,
+            grip,
             shared: Arc::clone(&shared),
             started: now,
             sdk_mode: false,
@@ -395,7 +434,7 @@ struct Sim {
     config: TelloSimConfig,
     rng: ChaCha8Rng,
     socket: UdpSocket,
-    held: Option<watch::Receiver<bool>>,
+    grip: Option<Grip>,
     shared: Arc<Mutex<Shared>>,
     started: Instant,
     sdk_mode: bool,
@@ -695,7 +734,7 @@ impl Sim {
     }
 
     fn held_now(&self) -> bool {
-        self.held.as_ref().is_some_and(|h| *h.borrow())
+        self.grip.as_ref().is_some_and(|g| *g.held.borrow())
     }
 
     fn read_reply(&self, word: &str) -> Option<String> {
@@ -848,8 +887,8 @@ impl Sim {
                 self.phys.motors_on = true;
                 self.phys.flying = true;
                 self.phys.z_m = 0.0;
-                if self.held_now() {
-                    self.phys.ground_z_m = -self.config.gripper_height_m;
+                if let Some(grip) = self.grip.as_ref().filter(|g| *g.held.borrow()) {
+                    self.phys.ground_z_m = -grip.clearance_now_m();
                     self.activity = Activity::Held {
                         motors_since: now,
                         reply_to: from,

@@ -31,7 +31,7 @@ fn driver_config() -> TelloConfig {
 async fn rig(
     config: TelloConfig,
     sim: TelloSimConfig,
-    held: Option<watch::Receiver<bool>>,
+    grip: Option<Grip>,
 ) -> (TelloDriver, TelloSimHandle) {
     let mut driver = TelloDriver::bind(config).await.unwrap();
     let sim = TelloSim::spawn(
@@ -41,7 +41,7 @@ async fn rig(
             video_port: driver.video_port(),
             ..sim
         },
-        held,
+        grip,
     )
     .await
     .unwrap();
@@ -151,7 +151,12 @@ async fn takeoff_twice_is_refused_and_commands_during_a_motion_are_ignored() {
 #[tokio::test(start_paused = true)]
 async fn a_launch_from_the_gripper_follows_the_takeoff_model() {
     let (held_tx, held_rx) = watch::channel(true);
-    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), Some(held_rx)).await;
+    let (mut driver, sim) = rig(
+        driver_config(),
+        TelloSimConfig::default(),
+        Some(Grip::at_height(held_rx, 1.0)),
+    )
+    .await;
     driver.connect().await.unwrap();
     let sim = Arc::new(sim);
     let watcher = {
@@ -186,6 +191,44 @@ async fn a_launch_from_the_gripper_follows_the_takeoff_model() {
     );
     driver.land().await.unwrap();
     assert!((sim.state().height_m + 1.0).abs() < 1e-9);
+}
+
+/// The grip's height is asked when the drone takes off in the hand, not
+/// when the simulator starts: the arm carries it to the launch pose first.
+#[tokio::test(start_paused = true)]
+async fn a_takeoff_in_the_hand_starts_as_high_as_the_grip_is_then() {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let (held_tx, held_rx) = watch::channel(true);
+    let height_mm = Arc::new(AtomicU64::new(300));
+    let grip = {
+        let h = Arc::clone(&height_mm);
+        Grip::new(held_rx, move || h.load(Ordering::Relaxed) as f64 / 1000.0)
+    };
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), Some(grip)).await;
+    driver.connect().await.unwrap();
+    // The arm lifts the drone from its dock to the launch pose.
+    height_mm.store(1370, Ordering::Relaxed);
+    let sim = Arc::new(sim);
+    let release = {
+        let sim = Arc::clone(&sim);
+        tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            let s = sim.state();
+            assert!(
+                s.held && (s.ground_clearance_m - 1.37).abs() < 1e-9,
+                "{s:?}"
+            );
+            held_tx.send_replace(false);
+        })
+    };
+    driver.takeoff().await.unwrap();
+    release.await.unwrap();
+    driver.land().await.unwrap();
+    let s = sim.state();
+    assert!(
+        (s.height_m + 1.37).abs() < 1e-9 && s.ground_clearance_m.abs() < 1e-9,
+        "landed on the ground 1.37 m below the release: {s:?}"
+    );
 }
 
 #[tokio::test(start_paused = true)]
