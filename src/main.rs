@@ -60,8 +60,16 @@ enum Command {
     Pause(cli::client::ClientArgs),
     /// Go on after a pause.
     Resume(cli::client::ClientArgs),
-    /// Confirm the gate the mission waits at, or release the daemon's hold.
-    Confirm(cli::client::ClientArgs),
+    /// Confirm the gate the mission waits at; with `--hold`, release the
+    /// daemon's hold instead.
+    Confirm {
+        /// Release the daemon's hold after a mission or a crash: the
+        /// carrier is safe and the MAV is back on its dock.
+        #[arg(long)]
+        hold: bool,
+        #[command(flatten)]
+        client: cli::client::ClientArgs,
+    },
     /// A simulated RYZE Tello (SDK 2.0) on UDP, until Ctrl-C.
     TelloSim(cli::tello_sim::TelloSimArgs),
     /// Read a run's durable journal (`journal show RUN`).
@@ -103,9 +111,13 @@ fn main() -> ExitCode {
         Command::Resume(c) => {
             cli::client::request(&c, cli::client::message("resume", serde_json::json!({})))
         }
-        Command::Confirm(c) => {
-            cli::client::request(&c, cli::client::message("confirm", serde_json::json!({})))
-        }
+        Command::Confirm { hold, client } => cli::client::request(
+            &client,
+            cli::client::message(
+                "confirm",
+                serde_json::json!({ "what": if hold { "hold" } else { "gate" } }),
+            ),
+        ),
         Command::Graph => {
             print!(
                 "{}",

@@ -24,6 +24,11 @@ use mavlaunch::supervisor::Custody;
 use mavlaunch::supervisor::events::{Event, EventSink};
 
 const BAD_INPUT: u8 = 2;
+/// Each extension of the stop's time limit while the ladder runs.
+const STOP_EXTEND_BY: Duration = Duration::from_secs(30);
+/// The ladder's stop may be extended this much in all beyond
+/// `TimeoutStopSec`.
+const STOP_EXTENSION_MAX: Duration = Duration::from_secs(300);
 
 #[derive(Debug, Args)]
 pub struct DaemonArgs {
@@ -70,29 +75,33 @@ impl EventSink for JournalSink {
     }
 }
 
-fn append_to_latest(state_dir: &Path, record: &Value) {
+/// Appends `record` durably to the last run's journal (between missions:
+/// a released hold must survive a restart); nothing to do before the
+/// first run.
+fn append_to_latest(state_dir: &Path, record: &Value) -> Result<(), String> {
     let opened = journal::latest_run(state_dir)
-        .and_then(|run| run.map(|r| Journal::open_append(&r.journal)).transpose());
+        .and_then(|run| run.map(|r| Journal::open_append(&r.journal)).transpose())
+        .map_err(|e| e.to_string())?;
     match opened {
-        Ok(Some((mut j, _))) => {
-            if let Err(e) = j.append(record, Durability::Sync) {
-                tracing::error!("journal: {e}");
-            }
+        Some((mut j, _)) => j
+            .append(record, Durability::Sync)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+        None => {
+            tracing::debug!("no run to journal {record} in");
+            Ok(())
         }
-        Ok(None) => tracing::debug!("no run to journal {record} in"),
-        Err(e) => tracing::error!("journal: {e}"),
     }
 }
 
-fn append(journal: &SharedJournal, record: &Value) {
-    match journal.lock() {
-        Ok(mut j) => {
-            if let Err(e) = j.append(record, Durability::Sync) {
-                tracing::error!("journal: {e}");
-            }
-        }
-        Err(_) => tracing::error!("journal: the lock is poisoned"),
-    }
+/// Appends `record` durably to a run's journal.
+fn append(journal: &SharedJournal, record: &Value) -> Result<(), String> {
+    journal
+        .lock()
+        .map_err(|_| "the journal's lock is poisoned".to_owned())?
+        .append(record, Durability::Sync)
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
 /// The open floor a simulated carrier drives on without a scene.
@@ -261,8 +270,16 @@ async fn serve(
         .context("connecting to the MAV")?;
 
     let listener = server::bind(&args.socket).await?;
-    let (op_tx, mut op_rx) = mpsc::unbounded_channel();
-    let shared = Shared::new(initial.unwrap_or(Phase::Idle), op_tx);
+    // The running mission's journal, if one runs.
+    let current: Arc<Mutex<Option<SharedJournal>>> = Arc::new(Mutex::new(None));
+    let journal_operator = {
+        let (current, state_dir) = (current.clone(), args.state_dir.clone());
+        move |record: &Value| match current.lock().ok().and_then(|s| s.clone()) {
+            Some(j) => append(&j, record),
+            None => append_to_latest(&state_dir, record),
+        }
+    };
+    let shared = Shared::new(initial.unwrap_or(Phase::Idle), Box::new(journal_operator));
     // On the simulated carrier a released hold stands for the person who
     // put the MAV back on its dock.
     let world = sim.sim.world();
@@ -281,7 +298,6 @@ async fn serve(
     let (start_tx, mut start_rx) = mpsc::channel(4);
     tokio::spawn(server::serve(listener, shared.clone(), access, start_tx));
 
-    let current: Arc<Mutex<Option<SharedJournal>>> = Arc::new(Mutex::new(None));
     let state_dir = args.state_dir.clone();
     let slot = current.clone();
     let mut core = Core {
@@ -328,15 +344,26 @@ async fn serve(
     let mut sigint = signal(SignalKind::interrupt()).context("waiting for SIGINT")?;
     let mut running: Option<tokio::task::JoinHandle<_>> = None;
     let mut stopping = false;
+    let mut stop_extended = Duration::ZERO;
     let mut shown_status = String::new();
     loop {
         tokio::select! {
             Some(request) = start_rx.recv() => {
-                let result = core.start(&request.mission).map(|(run, task)| {
+                let result = core.start(&request.mission, &request.peer).map(|(run, task)| {
                     running = Some(task);
                     status(&format!("running {run}"));
                     run
                 });
+                if let Err(e) = &result {
+                    let refused = json!({
+                        "kind": "operator",
+                        "request": format!("start {} (refused: {})", request.mission.display(), e.code),
+                        "peer": request.peer,
+                    });
+                    if let Err(e) = (shared.journal_operator)(&refused) {
+                        tracing::error!("journaling a refused start: {e}");
+                    }
+                }
                 let _ = request.reply.send(result);
             }
             done = wait_for(&mut running), if running.is_some() => {
@@ -344,15 +371,17 @@ async fn serve(
                 match done {
                     Ok((ctx, outcome)) => {
                         let journal = current.lock().ok().and_then(|mut s| s.take());
-                        if let Some(j) = &journal {
-                            append(j, &json!({
+                        if let Some(j) = &journal
+                            && let Err(e) = append(j, &json!({
                                 "kind": "run_end",
                                 "state": outcome.state,
                                 "custody": outcome.custody,
                                 "exit_code": outcome.exit_code,
                                 "fault": outcome.fault.as_ref().map(ToString::to_string),
                                 "hold": server::hold_after(&outcome),
-                            }));
+                            }))
+                        {
+                            tracing::error!("journaling the run's end: {e}");
                         }
                         core.finish(ctx, &outcome);
                         tracing::info!("mission ended in {} (exit {}), MAV {}", outcome.state, outcome.exit_code, outcome.custody);
@@ -368,21 +397,13 @@ async fn serve(
                     break;
                 }
             }
-            Some(record) = op_rx.recv() => {
-                match current.lock().ok().and_then(|s| s.clone()) {
-                    Some(j) => append(&j, &record),
-                    // Between missions: the last run's journal takes it (a
-                    // released hold must survive a restart).
-                    None => append_to_latest(&args.state_dir, &record),
-                }
-            }
             _ = sigterm.recv() => {
-                if stop_requested(&shared, running.is_some(), &mut stopping) {
+                if stop_requested(&shared, running.is_some(), &mut stopping, notifier.as_ref()) {
                     break;
                 }
             }
             _ = sigint.recv() => {
-                if stop_requested(&shared, running.is_some(), &mut stopping) {
+                if stop_requested(&shared, running.is_some(), &mut stopping, notifier.as_ref()) {
                     break;
                 }
             }
@@ -407,10 +428,25 @@ async fn serve(
                 {
                     tracing::warn!("notify: {e}");
                 }
+                // While the abort ladder runs (its loop beating), ask the
+                // service manager for more time than TimeoutStopSec, up to
+                // STOP_EXTENSION_MAX in all.
+                if stopping
+                    && let Some(n) = &notifier
+                    && shared.heartbeat.age() < STOP_EXTEND_BY
+                    && stop_extended < STOP_EXTENSION_MAX
+                {
+                    if let Err(e) = n.extend_timeout(STOP_EXTEND_BY) {
+                        tracing::warn!("notify: {e}");
+                    }
+                    stop_extended += pulse.period();
+                }
             }
         }
     }
-    if let Some(n) = &notifier {
+    if let Some(n) = &notifier
+        && !stopping
+    {
         let _ = n.stopping();
     }
     let _ = std::fs::remove_file(&args.socket);
@@ -430,8 +466,13 @@ async fn wait_for<T>(
 
 /// A stop signal: abort a running mission through its ladder (a second
 /// signal changes nothing: the ladder runs to its end); true when the
-/// daemon may exit now.
-fn stop_requested(shared: &Shared, running: bool, stopping: &mut bool) -> bool {
+/// daemon may exit now. The service manager hears `STOPPING=1` at once.
+fn stop_requested(
+    shared: &Shared,
+    running: bool,
+    stopping: &mut bool,
+    notifier: Option<&Notifier>,
+) -> bool {
     if !running {
         return true;
     }
@@ -440,6 +481,11 @@ fn stop_requested(shared: &Shared, running: bool, stopping: &mut bool) -> bool {
         return false;
     }
     *stopping = true;
+    if let Some(n) = notifier
+        && let Err(e) = n.stopping()
+    {
+        tracing::warn!("notify: {e}");
+    }
     tracing::warn!("stopping: aborting the mission through the abort ladder");
     if let Some(tx) = shared.abort.lock().ok().and_then(|a| a.clone()) {
         let _ = tx.send("the service is stopping".to_owned());

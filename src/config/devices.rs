@@ -73,8 +73,12 @@ pub struct Access {
 }
 
 impl Access {
-    pub fn admits(&self, uid: u32, gid: u32) -> bool {
-        self.uids.contains(&uid) || self.gids.contains(&gid)
+    /// Whether a peer with user `uid`, primary group `gid` and
+    /// supplementary `groups` is listed.
+    pub fn admits(&self, uid: u32, gid: u32, groups: &[u32]) -> bool {
+        self.uids.contains(&uid)
+            || self.gids.contains(&gid)
+            || groups.iter().any(|g| self.gids.contains(g))
     }
 }
 

@@ -2,5 +2,6 @@
 //! runs one mission at a time, and the service manager's notifications.
 
 pub mod notify;
+pub mod peer;
 pub mod protocol;
 pub mod server;

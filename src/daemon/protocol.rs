@@ -29,11 +29,39 @@ pub enum Role {
 pub enum Request {
     Status,
     Watch,
-    Start { mission: String },
-    Abort { reason: String },
+    Start {
+        mission: String,
+    },
+    Abort {
+        reason: String,
+    },
     Pause,
     Resume,
-    Confirm,
+    /// Pass the mission's gate, or release the daemon's hold; `what` says
+    /// which the operator means (absent: whichever is pending).
+    Confirm {
+        what: Option<ConfirmWhat>,
+    },
+}
+
+/// What a `confirm` is meant for, so that one meant for a gate never
+/// releases a hold that began meanwhile, nor the reverse.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfirmWhat {
+    /// The gate a running mission waits at.
+    Gate,
+    /// The daemon's hold after a mission or a crash: the operator has made
+    /// the carrier safe and put the MAV back on its dock.
+    Hold,
+}
+
+impl ConfirmWhat {
+    pub fn name(self) -> &'static str {
+        match self {
+            ConfirmWhat::Gate => "gate",
+            ConfirmWhat::Hold => "hold",
+        }
+    }
 }
 
 impl Request {
@@ -45,7 +73,7 @@ impl Request {
             Request::Abort { .. } => "abort",
             Request::Pause => "pause",
             Request::Resume => "resume",
-            Request::Confirm => "confirm",
+            Request::Confirm { .. } => "confirm",
         }
     }
 
@@ -144,7 +172,19 @@ fn request(mut o: Map<String, Value>) -> Result<Request, ProtocolError> {
         },
         "pause" => Request::Pause,
         "resume" => Request::Resume,
-        "confirm" => Request::Confirm,
+        "confirm" => Request::Confirm {
+            what: match string("what", false)?.as_deref() {
+                None => None,
+                Some("gate") => Some(ConfirmWhat::Gate),
+                Some("hold") => Some(ConfirmWhat::Hold),
+                Some(other) => {
+                    return Err(ProtocolError::new(
+                        "bad_request",
+                        format!("`confirm` \"what\" is \"gate\" or \"hold\", not {other:?}"),
+                    ));
+                }
+            },
+        },
         other => {
             return Err(ProtocolError::new(
                 "unknown_type",
@@ -215,7 +255,20 @@ mod tests {
             })
         );
         let (id, r) = parse(br#"{"v":1,"type":"confirm","id":7}"#);
-        assert_eq!((id, r), (Some(json!(7)), Ok(Request::Confirm)));
+        assert_eq!(
+            (id, r),
+            (Some(json!(7)), Ok(Request::Confirm { what: None }))
+        );
+        assert_eq!(
+            req(r#"{"v":1,"type":"confirm","what":"hold"}"#),
+            Ok(Request::Confirm {
+                what: Some(ConfirmWhat::Hold)
+            })
+        );
+        assert_eq!(
+            req(r#"{"v":1,"type":"confirm","what":"everything"}"#).map_err(|e| e.code),
+            Err("bad_request")
+        );
     }
 
     #[test]

@@ -17,14 +17,21 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{Semaphore, broadcast, mpsc, oneshot, watch};
 
-use super::protocol::{self, MAX_LINE_BYTES, ProtocolError, Request, Role};
+use super::protocol::{self, ConfirmWhat, MAX_LINE_BYTES, ProtocolError, Request, Role};
 use crate::config::{self, Carrier};
 use crate::supervisor::context::{Control, Ctx, Devices, Heartbeat, Status, WAITING_FOR_CONFIRM};
 use crate::supervisor::events::{Event, EventSink, Recorder};
+use crate::supervisor::graph::StateId;
 use crate::supervisor::{Custody, run_mission};
 
 /// How long a watcher may take to accept one event before it is dropped.
 const WATCH_WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+/// How long a client may take to accept a reply before it is dropped: one
+/// that never reads must not keep its slot.
+const REPLY_WRITE_TIMEOUT: Duration = Duration::from_secs(5);
+/// Slots kept for operators beyond `max_clients`: observers and watchers
+/// filling every slot must not keep an operator from `abort`.
+pub const OPERATOR_RESERVE: usize = 2;
 /// Events buffered per watcher before it counts as too slow.
 const WATCH_BUFFER: usize = 1024;
 
@@ -105,19 +112,24 @@ pub struct Shared {
     pub pause: watch::Sender<bool>,
     pub watchers: Watchers,
     pub heartbeat: Arc<Heartbeat>,
-    /// Operator requests, with their peers, for the journal.
-    pub operator_log: mpsc::UnboundedSender<Value>,
+    /// Writes an operator's request, with its peer, durably into the
+    /// journal of the run it concerns (the running mission's, else the
+    /// last run's) before the request is answered.
+    pub journal_operator: Box<OperatorJournal>,
     /// What releasing a hold does to the world: on the simulated carrier,
     /// the person's part (the MAV back on its dock).
     pub on_release_hold: Mutex<Option<Box<dyn Fn() + Send>>>,
 }
+
+/// See [`Shared::journal_operator`].
+pub type OperatorJournal = dyn Fn(&Value) -> Result<(), String> + Send + Sync;
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 impl Shared {
-    pub fn new(initial: Phase, operator_log: mpsc::UnboundedSender<Value>) -> Arc<Self> {
+    pub fn new(initial: Phase, journal_operator: Box<OperatorJournal>) -> Arc<Self> {
         Arc::new(Self {
             phase: Mutex::new(initial),
             status: Mutex::new(None),
@@ -127,7 +139,7 @@ impl Shared {
             pause: watch::channel(false).0,
             watchers: Watchers::default(),
             heartbeat: Arc::new(Heartbeat::default()),
-            operator_log,
+            journal_operator,
             on_release_hold: Mutex::new(None),
         })
     }
@@ -146,7 +158,9 @@ impl Shared {
         let status = lock(&self.status).as_ref().map(|s| s.borrow().clone());
         let paused = *self.pause.borrow();
         let (phase_name, mission, holding, custody) = match &phase {
-            Phase::Idle => ("idle", None, None, status.as_ref().map(|s| s.custody)),
+            // Idle means the MAV is on its dock (a hold is released only
+            // once an operator has put it back).
+            Phase::Idle => ("idle", None, None, Some(Custody::Docked)),
             Phase::Running { mission } => (
                 "running",
                 Some(mission.clone()),
@@ -172,6 +186,8 @@ impl Shared {
 /// A request to start a mission, for the core.
 pub struct StartRequest {
     pub mission: PathBuf,
+    /// Who asked, for the run's journal.
+    pub peer: String,
     pub reply: oneshot::Sender<Result<String, ProtocolError>>,
 }
 
@@ -218,10 +234,13 @@ pub struct AccessPolicy {
 }
 
 impl AccessPolicy {
-    pub fn role(&self, uid: u32, gid: u32) -> Option<Role> {
-        if uid == self.own_uid || gid == self.own_gid || self.carrier.operate.admits(uid, gid) {
+    /// The role of a peer with user `uid`, primary group `gid` and
+    /// supplementary `groups`, if it has one.
+    pub fn role(&self, uid: u32, gid: u32, groups: &[u32]) -> Option<Role> {
+        let in_own_group = gid == self.own_gid || groups.contains(&self.own_gid);
+        if uid == self.own_uid || in_own_group || self.carrier.operate.admits(uid, gid, groups) {
             Some(Role::Operate)
-        } else if self.carrier.observe.admits(uid, gid) {
+        } else if self.carrier.observe.admits(uid, gid, groups) {
             Some(Role::Observe)
         } else {
             None
@@ -236,7 +255,8 @@ pub async fn serve(
     access: AccessPolicy,
     starts: mpsc::Sender<StartRequest>,
 ) {
-    let limit = Arc::new(Semaphore::new(access.carrier.max_clients));
+    let slots = Arc::new(Semaphore::new(access.carrier.max_clients));
+    let reserve = Arc::new(Semaphore::new(OPERATOR_RESERVE));
     loop {
         let (stream, _) = match listener.accept().await {
             Ok(c) => c,
@@ -246,9 +266,25 @@ pub async fn serve(
                 continue;
             }
         };
-        let Ok(permit) = limit.clone().try_acquire_owned() else {
+        let Some((peer, role)) = identify(&stream, &access) else {
+            continue;
+        };
+        let Some(role) = role else {
+            tracing::warn!("refused a client ({peer}): not in the allow-list");
+            tokio::spawn(refuse(
+                stream,
+                ProtocolError::new("forbidden", format!("{peer} may not use this daemon")),
+            ));
+            continue;
+        };
+        // Operators may take a reserved slot when the others are taken.
+        let permit = slots.clone().try_acquire_owned().or_else(|e| match role {
+            Role::Operate => reserve.clone().try_acquire_owned(),
+            Role::Observe => Err(e),
+        });
+        let Ok(permit) = permit else {
             tracing::warn!(
-                "refused a client: {} clients already",
+                "refused a client ({peer}): {} clients already",
                 access.carrier.max_clients
             );
             tokio::spawn(refuse(
@@ -260,16 +296,43 @@ pub async fn serve(
             ));
             continue;
         };
-        let (shared, access, starts) = (shared.clone(), access.clone(), starts.clone());
+        let (shared, starts) = (shared.clone(), starts.clone());
+        let idle = access.carrier.idle_timeout;
         tokio::spawn(async move {
-            client(stream, shared, access, starts).await;
+            client(stream, peer, role, idle, shared, starts).await;
             drop(permit);
         });
     }
 }
 
+/// The peer's description for logs and the journal, and its role (`None`:
+/// refused); `None` when the kernel gives no credentials.
+fn identify(stream: &UnixStream, access: &AccessPolicy) -> Option<(String, Option<Role>)> {
+    use std::os::fd::AsFd;
+    let (uid, gid, pid) = match stream.peer_cred() {
+        Ok(c) => (c.uid(), c.gid(), c.pid()),
+        Err(e) => {
+            tracing::warn!("a client without credentials: {e}");
+            return None;
+        }
+    };
+    let groups = super::peer::peer_groups(stream.as_fd()).unwrap_or_else(|e| {
+        tracing::warn!("the supplementary groups of uid {uid}: {e}; judged without them");
+        Vec::new()
+    });
+    let peer = format!(
+        "uid {uid} gid {gid} pid {}",
+        pid.map_or("?".into(), |p| p.to_string())
+    );
+    Some((peer, access.role(uid, gid, &groups)))
+}
+
 async fn refuse(mut stream: UnixStream, e: ProtocolError) {
-    let _ = write_line(&mut stream, &protocol::error(None, &e)).await;
+    let _ = tokio::time::timeout(
+        REPLY_WRITE_TIMEOUT,
+        write_line(&mut stream, &protocol::error(None, &e)),
+    )
+    .await;
 }
 
 async fn write_line(stream: &mut UnixStream, value: &Value) -> std::io::Result<()> {
@@ -278,45 +341,51 @@ async fn write_line(stream: &mut UnixStream, value: &Value) -> std::io::Result<(
     stream.write_all(line.as_bytes()).await
 }
 
+/// A reply, within [`REPLY_WRITE_TIMEOUT`]; false when the client is to be
+/// dropped.
+async fn reply(stream: &mut UnixStream, value: &Value, peer: &str) -> bool {
+    match tokio::time::timeout(REPLY_WRITE_TIMEOUT, write_line(stream, value)).await {
+        Ok(Ok(())) => true,
+        Ok(Err(_)) => false,
+        Err(_) => {
+            tracing::warn!(
+                "dropped a client ({peer}): it took no reply for {} s",
+                REPLY_WRITE_TIMEOUT.as_secs()
+            );
+            false
+        }
+    }
+}
+
 /// One client: requests in, one reply each.
 async fn client(
     mut stream: UnixStream,
+    peer: String,
+    role: Role,
+    idle: Duration,
     shared: Arc<Shared>,
-    access: AccessPolicy,
     starts: mpsc::Sender<StartRequest>,
 ) {
-    let (uid, gid, pid) = match stream.peer_cred() {
-        Ok(c) => (c.uid(), c.gid(), c.pid()),
-        Err(e) => {
-            tracing::warn!("a client without credentials: {e}");
-            return;
-        }
-    };
-    let peer = format!(
-        "uid {uid} gid {gid} pid {}",
-        pid.map_or("?".into(), |p| p.to_string())
+    let too_long = ProtocolError::new(
+        "line_too_long",
+        format!("a request line is at most {MAX_LINE_BYTES} bytes"),
     );
-    let Some(role) = access.role(uid, gid) else {
-        tracing::warn!("refused a client ({peer}): not in the allow-list");
-        refuse(
-            stream,
-            ProtocolError::new("forbidden", format!("{peer} may not use this daemon")),
-        )
-        .await;
-        return;
-    };
-    let idle = access.carrier.idle_timeout;
     let mut buffer: Vec<u8> = Vec::with_capacity(1024);
     let mut chunk = [0u8; 4096];
     loop {
         while let Some(newline) = buffer.iter().position(|b| *b == b'\n') {
+            if newline > MAX_LINE_BYTES {
+                tracing::warn!("dropped a client ({peer}): a line over {MAX_LINE_BYTES} bytes");
+                reply(&mut stream, &protocol::error(None, &too_long), &peer).await;
+                return;
+            }
             let line: Vec<u8> = buffer.drain(..=newline).collect();
             let line = &line[..line.len() - 1];
             if line.iter().all(u8::is_ascii_whitespace) {
                 continue;
             }
             let (id, parsed) = protocol::parse(line);
-            let reply = match parsed {
+            let answer = match parsed {
                 Err(e) => protocol::error(id.as_ref(), &e),
                 Ok(request) if request.role() > role => {
                     tracing::warn!("refused `{}` from {peer}: observe only", request.name());
@@ -332,48 +401,51 @@ async fn client(
                     )
                 }
                 Ok(Request::Watch) => {
-                    let reply = protocol::ok(id.as_ref(), json!({ "watching": true }));
-                    if write_line(&mut stream, &reply).await.is_ok() {
+                    let ok = protocol::ok(id.as_ref(), json!({ "watching": true }));
+                    if reply(&mut stream, &ok, &peer).await {
                         watch_stream(stream, &shared).await;
                     }
                     return;
                 }
                 Ok(request) => {
-                    if request.role() == Role::Operate {
-                        let _ = shared.operator_log.send(
-                            json!({ "kind": "operator", "request": request.name(), "peer": peer }),
-                        );
-                    }
                     tracing::info!("{} from {peer}", request.name());
-                    match handle(request, &shared, &starts).await {
+                    match handle(request, &shared, &starts, &peer).await {
                         Ok(fields) => protocol::ok(id.as_ref(), fields),
                         Err(e) => protocol::error(id.as_ref(), &e),
                     }
                 }
             };
-            if write_line(&mut stream, &reply).await.is_err() {
+            if !reply(&mut stream, &answer, &peer).await {
                 return;
             }
         }
         if buffer.len() > MAX_LINE_BYTES {
-            let e = ProtocolError::new(
-                "line_too_long",
-                format!("a request line is at most {MAX_LINE_BYTES} bytes"),
-            );
             tracing::warn!("dropped a client ({peer}): a line over {MAX_LINE_BYTES} bytes");
-            let _ = write_line(&mut stream, &protocol::error(None, &e)).await;
+            reply(&mut stream, &protocol::error(None, &too_long), &peer).await;
             return;
         }
         match tokio::time::timeout(idle, stream.read(&mut chunk)).await {
             Err(_) => {
                 let e = ProtocolError::new("idle", format!("no request for {} s", idle.as_secs()));
-                let _ = write_line(&mut stream, &protocol::error(None, &e)).await;
+                reply(&mut stream, &protocol::error(None, &e), &peer).await;
                 return;
             }
             Ok(Ok(0) | Err(_)) => return,
             Ok(Ok(n)) => buffer.extend_from_slice(&chunk[..n]),
         }
     }
+}
+
+/// Journals an operator's request durably; a request that cannot be
+/// recorded is not carried out.
+fn journal_first(shared: &Shared, record: &Value) -> Result<(), ProtocolError> {
+    (shared.journal_operator)(record).map_err(|e| {
+        tracing::error!("journaling an operator request: {e}");
+        ProtocolError::new(
+            "journal",
+            format!("the request could not be recorded, so it was not carried out: {e}"),
+        )
+    })
 }
 
 /// Streams events to a watcher until it goes or falls behind.
@@ -410,15 +482,24 @@ async fn handle(
     request: Request,
     shared: &Shared,
     starts: &mpsc::Sender<StartRequest>,
+    peer: &str,
 ) -> Result<Value, ProtocolError> {
+    let record = |request: &str| json!({ "kind": "operator", "request": request, "peer": peer });
     match request {
         Request::Status => Ok(shared.status_json()),
         Request::Watch => Ok(json!({})),
         Request::Abort { reason } => {
+            // The abort first: the supervisor records it itself, and this
+            // record (with the peer) follows.
             let sender = lock(&shared.abort).clone();
-            match sender {
-                Some(tx) if tx.send(reason.clone()).is_ok() => Ok(json!({ "aborting": reason })),
-                _ => Err(ProtocolError::new("not_running", "no mission is running")),
+            let sent = sender.is_some_and(|tx| tx.send(reason.clone()).is_ok());
+            if let Err(e) = (shared.journal_operator)(&record(&format!("abort: {reason}"))) {
+                tracing::error!("journaling the abort from {peer}: {e}");
+            }
+            if sent {
+                Ok(json!({ "aborting": reason }))
+            } else {
+                Err(ProtocolError::new("not_running", "no mission is running"))
             }
         }
         Request::Start { mission } => {
@@ -426,6 +507,7 @@ async fn handle(
             starts
                 .send(StartRequest {
                     mission: PathBuf::from(mission),
+                    peer: peer.to_owned(),
                     reply,
                 })
                 .await
@@ -440,39 +522,66 @@ async fn handle(
                 return Err(ProtocolError::new("not_running", "no mission is running"));
             }
             // A flying MAV cannot wait on the ground's pause: it would land
-            // by itself within 15 s while the mission believed it airborne.
-            let custody = lock(&shared.status).as_ref().map(|s| s.borrow().custody);
-            if matches!(custody, Some(Custody::Released | Custody::Airborne)) {
+            // by itself within 15 s while the mission believed it airborne;
+            // nor can a launch, once its motors may spin in the hand. (The
+            // supervisor holds only where `Ctx::may_pause` says it may.)
+            let now = lock(&shared.status)
+                .as_ref()
+                .map(|s| (s.borrow().custody, s.borrow().state));
+            if let Some((custody, state)) = now
+                && (matches!(custody, Custody::Released | Custody::Airborne)
+                    || matches!(
+                        state,
+                        StateId::Release | StateId::ConfirmHover | StateId::Scout
+                    ))
+            {
                 return Err(ProtocolError::new(
                     "flying",
-                    "the MAV is flying: a pause is refused; abort lands it",
+                    "the launch is under way or the MAV is flying: a pause is refused; abort lands it",
                 ));
             }
+            journal_first(shared, &record("pause"))?;
             shared.pause.send_replace(true);
-            Ok(
-                json!({ "paused": true, "note": "the mission holds before its next state, the arm stopped" }),
-            )
+            Ok(json!({ "paused": true, "note": PAUSE_NOTE }))
         }
         Request::Resume => {
+            journal_first(shared, &record("resume"))?;
             shared.pause.send_replace(false);
             Ok(json!({ "paused": false }))
         }
-        Request::Confirm => {
+        Request::Confirm { what } => {
             if let Phase::Holding { reason, custody } = shared.phase() {
+                if what == Some(ConfirmWhat::Gate) {
+                    return Err(ProtocolError::new(
+                        "not_waiting",
+                        format!(
+                            "no gate waits: the daemon holds ({reason}); `confirm --hold` releases it"
+                        ),
+                    ));
+                }
                 // The operator's decision: the carrier is safe and the MAV is
-                // back on its dock. Journaled, so a restart does not hold again.
-                let _ = shared
-                    .operator_log
-                    .send(json!({ "kind": "hold_released", "reason": reason }));
+                // back on its dock. Journaled first, so a restart does not
+                // hold again and a hold whose release cannot be recorded
+                // stays.
+                journal_first(
+                    shared,
+                    &json!({ "kind": "hold_released", "reason": reason, "peer": peer }),
+                )?;
                 if let Some(f) = lock(&shared.on_release_hold).as_ref() {
                     f();
                 }
                 shared.set_phase(Phase::Idle);
                 let custody = custody.map_or("unknown".to_owned(), |c| c.to_string());
                 tracing::warn!(
-                    "the operator confirmed the hold ({reason}; MAV last {custody}): missions may start"
+                    "{peer} released the hold ({reason}; MAV last {custody}): missions may start"
                 );
                 return Ok(json!({ "released_hold": reason }));
+            }
+            if what == Some(ConfirmWhat::Hold) {
+                return Err(ProtocolError::new(
+                    "not_holding",
+                    "the daemon holds for nothing; a gate is confirmed with `confirm`",
+                ));
             }
             let waiting = lock(&shared.status)
                 .as_ref()
@@ -480,8 +589,16 @@ async fn handle(
                 .filter(|h| h.starts_with(WAITING_FOR_CONFIRM));
             let sender = lock(&shared.control).clone();
             match (waiting, sender) {
-                (Some(gate), Some(tx)) if tx.send(Control::Confirm).is_ok() => {
-                    Ok(json!({ "confirmed": gate }))
+                (Some(gate), Some(tx)) => {
+                    journal_first(shared, &record(&format!("confirm: {gate}")))?;
+                    if tx.send(Control::Confirm).is_ok() {
+                        Ok(json!({ "confirmed": gate }))
+                    } else {
+                        Err(ProtocolError::new(
+                            "nothing_to_confirm",
+                            "the mission ended meanwhile",
+                        ))
+                    }
                 }
                 _ => Err(ProtocolError::new(
                     "nothing_to_confirm",
@@ -491,6 +608,9 @@ async fn handle(
         }
     }
 }
+
+/// What a `pause` reply says about when it takes effect.
+pub const PAUSE_NOTE: &str = "the mission holds at its next step, once the current motion ends, the arm stopped; abort stops at once";
 
 /// Opens a run's durable record for a mission's name: its id and sink.
 pub type OpenRun = dyn FnMut(&str) -> Result<(String, Box<dyn EventSink>), String> + Send;
@@ -530,10 +650,13 @@ pub struct Core {
 }
 
 impl Core {
-    /// Starts `mission` if the daemon is idle; returns the run's id.
+    /// Starts `mission` for `peer` if the daemon is idle; returns the
+    /// run's id. The request, with its peer, is the run's first durable
+    /// record after its start.
     pub fn start(
         &mut self,
         path: &Path,
+        peer: &str,
     ) -> Result<
         (
             String,
@@ -597,6 +720,9 @@ impl Core {
             None,
             self.seed,
         );
+        ctx.record(crate::supervisor::events::EventKind::Operator {
+            request: format!("start {} from {peer}", path.display()),
+        });
         ctx.pause = self.shared.pause.subscribe();
         ctx.heartbeat = self.shared.heartbeat.clone();
         self.shared.pause.send_replace(false);
@@ -650,8 +776,7 @@ mod tests {
     /// then the end of the stream. The publisher never waits on it.
     #[tokio::test(start_paused = true)]
     async fn a_watcher_that_stops_reading_is_dropped_with_a_marker() {
-        let (log, _log_rx) = mpsc::unbounded_channel();
-        let shared = Shared::new(Phase::Idle, log);
+        let shared = Shared::new(Phase::Idle, Box::new(|_: &Value| Ok(())));
         let (server, client) = UnixStream::pair().unwrap();
         let watcher = tokio::spawn({
             let shared = Arc::clone(&shared);
@@ -695,8 +820,7 @@ mod tests {
     /// write is bounded too, so its task ends and holds no receiver.
     #[tokio::test(start_paused = true)]
     async fn a_watcher_that_never_reads_again_is_let_go() {
-        let (log, _log_rx) = mpsc::unbounded_channel();
-        let shared = Shared::new(Phase::Idle, log);
+        let shared = Shared::new(Phase::Idle, Box::new(|_: &Value| Ok(())));
         let (server, _client) = UnixStream::pair().unwrap();
         let watcher = tokio::spawn({
             let shared = Arc::clone(&shared);

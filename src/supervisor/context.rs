@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use mavlaunch_hal::device::{Arm, DepthCamera, Gripper, Mav, MobileBase, Progress};
 use serde::Serialize;
+use serde_json::json;
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 
@@ -237,6 +238,8 @@ pub struct DockReturn {
 
 /// How a status's `holding` begins while a gate waits for `confirm`.
 pub const WAITING_FOR_CONFIRM: &str = "waiting for the operator to confirm";
+/// What the status shows while an operator's pause holds the mission.
+pub const PAUSED: &str = "paused by the operator: `resume` goes on";
 
 /// The supervisor's working set.
 pub struct Ctx {
@@ -341,21 +344,56 @@ impl Ctx {
 
     /// Enters a step of the current state. A step is where the next
     /// physical action starts, so it is where a lost durable record stops
-    /// the mission: what follows could not be recorded.
-    pub fn enter_step(&mut self, step: &str) -> Result<(), Fault> {
+    /// the mission (what follows could not be recorded) and where an
+    /// operator's pause holds: between two motions, the arm stopped.
+    pub async fn enter_step(&mut self, step: &str) -> Result<(), Fault> {
         step.clone_into(&mut self.step);
         tracing::debug!(state = %self.state, step, "step");
         self.status.send_modify(|s| {
             step.clone_into(&mut s.step);
             s.progress = None;
         });
-        match self.recorder.sink_error() {
-            Some(e) => {
-                let e = e.to_owned();
-                Err(self.fault(AbortCause::RecordLost, "record the run", 1, vec![e]))
-            }
-            None => Ok(()),
+        if let Some(e) = self.recorder.sink_error() {
+            let e = e.to_owned();
+            return Err(self.fault(AbortCause::RecordLost, "record the run", 1, vec![e]));
         }
+        self.hold_if_paused().await;
+        Ok(())
+    }
+
+    /// Whether a pause may hold the mission here: not once the launch is
+    /// committed (the MAV's motors commanded, or the MAV released or
+    /// flying), where waiting would leave a spinning drone in the hand or
+    /// a flying one without its keep-alive.
+    pub fn may_pause(&self) -> bool {
+        !self.motors_commanded && matches!(self.custody, Custody::Docked | Custody::Gripped)
+    }
+
+    /// Holds while the operator has paused the mission and a pause may
+    /// hold here ([`Ctx::may_pause`]). The held time does not count against
+    /// the state's timeout; an abort ends the hold (the state's guard
+    /// drops it).
+    pub async fn hold_if_paused(&mut self) {
+        if !*self.pause.borrow() || !self.may_pause() {
+            return;
+        }
+        tracing::info!(state = %self.state_path(), "{PAUSED}");
+        self.status
+            .send_modify(|s| s.holding = Some(PAUSED.to_owned()));
+        self.record(EventKind::Note {
+            message: "paused".into(),
+            data: json!({ "at": self.state_path() }),
+        });
+        self.hold_clock.start_hold();
+        let mut pause = self.pause.clone();
+        // A dropped pause sender resumes: nobody can hold the mission any more.
+        let _ = pause.wait_for(|paused| !paused).await;
+        self.hold_clock.end_hold();
+        self.status.send_modify(|s| s.holding = None);
+        self.record(EventKind::Note {
+            message: "resumed".into(),
+            data: json!({ "at": self.state_path() }),
+        });
     }
 
     /// A progress sink whose reports show in the status.

@@ -145,10 +145,10 @@ async fn hold_while_paused(
     aborts: &mut mpsc::UnboundedReceiver<String>,
     heartbeat: &Heartbeat,
 ) -> Result<(), Interrupt> {
-    if !*ctx.pause.borrow() {
+    if !*ctx.pause.borrow() || !ctx.may_pause() {
         return Ok(());
     }
-    let holding = "paused by the operator: `resume` goes on".to_owned();
+    let holding = super::context::PAUSED.to_owned();
     tracing::info!(state = %ctx.state(), "{holding}");
     ctx.status.send_modify(|s| s.holding = Some(holding));
     ctx.record(EventKind::Note {

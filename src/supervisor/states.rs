@@ -108,12 +108,12 @@ pub struct Init;
 
 impl Init {
     pub async fn run(self, ctx: &mut Ctx) -> Result<InitNext, Fault> {
-        ctx.enter_step("Connect")?;
+        ctx.enter_step("Connect").await?;
         let r = ctx.devices.mav.connect().await;
         ctx.command("mav", "connect", &r);
         r.map_err(|e| ctx.device_fault("connect to the MAV", 1, &e))?;
 
-        ctx.enter_step("Preflight")?;
+        ctx.enter_step("Preflight").await?;
         let arm = ctx
             .devices
             .arm
@@ -235,7 +235,7 @@ impl Reconstruct {
         self.capture_into(ctx, &mut map, &mut report, "rest")
             .await?;
 
-        ctx.enter_step("PlanViews")?;
+        ctx.enter_step("PlanViews").await?;
         // Before the launch region is mapped, the only unknown space the
         // arm must not enter is that region itself.
         let unknown = motion::unknown_policy(&carrier, &mission, &self.world_from_base);
@@ -314,7 +314,7 @@ impl Reconstruct {
 
         let mut at = rest;
         for (i, view) in views.views.iter().enumerate() {
-            ctx.enter_step("MoveToView")?;
+            ctx.enter_step("MoveToView").await?;
             let label = format!(
                 "view {} (az {:.0}°, el {:.0}°)",
                 i + 1,
@@ -332,7 +332,7 @@ impl Reconstruct {
             self.capture_into(ctx, &mut map, &mut report, &label)
                 .await?;
         }
-        ctx.enter_step("MoveToView")?;
+        ctx.enter_step("MoveToView").await?;
         if !at_joints(&at, &rest)
             && !self
                 .move_arm(ctx, &map, unknown, &at, &rest, &params, "rest")
@@ -425,7 +425,7 @@ impl Reconstruct {
         report: &mut MappingReport,
         label: &str,
     ) -> Result<(), Fault> {
-        ctx.enter_step("Capture")?;
+        ctx.enter_step("Capture").await?;
         let carrier = ctx.carrier.clone();
         for attempt in 1..=CAPTURE_ATTEMPTS {
             let frame = ctx.devices.camera.capture().await;
@@ -448,7 +448,7 @@ impl Reconstruct {
                 .state()
                 .await
                 .map_err(|e| ctx.device_fault("read the arm's state", 1, &e))?;
-            ctx.enter_step("Integrate")?;
+            ctx.enter_step("Integrate").await?;
             let world_from_camera = self.world_from_base
                 * carrier.arm.base_from_arm
                 * carrier.arm_kinematics().base_from_tool(&arm.positions_rad)
@@ -744,7 +744,7 @@ pub struct PickUp {
 impl PickUp {
     pub async fn run(self, ctx: &mut Ctx) -> Result<PickUpNext, Fault> {
         if ctx.mission.confirm.before_pick_up {
-            ctx.enter_step("ConfirmPickUp")?;
+            ctx.enter_step("ConfirmPickUp").await?;
             ctx.gate("the pick-up").await?;
         }
         let carrier = ctx.carrier.clone();
@@ -756,7 +756,7 @@ impl PickUp {
             .named_configuration("rest")
             .unwrap_or(crate::launch::REST_JOINTS);
 
-        ctx.enter_step("Approach")?;
+        ctx.enter_step("Approach").await?;
         let r = ctx.devices.gripper.open().await;
         ctx.command("gripper", "open", &r);
         r.map_err(|e| ctx.device_fault("open the gripper", 1, &e))?;
@@ -828,7 +828,7 @@ impl PickUp {
         let attempts = mission.pick_up.grasp_attempts;
         let mut grasped = false;
         for attempt in 1..=attempts {
-            ctx.enter_step("Grasp")?;
+            ctx.enter_step("Grasp").await?;
             // Until the gripper says what it found, the MAV may be between
             // closed fingers (a cancelled or failed close): an abort holds.
             ctx.custody_uncertain = true;
@@ -850,7 +850,7 @@ impl PickUp {
             );
             let outcome = r.map_err(|e| ctx.device_fault("grasp the MAV", attempt, &e))?;
             ctx.custody_uncertain = false;
-            ctx.enter_step("Verify")?;
+            ctx.enter_step("Verify").await?;
             match outcome {
                 GraspOutcome::Grasped { width_m } => {
                     ctx.set_custody(Custody::Gripped);
@@ -884,7 +884,7 @@ impl PickUp {
                 format!("the MAV was not detected between the fingers after {attempts} grasps"),
             ));
         }
-        ctx.enter_step("Lift")?;
+        ctx.enter_step("Lift").await?;
         let lift = motion::straight(&carrier, &[j.grasp, j.lift]).map_err(|e| timing(ctx, e))?;
         execute(ctx, &lift, "lift the MAV off its dock").await?;
         Ok(PickUpNext::ExecuteLaunch(ExecuteLaunch {
@@ -943,10 +943,10 @@ pub struct Release {
 impl Release {
     pub async fn run(self, ctx: &mut Ctx) -> Result<ReleaseNext, Fault> {
         if ctx.mission.confirm.before_release {
-            ctx.enter_step("ConfirmRelease")?;
+            ctx.enter_step("ConfirmRelease").await?;
             ctx.gate("the release").await?;
         }
-        ctx.enter_step("Takeoff")?;
+        ctx.enter_step("Takeoff").await?;
         let delay_s = ctx
             .mission
             .release
@@ -1030,7 +1030,7 @@ impl Release {
                 Err(e) => ctx.device_fault("takeoff", 1, &e),
             });
         }
-        ctx.enter_step("Open")?;
+        ctx.enter_step("Open").await?;
         if let Some(Err(e)) = opened {
             return Err(ctx.device_fault("open the gripper at release", 1, &e));
         }
@@ -1132,7 +1132,7 @@ const SCOUT_SPEED_M_S: f64 = 0.5;
 
 impl Scout {
     pub async fn run(self, ctx: &mut Ctx) -> Result<ScoutNext, Fault> {
-        ctx.enter_step("Fly")?;
+        ctx.enter_step("Fly").await?;
         let mission = ctx.mission.clone();
         let video = match (&ctx.out_dir, mission.scout.video) {
             (Some(dir), true) => {
@@ -1227,7 +1227,7 @@ impl Scout {
             ctx.command("mav", "keep-alive", &r);
             r.map_err(|e| ctx.device_fault("keep the MAV's link alive", 1, &e))?;
         }
-        ctx.enter_step("Land")?;
+        ctx.enter_step("Land").await?;
         let r = ctx.devices.mav.land().await;
         ctx.command("mav", "land", &r);
         r.map_err(|e| ctx.device_fault("land", 1, &e))?;
@@ -1242,7 +1242,7 @@ impl Scout {
     /// mission. No path is recorded and left to the next preflight, which
     /// refuses an arm away from rest.
     async fn retract(&self, ctx: &mut Ctx) -> Result<(), Fault> {
-        ctx.enter_step("Retract")?;
+        ctx.enter_step("Retract").await?;
         let rest = ctx
             .devices
             .arm

@@ -187,8 +187,23 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
     // re-docks it and confirms.
     assert_eq!(end["phase"], "holding", "{end}");
     assert_eq!(start(&d)["error"]["code"], "holding");
-    assert_eq!(ask(&d.socket, req("confirm"))["ok"], true);
-    assert_eq!(status(&d)["phase"], "idle");
+    // A confirm meant for a gate does not release the hold.
+    let for_a_gate = ask(
+        &d.socket,
+        json!({ "v": 1, "type": "confirm", "what": "gate" }),
+    );
+    assert_eq!(for_a_gate["error"]["code"], "not_waiting", "{for_a_gate}");
+    assert_eq!(status(&d)["phase"], "holding");
+    let released = ask(
+        &d.socket,
+        json!({ "v": 1, "type": "confirm", "what": "hold" }),
+    );
+    assert_eq!(released["ok"], true, "{released}");
+    let idle = status(&d);
+    assert_eq!(
+        (&idle["phase"], &idle["custody"]),
+        (&json!("idle"), &json!("docked"))
+    );
 
     // The watcher saw the transitions, the custody changes and the abort.
     watcher
@@ -215,9 +230,8 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
             "the watch lacks {kind}: {kinds:?}"
         );
     }
-    // The daemon journals the released hold as it answers; let it land.
-    std::thread::sleep(Duration::from_millis(500));
-    // The run's journal holds the whole run and verifies.
+    // The run's journal holds the whole run and verifies; the released
+    // hold was journaled before the reply.
     let shown = Command::new(BIN)
         .args(["journal", "show", "latest", "--json", "--state-dir"])
         .arg(&d.state)
@@ -233,10 +247,41 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
+    let operator = |prefix: &str| {
+        records.iter().any(|r| {
+            r["kind"] == "operator"
+                && r["request"].as_str().is_some_and(|q| q.starts_with(prefix))
+                && (r["peer"].as_str().is_some_and(|p| p.starts_with("uid "))
+                    || r["request"]
+                        .as_str()
+                        .is_some_and(|q| q.contains("from uid ")))
+        })
+    };
+    // Each operator request is in the run, with its peer: the start first.
+    let first_operator = records.iter().find(|r| r["kind"] == "operator").unwrap();
     assert!(
+        first_operator["request"]
+            .as_str()
+            .is_some_and(|q| q.starts_with("start ") && q.contains("from uid ")),
+        "{first_operator}"
+    );
+    for prefix in ["pause", "resume", "confirm: ", "abort: test: wind"] {
+        assert!(operator(prefix), "no `{prefix}` record with its peer");
+    }
+    // The pause held between two motions: no device command while paused.
+    let note = |m: &str| {
         records
             .iter()
-            .any(|r| r["kind"] == "operator" && r["request"] == "confirm")
+            .position(|r| r["kind"] == "note" && r["message"] == m)
+            .unwrap_or_else(|| panic!("no `{m}` note"))
+    };
+    let (paused, resumed) = (note("paused"), note("resumed"));
+    assert!(paused < resumed);
+    assert!(
+        records[paused..resumed]
+            .iter()
+            .all(|r| r["kind"] != "command"),
+        "a device was commanded while paused"
     );
     // The run's end, then (among the operator's requests) the release of
     // the hold it left.
@@ -275,9 +320,13 @@ fn bad_input_is_refused_while_a_mission_runs() {
         raw(b"{\"v\":9,\"type\":\"status\"}\n")["error"]["code"],
         "bad_version"
     );
-    let mut long = vec![b'a'; 70 * 1024];
-    long.push(b'\n');
-    assert_eq!(raw(&long)["error"]["code"], "line_too_long");
+    // The cap is exact: 64 KiB is a line (here not JSON), one byte more
+    // is refused.
+    for (len, code) in [(64 * 1024, "bad_json"), (64 * 1024 + 1, "line_too_long")] {
+        let mut long = vec![b'a'; len];
+        long.push(b'\n');
+        assert_eq!(raw(&long)["error"]["code"], code, "a line of {len} bytes");
+    }
     // The connection goes on after a bad line.
     let mut s = UnixStream::connect(&d.socket).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
@@ -308,13 +357,78 @@ fn bad_input_is_refused_while_a_mission_runs() {
             refused += 1;
         }
     }
-    assert!(refused >= 40 - 16, "only {refused} refused");
+    // 16 slots, and two more kept for operators (this test runs as one).
+    assert!(refused >= 40 - 16 - 2, "only {refused} refused");
     drop(flood);
     std::thread::sleep(Duration::from_millis(300));
     // The mission carried on.
     let s = status(&d);
     assert_eq!(s["phase"], "running", "{s}");
     assert_eq!(ask(&d.socket, req("abort"))["ok"], true);
+}
+
+/// Clients that never read their replies lose their slots; watchers keep
+/// theirs, yet an operator still gets one of the reserved slots.
+#[test]
+fn clients_that_take_no_replies_are_dropped_and_operators_keep_a_slot() {
+    let dir = tempfile::tempdir().unwrap();
+    let carrier = dir.path().join("carrier.toml");
+    std::fs::write(
+        &carrier,
+        "[daemon]\nmax_clients = 2\nidle_timeout_secs = 60\n",
+    )
+    .unwrap();
+    let d = spawn_in(dir, Some(&carrier));
+    let try_status = || -> Value {
+        let mut s = UnixStream::connect(&d.socket).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        writeln!(s, "{}", req("status")).unwrap();
+        let mut line = String::new();
+        BufReader::new(&s).read_line(&mut line).unwrap();
+        serde_json::from_str(&line).unwrap()
+    };
+    // Four clients (the two slots and, these being operators, the two
+    // reserved ones) that ask and ask and never read, until the daemon
+    // hangs up on them.
+    let stuck: Vec<_> = (0..4)
+        .map(|_| {
+            let s = UnixStream::connect(&d.socket).unwrap();
+            s.set_write_timeout(Some(Duration::from_secs(30))).unwrap();
+            std::thread::spawn(move || {
+                let line = format!("{}\n", req("status"));
+                let started = Instant::now();
+                while (&s).write_all(line.as_bytes()).is_ok() {
+                    assert!(started.elapsed() < Duration::from_secs(30), "never dropped");
+                }
+                started.elapsed()
+            })
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(try_status()["error"]["code"], "too_many_clients");
+    // Within the reply timeout (5 s) they are dropped and the slots free.
+    for client in stuck {
+        let dropped_after = client.join().unwrap();
+        assert!(dropped_after < Duration::from_secs(15), "{dropped_after:?}");
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let s = try_status();
+    assert_eq!(s["ok"], true, "{s}");
+
+    // Two watchers fill the slots for good; an operator still gets in.
+    let watchers: Vec<UnixStream> = (0..2)
+        .map(|_| {
+            let w = UnixStream::connect(&d.socket).unwrap();
+            writeln!(&w, "{}", req("watch")).unwrap();
+            let mut line = String::new();
+            BufReader::new(&w).read_line(&mut line).unwrap();
+            assert!(line.contains("watching"), "{line}");
+            w
+        })
+        .collect();
+    let s = try_status();
+    assert_eq!(s["ok"], true, "an operator beyond max_clients: {s}");
+    drop(watchers);
 }
 
 /// `setpriv` runs a client as another user.
@@ -339,7 +453,11 @@ fn peers_are_checked_against_the_allow_list() {
     let dir = tempfile::tempdir().unwrap();
     let carrier = dir.path().join("carrier.toml");
     // uid 65534 may observe; uid 65533 nothing.
-    std::fs::write(&carrier, "[daemon]\nobserve_uids = [65534]\n").unwrap();
+    std::fs::write(
+        &carrier,
+        "[daemon]\nobserve_uids = [65534]\noperate_gids = [4242]\nobserve_gids = [4343]\n",
+    )
+    .unwrap();
     let d = spawn_in(dir, Some(&carrier));
     // Open the socket to everyone, so that the daemon's own check decides.
     use std::os::unix::fs::PermissionsExt;
@@ -380,6 +498,48 @@ fn peers_are_checked_against_the_allow_list() {
     let (code, out) = as_user("65533", "status");
     assert_eq!(code, Some(1));
     assert!(out.contains("forbidden"), "{out}");
+
+    // By supplementary group, as `usermod -aG` grants it: the primary
+    // group is the user's own.
+    let as_member = |group: &str, cmd: &str| -> (Option<i32>, String) {
+        let out = Command::new(&setpriv)
+            .args([
+                "--reuid=65533",
+                "--regid=65533",
+                &format!("--groups={group}"),
+                BIN,
+                cmd,
+                "--json",
+                "--socket",
+            ])
+            .arg(&d.socket)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ),
+        )
+    };
+    // Group 4242 operates: abort gets past the check (nothing runs).
+    let (code, out) = as_member("4242", "abort");
+    assert_eq!(code, Some(1));
+    assert!(
+        out.contains("not_running") && !out.contains("forbidden"),
+        "{out}"
+    );
+    // Group 4343 observes.
+    let (code, out) = as_member("4343", "status");
+    assert_eq!(code, Some(0), "{out}");
+    let (code, out) = as_member("4343", "abort");
+    assert_eq!(code, Some(1));
+    assert!(out.contains("forbidden"), "{out}");
+    // The daemon's own group (here root's, 0) operates too.
+    let (code, out) = as_member("0", "abort");
+    assert!(out.contains("not_running"), "{code:?} {out}");
 }
 
 fn nix_is_root() -> bool {
@@ -450,6 +610,18 @@ fn killed_anywhere_it_restarts_holding() {
             .rev()
             .find(|r| r["kind"] == "custody")
             .map_or(json!("docked"), |r| r["to"].clone());
+        // What the journal kept is what the daemon last showed, or (killed
+        // just after a change) the one change after it.
+        let changes: Vec<&Value> = records.iter().filter(|r| r["kind"] == "custody").collect();
+        let shown_last = changes.last().map_or(json!("docked"), |r| r["to"].clone());
+        let just_changed = changes
+            .last()
+            .is_some_and(|r| r["from"] == before["custody"]);
+        assert!(
+            before["custody"] == shown_last || just_changed,
+            "killed at {t:.1} s: the journal's custody {shown_last} is not the shown {}",
+            before["custody"]
+        );
         // Restart in the same state dir.
         let socket = d.socket.clone();
         let state = d.state.clone();
