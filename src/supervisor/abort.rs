@@ -116,15 +116,18 @@ pub struct AbortPlan {
     pub holds: bool,
 }
 
-/// The abort ladder.
+/// The abort ladder, in the order the actions run.
 ///
 /// 1. Stop the arm first, with a controlled stop.
-/// 2. Stop the base if it moves.
-/// 3. Gripped: keep the gripper closed (never opened outside the release
-///    step); motors spinning while still gripped: `emergency`; then
-///    `on_abort_gripped` decides between holding and returning to the dock
-///    (never with a safety-stopped arm, never with the motors spinning).
+/// 2. Gripped: keep the gripper closed (never opened outside the release
+///    step).
+/// 3. Motors spinning while still gripped: `emergency`, before anything
+///    that can wait.
 /// 4. Released or airborne: land.
+/// 5. Stop the base if it moves.
+/// 6. Gripped, motors off, the arm not safety-stopped and the mission
+///    asking for it (`on_abort_gripped`): return to the dock (it needs the
+///    base stopped); otherwise hold.
 pub fn abort_plan(
     state: StateId,
     custody: Custody,
@@ -133,12 +136,10 @@ pub fn abort_plan(
     on_abort_gripped: OnAbortGripped,
 ) -> AbortPlan {
     let mut actions = vec![SafeAction::StopArm];
-    if motion.base_moving {
-        actions.push(SafeAction::StopBase);
-    }
     let arm_stopped = matches!(cause, AbortCause::DeviceFault { arm_stopped: true });
     let mut severity = Severity::Hold;
     let mut holds = arm_stopped;
+    let mut return_to_dock = false;
     match custody {
         Custody::Gripped => {
             actions.push(SafeAction::KeepGripperClosed);
@@ -146,11 +147,10 @@ pub fn abort_plan(
                 actions.push(SafeAction::Emergency);
                 severity = Severity::Emergency;
             }
-            let may_return = on_abort_gripped == OnAbortGripped::ReturnToDock
+            return_to_dock = on_abort_gripped == OnAbortGripped::ReturnToDock
                 && !arm_stopped
                 && !motion.motors_spinning;
-            if may_return {
-                actions.push(SafeAction::ReturnToDock);
+            if return_to_dock {
                 severity = severity.max(Severity::Recover);
             } else {
                 holds = true;
@@ -162,6 +162,12 @@ pub fn abort_plan(
         }
         Custody::Docked | Custody::Landed => {}
     }
+    if motion.base_moving {
+        actions.push(SafeAction::StopBase);
+    }
+    if return_to_dock {
+        actions.push(SafeAction::ReturnToDock);
+    }
     // Every state's abort is the same function of custody and motion; the
     // state names where it happened, for the record.
     let _ = state;
@@ -172,14 +178,17 @@ pub fn abort_plan(
     }
 }
 
-/// A second abort while one runs: the new plan replaces the running one
-/// only when it is more severe (then only its actions not yet done run).
-pub fn escalate(running: &AbortPlan, new: AbortPlan) -> Option<AbortPlan> {
+/// A second abort while one runs, after the running plan's actions in
+/// `done`: the new plan replaces the running one only when it is more
+/// severe, and then runs its actions not yet done (the arm stop is always
+/// repeated: it is idempotent and first). Actions of the running plan not
+/// yet done stay when the new plan has them too.
+pub fn escalate(running: &AbortPlan, new: AbortPlan, done: &[SafeAction]) -> Option<AbortPlan> {
     (new.severity > running.severity).then(|| {
         let actions = new
             .actions
             .into_iter()
-            .filter(|a| !running.actions.contains(a) || *a == SafeAction::StopArm)
+            .filter(|a| !done.contains(a) || *a == SafeAction::StopArm)
             .collect();
         AbortPlan { actions, ..new }
     })
@@ -257,10 +266,17 @@ mod tests {
                 && !motion.motors_spinning
                 && cause != AbortCause::DeviceFault { arm_stopped: true };
             assert_eq!(has(SafeAction::ReturnToDock), may_return, "{ctx}");
-            if let (Some(e), Some(r)) = (pos(SafeAction::Emergency), pos(SafeAction::ReturnToDock))
-            {
-                assert!(e < r, "{ctx}");
-            }
+            // The order: arm, gripper, motors, landing, base, the return.
+            let order = [
+                SafeAction::StopArm,
+                SafeAction::KeepGripperClosed,
+                SafeAction::Emergency,
+                SafeAction::Land,
+                SafeAction::StopBase,
+                SafeAction::ReturnToDock,
+            ];
+            let positions: Vec<usize> = order.iter().filter_map(|a| pos(*a)).collect();
+            assert!(positions.windows(2).all(|w| w[0] < w[1]), "{ctx}");
             // Severity is the worst action's.
             let expected = if has(SafeAction::Emergency) {
                 Severity::Emergency
@@ -345,7 +361,7 @@ mod tests {
             OnAbortGripped::Hold,
         );
         // The same abort again: nothing new to do.
-        assert_eq!(escalate(&hold, hold.clone()), None);
+        assert_eq!(escalate(&hold, hold.clone(), &[SafeAction::StopArm]), None);
         // The motors started meanwhile: emergency, without stopping twice
         // what already stopped (the arm stop is always repeated: it is
         // idempotent and first).
@@ -359,11 +375,55 @@ mod tests {
             AbortCause::Operator,
             OnAbortGripped::Hold,
         );
-        let Some(up) = escalate(&hold, spinning) else {
+        let done = [SafeAction::StopArm, SafeAction::KeepGripperClosed];
+        let Some(up) = escalate(&hold, spinning, &done) else {
             panic!("escalates")
         };
         assert_eq!(up.actions, [SafeAction::StopArm, SafeAction::Emergency]);
         assert_eq!(up.severity, Severity::Emergency);
+        // Escalated after the arm stop only: what the first plan had not
+        // done yet still runs (here the base's stop).
+        let moving = Motion {
+            base_moving: true,
+            motors_spinning: false,
+        };
+        let first = abort_plan(
+            StateId::PickUp,
+            Custody::Gripped,
+            moving,
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        assert_eq!(
+            first.actions,
+            [
+                SafeAction::StopArm,
+                SafeAction::KeepGripperClosed,
+                SafeAction::StopBase
+            ]
+        );
+        let worse = abort_plan(
+            StateId::PickUp,
+            Custody::Gripped,
+            Motion {
+                motors_spinning: true,
+                ..moving
+            },
+            AbortCause::Operator,
+            OnAbortGripped::Hold,
+        );
+        let Some(up) = escalate(&first, worse, &[SafeAction::StopArm]) else {
+            panic!("escalates")
+        };
+        assert_eq!(
+            up.actions,
+            [
+                SafeAction::StopArm,
+                SafeAction::KeepGripperClosed,
+                SafeAction::Emergency,
+                SafeAction::StopBase
+            ]
+        );
         // A landing abort is not replaced by a milder one.
         let land = abort_plan(
             StateId::Scout,
@@ -379,6 +439,6 @@ mod tests {
             AbortCause::Operator,
             OnAbortGripped::Hold,
         );
-        assert_eq!(escalate(&land, mild), None);
+        assert_eq!(escalate(&land, mild, &[SafeAction::StopArm]), None);
     }
 }

@@ -260,6 +260,9 @@ pub struct Ctx {
     pub base_moving: bool,
     /// The MAV's motors were commanded on (takeoff) and not seen stopped.
     pub motors_commanded: bool,
+    /// The interrupt that ended the last state already stopped the arm
+    /// (the ladder does not stop it twice).
+    pub arm_stopped_by_abort: bool,
     pub seed: u64,
     /// Set once the pick-up is planned: how to put a gripped MAV back.
     pub dock_return: Option<DockReturn>,
@@ -307,6 +310,7 @@ impl Ctx {
             out_dir,
             base_moving: false,
             motors_commanded: false,
+            arm_stopped_by_abort: false,
             seed,
             dock_return: None,
             pause: watch::channel(false).1,

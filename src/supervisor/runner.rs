@@ -21,6 +21,9 @@ use crate::config::Timeouts;
 
 /// How long each ladder action may take before the next runs.
 const STOP_TIMEOUT: Duration = Duration::from_secs(2);
+/// How long the ladder waits for a device's answer to a question (is the
+/// base moving?) before assuming the worse.
+const ASK_TIMEOUT: Duration = Duration::from_millis(200);
 const LAND_TIMEOUT: Duration = Duration::from_secs(25);
 const HOVER_TIMEOUT: Duration = Duration::from_secs(10);
 /// How often the supervisor loop beats its heartbeat.
@@ -223,6 +226,10 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
                 (next, reason)
             }
             Err(interrupt) => {
+                // The arm stops before anything is recorded: an abort's
+                // first action never waits on the journal's fsyncs.
+                act(ctx, SafeAction::StopArm).await;
+                ctx.arm_stopped_by_abort = true;
                 let fault = interrupt_fault(ctx, interrupt, id, timeout);
                 let reason = fault.to_string();
                 (Stage::Aborted(Aborted { fault }), reason)
@@ -310,10 +317,12 @@ fn done_outcome(ctx: &mut Ctx, done: Done, durations_s: Vec<(StateId, f64)>) -> 
 }
 
 /// What is moving now, from the devices where they can tell.
+/// A base that does not answer within [`ASK_TIMEOUT`] counts as moving
+/// (stopping a still base is harmless).
 async fn motion_now(ctx: &mut Ctx) -> Motion {
-    let base_moving = match ctx.devices.base.is_moving().await {
-        Ok(moving) => moving || ctx.base_moving,
-        Err(_) => ctx.base_moving,
+    let base_moving = match tokio::time::timeout(ASK_TIMEOUT, ctx.devices.base.is_moving()).await {
+        Ok(Ok(moving)) => moving || ctx.base_moving,
+        Ok(Err(_)) | Err(_) => true,
     };
     let telemetry = *ctx.devices.mav.telemetry().borrow();
     let motors_spinning = ctx.motors_commanded || telemetry.is_some_and(|t| t.motors_running);
@@ -336,6 +345,13 @@ async fn run_ladder(
         .copied()
         .find(|s| fault.state_path.split('/').next() == Some(s.name()))
         .unwrap_or(StateId::Init);
+    // 1. The arm first, before asking the devices anything (unless the
+    // interrupt already stopped it).
+    if !ctx.arm_stopped_by_abort {
+        let heartbeat = ctx.heartbeat.clone();
+        beating(act(ctx, SafeAction::StopArm), &heartbeat).await;
+    }
+    let mut done = vec![SafeAction::StopArm];
     let motion = motion_now(ctx).await;
     let policy = ctx.mission.release.on_abort_gripped;
     let mut plan = abort_plan(state, ctx.custody, motion, fault.cause, policy);
@@ -353,7 +369,12 @@ async fn run_ladder(
         severity: format!("{:?}", plan.severity),
         holds: plan.holds,
     });
-    let mut queue: std::collections::VecDeque<SafeAction> = plan.actions.iter().copied().collect();
+    let mut queue: std::collections::VecDeque<SafeAction> = plan
+        .actions
+        .iter()
+        .copied()
+        .filter(|a| !done.contains(a))
+        .collect();
     let heartbeat = ctx.heartbeat.clone();
     while let Some(action) = queue.pop_front() {
         if action == SafeAction::ReturnToDock {
@@ -392,6 +413,7 @@ async fn run_ladder(
             continue;
         }
         beating(act(ctx, action), &heartbeat).await;
+        done.push(action);
         // A second abort: harmless unless the situation got worse.
         while let Ok(reason) = aborts.try_recv() {
             ctx.record(EventKind::Operator {
@@ -404,7 +426,7 @@ async fn run_ladder(
                 AbortCause::Operator,
                 policy,
             );
-            if let Some(worse) = escalate(&plan, again) {
+            if let Some(worse) = escalate(&plan, again, &done) {
                 queue = worse.actions.iter().copied().collect();
                 plan = worse;
             }
