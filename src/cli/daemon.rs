@@ -293,16 +293,10 @@ async fn serve(
             let now_s = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs());
-            // Two runs in one second get distinct ids.
-            let base = journal::run_id(now_s, mission);
-            let mut run_id = base.clone();
-            let mut n = 1;
-            while journal::journal_path(&state_dir, &run_id).exists() {
-                n += 1;
-                run_id = format!("{base}-{n}");
-            }
-            let (journal, _path) =
-                Journal::create(&state_dir, &run_id).map_err(|e| e.to_string())?;
+            // The run id's sequence number, not its time, orders the runs.
+            let (journal, run) =
+                Journal::create_next(&state_dir, now_s, mission).map_err(|e| e.to_string())?;
+            let run_id = run.run_id;
             let journal = Arc::new(Mutex::new(journal));
             if let Ok(mut s) = slot.lock() {
                 *s = Some(journal.clone());

@@ -27,8 +27,9 @@ pub enum JournalCommand {
 
 #[derive(Debug, Args)]
 pub struct ShowArgs {
-    /// A run id under the state directory, `latest`, a run directory or a
-    /// journal file.
+    /// A run id under the state directory (such as
+    /// `000042-20261217T031500Z-lab-mockup`), `latest` (the run with the
+    /// highest sequence number), a run directory or a journal file.
     pub run: String,
     /// One JSON object per line instead of the readable form.
     #[arg(long)]
@@ -79,7 +80,9 @@ fn resolve(run: &str, state_dir: &Path) -> Result<PathBuf, String> {
             file.display()
         ));
     }
-    Err(format!("{run}: no such file or run"))
+    Err(format!(
+        "{run}: no such file, and not a run id (<sequence number>-<YYYYMMDDTHHMMSSZ>-<mission>)"
+    ))
 }
 
 fn show(args: &ShowArgs) -> anyhow::Result<ExitCode> {

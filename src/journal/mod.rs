@@ -3,8 +3,14 @@
 //! power cut.
 //!
 //! Layout: `<state-dir>/runs/<run-id>/journal.mlj`, one file per run. A
-//! run id is `YYYYMMDDTHHMMSSZ-<mission>` ([`run_id`]), so run ids sort in
-//! time order and [`latest_run`] is the greatest.
+//! run id is `<run-seq>-<YYYYMMDDTHHMMSSZ>-<mission>` ([`run_id`]), e.g.
+//! `000042-20261217T031500Z-lab-mockup`: the run's sequence number, zero
+//! padded to six digits (more once it outgrows them), is one more than the
+//! highest under `runs/` ([`Journal::create_next`]). That number, compared
+//! as a number, orders the runs, and [`latest_run`] has the highest; the
+//! UTC start time is for people only, since the clock may step back (no
+//! RTC, NTP not yet synced) and runs may start in the same second. One
+//! daemon owns a state directory.
 //!
 //! Format: see [`frame`]. Each record is a JSON object; the journal adds
 //! `seq` (0, 1, 2, … in file order) and `wall_ms` (unix milliseconds).
@@ -47,8 +53,12 @@ pub enum JournalError {
     Fsync { path: PathBuf, source: io::Error },
     #[error("{}: the journal is poisoned ({reason}); no further appends", path.display())]
     Poisoned { path: PathBuf, reason: String },
-    #[error("invalid run id {0:?}: use letters, digits, '-', '_' and '.', not starting with '.'")]
+    #[error(
+        "invalid run id {0:?}: expected <sequence number>-<YYYYMMDDTHHMMSSZ>-<mission>, e.g. 000042-20261217T031500Z-lab-mockup"
+    )]
     InvalidRunId(String),
+    #[error("{}: no run sequence number is free after {last_seq}", path.display())]
+    NoFreeSeq { path: PathBuf, last_seq: u64 },
     #[error("a journal record must be a JSON object")]
     NotAnObject,
     #[error("the record field {0:?} is reserved for the journal")]
@@ -138,34 +148,110 @@ impl Journal {
     pub fn create_with_fsync(
         state_dir: &Path,
         run_id: &str,
-        mut fsync: Box<dyn Fsync>,
+        fsync: Box<dyn Fsync>,
     ) -> Result<(Self, PathBuf)> {
         validate_run_id(run_id)?;
         let runs = state_dir.join(RUNS_DIR);
         fs::create_dir_all(&runs).map_err(io_err(&runs))?;
         let run_dir = runs.join(run_id);
         fs::create_dir(&run_dir).map_err(io_err(&run_dir))?;
+        let journal = Self::create_in(state_dir, &run_dir, fsync)?;
+        let path = journal.path.clone();
+        Ok((journal, path))
+    }
+
+    /// Creates the next run's journal: the run id [`run_id`] gives for the
+    /// sequence number one more than the highest under
+    /// `<state_dir>/runs` (1 for the first), `unix_s` seconds since the
+    /// epoch and `mission`. If that run directory appears meanwhile, the
+    /// next number is taken. Returns the journal and the run.
+    pub fn create_next(state_dir: &Path, unix_s: u64, mission: &str) -> Result<(Self, RunInfo)> {
+        Self::create_next_with_fsync(state_dir, unix_s, mission, Box::new(OsFsync))
+    }
+
+    /// [`Journal::create_next`] with the given flushes.
+    pub fn create_next_with_fsync(
+        state_dir: &Path,
+        unix_s: u64,
+        mission: &str,
+        fsync: Box<dyn Fsync>,
+    ) -> Result<(Self, RunInfo)> {
+        let runs = state_dir.join(RUNS_DIR);
+        fs::create_dir_all(&runs).map_err(io_err(&runs))?;
+        let first_seq = match highest_seq(&runs)? {
+            Some(seq) => seq.checked_add(1).ok_or(JournalError::NoFreeSeq {
+                path: runs.clone(),
+                last_seq: seq,
+            })?,
+            None => 1,
+        };
+        Self::create_from(state_dir, first_seq, unix_s, mission, fsync)
+    }
+
+    /// Creates the run directory for `first_seq` with `create_dir`, which
+    /// fails if it exists; then for the next number, and so on.
+    fn create_from(
+        state_dir: &Path,
+        first_seq: u64,
+        unix_s: u64,
+        mission: &str,
+        fsync: Box<dyn Fsync>,
+    ) -> Result<(Self, RunInfo)> {
+        /// Run directories that may appear between listing and creating.
+        const ATTEMPTS: u64 = 1000;
+        let runs = state_dir.join(RUNS_DIR);
+        let mut seq = first_seq;
+        for _ in 0..ATTEMPTS {
+            let run_id = run_id(seq, unix_s, mission);
+            let run_dir = runs.join(&run_id);
+            match fs::create_dir(&run_dir) {
+                Ok(()) => {
+                    let journal = Self::create_in(state_dir, &run_dir, fsync)?;
+                    let run = RunInfo {
+                        run_id,
+                        seq,
+                        journal: journal.path.clone(),
+                    };
+                    return Ok((journal, run));
+                }
+                Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}
+                Err(e) => return Err(io_err(&run_dir)(e)),
+            }
+            let Some(next) = seq.checked_add(1) else {
+                break;
+            };
+            seq = next;
+        }
+        Err(JournalError::NoFreeSeq {
+            path: runs,
+            last_seq: seq,
+        })
+    }
+
+    /// Creates the journal file in the new, empty `run_dir` and fsyncs the
+    /// directories that gained entries.
+    fn create_in(state_dir: &Path, run_dir: &Path, mut fsync: Box<dyn Fsync>) -> Result<Self> {
         let path = run_dir.join(JOURNAL_FILE);
         let file = File::options()
             .append(true)
             .create_new(true)
             .open(&path)
             .map_err(io_err(&path))?;
+        let runs = state_dir.join(RUNS_DIR);
         // The new file's entry, then the new run directory's entry.
-        for dir in [run_dir.as_path(), runs.as_path(), state_dir] {
+        for dir in [run_dir, runs.as_path(), state_dir] {
             fsync.sync_dir(dir).map_err(|source| JournalError::Fsync {
                 path: dir.to_owned(),
                 source,
             })?;
         }
-        let journal = Self {
-            path: path.clone(),
+        Ok(Self {
+            path,
             file,
             next_seq: 0,
             poisoned: None,
             fsync,
-        };
-        Ok((journal, path))
+        })
     }
 
     /// Reopens an existing journal to append to it (after a restart):
@@ -383,6 +469,8 @@ pub fn read_records(path: &Path) -> Result<Vec<Value>> {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunInfo {
     pub run_id: String,
+    /// The run id's sequence number: the runs' order.
+    pub seq: u64,
     pub journal: PathBuf,
 }
 
@@ -391,41 +479,70 @@ pub fn journal_path(state_dir: &Path, run_id: &str) -> PathBuf {
     state_dir.join(RUNS_DIR).join(run_id).join(JOURNAL_FILE)
 }
 
-/// The runs with a journal under `state_dir`, oldest first (by run id);
-/// none when there is no `runs` directory.
-pub fn list_runs(state_dir: &Path) -> Result<Vec<RunInfo>> {
-    let runs = state_dir.join(RUNS_DIR);
-    let entries = match fs::read_dir(&runs) {
+/// The names in `runs` that are run ids, with their sequence numbers;
+/// none when there is no such directory.
+fn run_entries(runs: &Path) -> Result<Vec<(u64, String)>> {
+    let entries = match fs::read_dir(runs) {
         Ok(e) => e,
         Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(io_err(&runs)(e)),
+        Err(e) => return Err(io_err(runs)(e)),
     };
     let mut out = Vec::new();
     for entry in entries {
-        let entry = entry.map_err(io_err(&runs))?;
-        let Some(run_id) = entry.file_name().to_str().map(str::to_owned) else {
+        let entry = entry.map_err(io_err(runs))?;
+        let Some(name) = entry.file_name().to_str().map(str::to_owned) else {
             continue;
         };
-        let journal = entry.path().join(JOURNAL_FILE);
-        if validate_run_id(&run_id).is_ok() && journal.is_file() {
-            out.push(RunInfo { run_id, journal });
+        if let Some(seq) = run_seq(&name) {
+            out.push((seq, name));
         }
     }
-    out.sort_by(|a, b| a.run_id.cmp(&b.run_id));
     Ok(out)
 }
 
-/// The newest run under `state_dir` (the greatest run id), if any.
+/// The highest sequence number of any run id in `runs`, with a journal or
+/// not (a run whose creation was cut off still used its number).
+fn highest_seq(runs: &Path) -> Result<Option<u64>> {
+    Ok(run_entries(runs)?.into_iter().map(|(seq, _)| seq).max())
+}
+
+/// The runs with a journal under `state_dir`, oldest (lowest sequence
+/// number) first; names that are not run ids are ignored; none when there
+/// is no `runs` directory.
+pub fn list_runs(state_dir: &Path) -> Result<Vec<RunInfo>> {
+    let runs = state_dir.join(RUNS_DIR);
+    let mut out: Vec<RunInfo> = run_entries(&runs)?
+        .into_iter()
+        .map(|(seq, run_id)| RunInfo {
+            journal: runs.join(&run_id).join(JOURNAL_FILE),
+            run_id,
+            seq,
+        })
+        .filter(|run| run.journal.is_file())
+        .collect();
+    // Equal numbers only if a run directory was made by hand.
+    out.sort_by(|a, b| a.seq.cmp(&b.seq).then_with(|| a.run_id.cmp(&b.run_id)));
+    Ok(out)
+}
+
+/// The newest run under `state_dir` (the highest sequence number), if any.
 pub fn latest_run(state_dir: &Path) -> Result<Option<RunInfo>> {
     Ok(list_runs(state_dir)?.pop())
 }
 
-/// A run id: `YYYYMMDDTHHMMSSZ-<mission>` for `unix_s` seconds since the
-/// epoch (UTC), the mission name with anything but ASCII letters, digits
-/// and `-` replaced by `_`.
-pub fn run_id(unix_s: u64, mission: &str) -> String {
-    let safe: String = mission
+/// The sequence number's digits at the least.
+pub const SEQ_DIGITS: usize = 6;
+/// The mission part's bytes at the most.
+const MISSION_MAX_BYTES: usize = 150;
+
+/// A run id: `<seq>-<YYYYMMDDTHHMMSSZ>-<mission>`, `seq` zero-padded to
+/// [`SEQ_DIGITS`] digits, the time `unix_s` seconds since the epoch (UTC),
+/// the mission name with anything but ASCII letters, digits and `-`
+/// replaced by `_` (`_` for an empty name), cut to 150 bytes.
+pub fn run_id(seq: u64, unix_s: u64, mission: &str) -> String {
+    let mut safe: String = mission
         .chars()
+        .take(MISSION_MAX_BYTES)
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' {
                 c
@@ -434,7 +551,47 @@ pub fn run_id(unix_s: u64, mission: &str) -> String {
             }
         })
         .collect();
-    format!("{}-{safe}", utc_stamp(unix_s))
+    if safe.is_empty() {
+        safe.push('_');
+    }
+    format!(
+        "{seq:0width$}-{}-{safe}",
+        utc_stamp(unix_s),
+        width = SEQ_DIGITS
+    )
+}
+
+/// The sequence number of a run id, or `None` if `name` is not one:
+/// [`SEQ_DIGITS`] or more digits without a needless leading zero, `-`,
+/// `YYYYMMDDTHHMMSSZ` (more year digits after the year 9999), `-`, then
+/// one or more ASCII letters, digits, `-` or `_` (at most 200 bytes in
+/// all). Every id [`run_id`] makes is one.
+pub fn run_seq(name: &str) -> Option<u64> {
+    if name.len() > 200 {
+        return None;
+    }
+    let (digits, rest) = name.split_once('-')?;
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let seq: u64 = digits.parse().ok()?;
+    if format!("{seq:0width$}", width = SEQ_DIGITS) != digits {
+        return None;
+    }
+    let (stamp, mission) = rest.split_once('-')?;
+    // Eight or more date digits: a clock set past the year 9999 must not
+    // hide a run.
+    let stamp_ok = stamp.len() >= 16
+        && stamp.bytes().rev().enumerate().all(|(i, b)| match i {
+            0 => b == b'Z',
+            7 => b == b'T',
+            _ => b.is_ascii_digit(),
+        });
+    let mission_ok = !mission.is_empty()
+        && mission
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_'));
+    (stamp_ok && mission_ok).then_some(seq)
 }
 
 /// `YYYYMMDDTHHMMSSZ` for seconds since the epoch.
@@ -477,19 +634,12 @@ fn civil_from_days(days: u64) -> (i64, i64, i64) {
     (if m <= 2 { y + 1 } else { y }, m, d)
 }
 
-/// A run id names one directory: letters, digits, `-`, `_`, `.`, not
-/// starting with `.`, at most 200 bytes.
+/// Checks that `run_id` is a run id as [`run_id`] makes them (see
+/// [`run_seq`]); such an id names one directory under `runs/`.
 pub fn validate_run_id(run_id: &str) -> Result<()> {
-    let ok = !run_id.is_empty()
-        && run_id.len() <= 200
-        && !run_id.starts_with('.')
-        && run_id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
-    if ok {
-        Ok(())
-    } else {
-        Err(JournalError::InvalidRunId(run_id.to_owned()))
+    match run_seq(run_id) {
+        Some(_) => Ok(()),
+        None => Err(JournalError::InvalidRunId(run_id.to_owned())),
     }
 }
 

@@ -31,6 +31,9 @@ impl Fsync for Recording {
     }
 }
 
+/// A run id in the format [`run_id`] makes.
+const R1: &str = "000001-20240501T120000Z-r1";
+
 fn event(i: u64) -> Value {
     json!({"t_s": i as f64 * 0.5, "state": "PickUp/Grasp", "kind": "note",
         "message": format!("record {i}"), "data": {"i": i}})
@@ -39,8 +42,8 @@ fn event(i: u64) -> Value {
 #[test]
 fn create_layout_and_round_trip() {
     let dir = tempfile::tempdir().unwrap();
-    let id = run_id(1_700_000_000, "lab mock-up");
-    assert_eq!(id, "20231114T221320Z-lab_mock-up");
+    let id = run_id(42, 1_700_000_000, "lab mock-up");
+    assert_eq!(id, "000042-20231114T221320Z-lab_mock-up");
     let (mut j, path) = Journal::create(dir.path(), &id).unwrap();
     assert_eq!(path, dir.path().join("runs").join(&id).join("journal.mlj"));
     assert_eq!(path, journal_path(dir.path(), &id));
@@ -71,7 +74,7 @@ fn create_fsyncs_the_directories_and_sync_appends_fsync_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let rec = Recording::default();
     let calls = rec.calls.clone();
-    let (mut j, path) = Journal::create_with_fsync(dir.path(), "r1", Box::new(rec)).unwrap();
+    let (mut j, path) = Journal::create_with_fsync(dir.path(), R1, Box::new(rec)).unwrap();
     let run_dir = path.parent().unwrap();
     assert_eq!(
         *calls.lock().unwrap(),
@@ -95,7 +98,7 @@ fn a_failed_fsync_poisons_the_journal_for_good() {
         ..Recording::default()
     };
     let calls = rec.calls.clone();
-    let (mut j, path) = Journal::create_with_fsync(dir.path(), "r1", Box::new(rec)).unwrap();
+    let (mut j, path) = Journal::create_with_fsync(dir.path(), R1, Box::new(rec)).unwrap();
     j.append(&event(0), Durability::Sync).unwrap();
     let err = j.append(&event(1), Durability::Sync).unwrap_err();
     assert!(matches!(err, JournalError::Fsync { .. }), "{err}");
@@ -115,7 +118,7 @@ fn a_failed_fsync_poisons_the_journal_for_good() {
 #[test]
 fn bad_records_are_refused_without_harm() {
     let dir = tempfile::tempdir().unwrap();
-    let (mut j, path) = Journal::create(dir.path(), "r1").unwrap();
+    let (mut j, path) = Journal::create(dir.path(), R1).unwrap();
     assert!(matches!(
         j.append(&json!([1, 2]), Durability::Sync),
         Err(JournalError::NotAnObject)
@@ -132,7 +135,31 @@ fn bad_records_are_refused_without_harm() {
 #[test]
 fn run_ids_are_checked_and_not_reused() {
     let dir = tempfile::tempdir().unwrap();
-    for bad in ["", "..", ".hidden", "a/b", "a b", "a\\b"] {
+    for bad in [
+        "",
+        "..",
+        ".hidden",
+        "a/b",
+        "a b",
+        "a\\b",
+        "r1",
+        // The old format, without a sequence number.
+        "20240501T120000Z-lab-mockup",
+        // Too few digits, a needless leading zero, no digits.
+        "00042-20240501T120000Z-m",
+        "0000042-20240501T120000Z-m",
+        "-20240501T120000Z-m",
+        "00004x-20240501T120000Z-m",
+        // A bad time, no mission, a bad mission.
+        "000042-20240501120000Z-m",
+        "000042-20240501T1200000-m",
+        "000042-20240501T120000Z-",
+        "000042-20240501T120000Z",
+        "000042-20240501T120000Z-a.b",
+        "000042-20240501T120000Z-../x",
+        // Past u64.
+        "99999999999999999999999-20240501T120000Z-m",
+    ] {
         assert!(
             matches!(
                 Journal::create(dir.path(), bad),
@@ -140,42 +167,134 @@ fn run_ids_are_checked_and_not_reused() {
             ),
             "{bad:?}"
         );
+        assert_eq!(run_seq(bad), None, "{bad:?}");
     }
-    Journal::create(dir.path(), "r1").unwrap();
+    assert_eq!(run_seq(R1), Some(1));
+    assert_eq!(run_seq("1234567-20240501T120000Z-a-b_c"), Some(1_234_567));
+    assert_eq!(run_id(1_234_567, 0, ""), "1234567-19700101T000000Z-_");
+    let long = run_id(u64::MAX, u64::MAX, &"m".repeat(500));
+    assert_eq!(run_seq(&long), Some(u64::MAX), "{long}");
+    assert_eq!(run_seq("000001-100000101T000000Z-m"), Some(1));
+    Journal::create(dir.path(), R1).unwrap();
     assert!(matches!(
-        Journal::create(dir.path(), "r1"),
+        Journal::create(dir.path(), R1),
         Err(JournalError::Io { .. })
     ));
 }
 
-#[test]
-fn runs_are_listed_oldest_first() {
-    let dir = tempfile::tempdir().unwrap();
-    assert_eq!(latest_run(dir.path()).unwrap(), None);
-    for id in [
-        run_id(1_700_000_100, "b"),
-        run_id(1_700_000_000, "a"),
-        run_id(1_800_000_000, "a"),
-    ] {
-        Journal::create(dir.path(), &id).unwrap();
+proptest! {
+    #[test]
+    fn every_made_run_id_is_valid(seq in any::<u64>(), unix_s in any::<u64>(), mission in ".{0,300}") {
+        let id = run_id(seq, unix_s, &mission);
+        prop_assert_eq!(run_seq(&id), Some(seq), "{}", id);
+        prop_assert!(validate_run_id(&id).is_ok());
     }
-    fs::create_dir(dir.path().join("runs").join("no-journal")).unwrap();
-    let ids: Vec<_> = list_runs(dir.path())
+}
+
+/// The run ids under `dir`, in [`list_runs`]' order.
+fn listed(dir: &Path) -> Vec<String> {
+    list_runs(dir)
         .unwrap()
         .into_iter()
         .map(|r| r.run_id)
-        .collect();
+        .collect()
+}
+
+#[test]
+fn runs_are_listed_by_sequence_number() {
+    let dir = tempfile::tempdir().unwrap();
+    assert_eq!(latest_run(dir.path()).unwrap(), None);
+    for (unix_s, mission) in [
+        (1_700_000_100, "b"),
+        (1_700_000_000, "a"),
+        (1_800_000_000, "a"),
+    ] {
+        Journal::create_next(dir.path(), unix_s, mission).unwrap();
+    }
+    let runs = dir.path().join("runs");
+    // Ignored: not run ids, or without a journal.
+    fs::create_dir(runs.join("no-journal")).unwrap();
+    fs::create_dir(runs.join("20990101T000000Z-old-format")).unwrap();
+    fs::write(runs.join("20990101T000000Z-old-format/journal.mlj"), b"").unwrap();
+    fs::create_dir(runs.join("000009-20231114T221320Z-empty")).unwrap();
     assert_eq!(
-        ids,
+        listed(dir.path()),
         [
-            "20231114T221320Z-a",
-            "20231114T221500Z-b",
-            "20270115T080000Z-a"
+            "000001-20231114T221500Z-b",
+            "000002-20231114T221320Z-a",
+            "000003-20270115T080000Z-a"
         ]
     );
     let latest = latest_run(dir.path()).unwrap().unwrap();
-    assert_eq!(latest.run_id, "20270115T080000Z-a");
+    assert_eq!(latest.run_id, "000003-20270115T080000Z-a");
+    assert_eq!(latest.seq, 3);
     assert_eq!(latest.journal, journal_path(dir.path(), &latest.run_id));
+    // A run directory without a journal still used its number.
+    let (_, next) = Journal::create_next(dir.path(), 1_700_000_000, "c").unwrap();
+    assert_eq!(next.run_id, "000010-20231114T221320Z-c");
+}
+
+#[test]
+fn a_run_after_the_clock_stepped_back_is_the_latest() {
+    let dir = tempfile::tempdir().unwrap();
+    // Started while the clock was years ahead, then NTP set it right.
+    let (_, ahead) = Journal::create_next(dir.path(), 4_000_000_000, "m").unwrap();
+    let (_, after) = Journal::create_next(dir.path(), 1_700_000_000, "m").unwrap();
+    assert_eq!(ahead.seq, 1);
+    assert_eq!(after.seq, 2);
+    let latest = latest_run(dir.path()).unwrap().unwrap();
+    assert_eq!(latest, after);
+    assert_eq!(listed(dir.path()), [ahead.run_id, after.run_id]);
+}
+
+#[test]
+fn ten_runs_in_one_second_sort_by_number() {
+    let dir = tempfile::tempdir().unwrap();
+    let made: Vec<RunInfo> = (0..10)
+        .map(|_| {
+            Journal::create_next(dir.path(), 1_700_000_000, "m")
+                .unwrap()
+                .1
+        })
+        .collect();
+    for (n, run) in (1..=10).zip(&made) {
+        assert_eq!(run.seq, n);
+        assert_eq!(run.run_id, format!("{n:06}-20231114T221320Z-m"));
+    }
+    let ids: Vec<String> = made.iter().map(|r| r.run_id.clone()).collect();
+    assert_eq!(listed(dir.path()), ids);
+    assert_eq!(latest_run(dir.path()).unwrap().unwrap().seq, 10);
+    // Past six digits the number, not the string, still orders the runs.
+    let runs = dir.path().join("runs");
+    fs::create_dir(runs.join("999999-20231114T221320Z-m")).unwrap();
+    let (_, big) = Journal::create_next(dir.path(), 1_700_000_000, "m").unwrap();
+    assert_eq!(big.run_id, "1000000-20231114T221320Z-m");
+    assert_eq!(latest_run(dir.path()).unwrap().unwrap(), big);
+}
+
+#[test]
+fn an_existing_run_directory_takes_the_next_number() {
+    let dir = tempfile::tempdir().unwrap();
+    // Runs 1 and 2 made after the listing said the next number is 1.
+    for seq in [1, 2] {
+        Journal::create(dir.path(), &run_id(seq, 1_700_000_000, "m")).unwrap();
+    }
+    let rec = Recording::default();
+    let calls = rec.calls.clone();
+    let (_, run) = Journal::create_from(dir.path(), 1, 1_700_000_000, "m", Box::new(rec)).unwrap();
+    assert_eq!(run.run_id, "000003-20231114T221320Z-m");
+    assert_eq!(
+        calls.lock().unwrap().len(),
+        3,
+        "the new entries are fsynced"
+    );
+    assert_eq!(latest_run(dir.path()).unwrap().unwrap(), run);
+    // A taken last number is an error, not a wrap-around.
+    Journal::create(dir.path(), &run_id(u64::MAX, 1_700_000_000, "m")).unwrap();
+    assert!(matches!(
+        Journal::create_next(dir.path(), 1_700_000_000, "m"),
+        Err(JournalError::NoFreeSeq { .. })
+    ));
 }
 
 #[test]
@@ -187,7 +306,7 @@ fn stamps() {
 /// A journal of `n` records on disk, and each record's offset.
 fn written(n: u64) -> (tempfile::TempDir, PathBuf, Vec<u64>) {
     let dir = tempfile::tempdir().unwrap();
-    let (mut j, path) = Journal::create(dir.path(), "r").unwrap();
+    let (mut j, path) = Journal::create(dir.path(), R1).unwrap();
     for i in 0..n {
         j.append(&event(i), Durability::Buffered).unwrap();
     }

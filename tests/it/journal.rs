@@ -9,7 +9,7 @@ use mavlaunch::supervisor::events::{Event, EventKind};
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_mavlaunch");
-const RUN: &str = "20240501T120000Z-lab-mockup";
+const RUN: &str = "000001-20240501T120000Z-lab-mockup";
 
 fn events() -> Vec<Event> {
     let e = |t_s: f64, state: &str, what| Event {
@@ -110,7 +110,8 @@ fn text(b: &[u8]) -> String {
 #[test]
 fn journal_show_prints_one_readable_line_per_record() {
     let (dir, path) = state_dir();
-    for run in [RUN, "latest", path.to_str().unwrap()] {
+    let run_dir = path.parent().unwrap().to_str().unwrap();
+    for run in [RUN, "latest", path.to_str().unwrap(), run_dir] {
         let out = show(&[run], dir.path());
         let stdout = text(&out.stdout);
         assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
@@ -207,7 +208,10 @@ fn journal_show_exits_2_for_a_missing_or_invalid_path() {
     std::fs::write(&foreign, "not a journal\n").unwrap();
     let empty = tempfile::tempdir().unwrap();
     for (run, state) in [
-        ("20990101T000000Z-none", dir.path()),
+        ("000099-20990101T000000Z-none", dir.path()),
+        // The format before sequence numbers, and a bare name.
+        ("20240501T120000Z-lab-mockup", dir.path()),
+        ("lab-mockup", dir.path()),
         ("no/such/file.mlj", dir.path()),
         (foreign.to_str().unwrap(), dir.path()),
         ("latest", empty.path()),
@@ -216,5 +220,30 @@ fn journal_show_exits_2_for_a_missing_or_invalid_path() {
         let out = show(&[run], state);
         assert_eq!(out.status.code(), Some(2), "{run}: {}", text(&out.stderr));
         assert!(out.stdout.is_empty());
+    }
+}
+
+#[test]
+fn journal_show_latest_is_the_highest_sequence_number_not_the_newest_time() {
+    let dir = tempfile::tempdir().unwrap();
+    // The first run's clock was years ahead; the second's was set right.
+    let mut made = Vec::new();
+    for (unix_s, message) in [(4_000_000_000, "ahead"), (1_700_000_000, "after")] {
+        let (mut j, run) = Journal::create_next(dir.path(), unix_s, "m").unwrap();
+        j.append(
+            &json!({"kind": "note", "message": message}),
+            Durability::Sync,
+        )
+        .unwrap();
+        made.push(run);
+    }
+    assert_eq!(made[1].run_id, "000002-20231114T221320Z-m");
+    let out = show(&["latest"], dir.path());
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.trim_end().ends_with("after"), "{stdout}");
+    for (run, message) in made.iter().zip(["ahead", "after"]) {
+        let out = show(&[&run.run_id], dir.path());
+        assert!(text(&out.stdout).trim_end().ends_with(message));
     }
 }
