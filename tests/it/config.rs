@@ -330,3 +330,90 @@ fn check_expands_a_directory_into_its_config_files() {
         "{stdout}"
     );
 }
+
+/// `load_mission` of `path` on a thread, failing the test if it has not
+/// returned within 10 s (a FIFO's open or read would block forever).
+fn load_promptly(path: &Path) -> Result<config::Mission, config::ConfigErrors> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let path = path.to_owned();
+    std::thread::spawn(move || {
+        // The receiver is gone only if the test already failed.
+        let _ = tx.send(config::load_mission(&path));
+    });
+    match rx.recv_timeout(std::time::Duration::from_secs(10)) {
+        Ok(result) => result,
+        Err(e) => panic!("load_mission did not return: {e}"),
+    }
+}
+
+/// The single error of a load that must fail.
+fn the_error(result: Result<config::Mission, config::ConfigErrors>) -> config::ConfigError {
+    let errors = result.expect_err("the file must be refused");
+    assert_eq!(errors.len(), 1, "{errors}");
+    errors.errors()[0].clone()
+}
+
+#[test]
+fn a_fifo_is_refused_promptly_as_not_a_regular_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("m.toml");
+    let status = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(status.success(), "mkfifo failed");
+    let err = the_error(load_promptly(&fifo));
+    assert_eq!(err.file, fifo.display().to_string());
+    let shown = err.to_string();
+    assert!(
+        shown.starts_with(&format!("{}: ", fifo.display())),
+        "{shown}"
+    );
+    assert!(shown.contains("not a regular file"), "{shown}");
+}
+
+#[test]
+fn a_symlink_to_a_device_is_refused_as_not_a_regular_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("x.toml");
+    std::os::unix::fs::symlink("/dev/zero", &link).unwrap();
+    let shown = the_error(load_promptly(&link)).to_string();
+    assert!(
+        shown.starts_with(&format!("{}: ", link.display())),
+        "{shown}"
+    );
+    assert!(shown.contains("not a regular file"), "{shown}");
+}
+
+/// [`MISSION`] padded with a comment to `len_bytes`.
+fn mission_of_len(len_bytes: usize) -> String {
+    let mut text = format!("{MISSION}#");
+    text.push_str(&" ".repeat(len_bytes - text.len() - 1));
+    text.push('\n');
+    assert_eq!(text.len(), len_bytes);
+    text
+}
+
+#[test]
+fn a_file_over_1_mib_is_refused_as_too_large() {
+    for len_bytes in [2 << 20, (1 << 20) + 1] {
+        let file = temp_file(".toml", &mission_of_len(len_bytes));
+        let err = the_error(config::load_mission(file.path()));
+        let shown = err.to_string();
+        assert!(
+            shown.starts_with(&format!("{}: ", file.path().display())),
+            "{shown}"
+        );
+        assert!(shown.contains("larger than 1 MiB"), "{len_bytes}: {shown}");
+    }
+}
+
+#[test]
+fn a_regular_file_of_up_to_1_mib_still_loads() {
+    for text in [MISSION.to_owned(), mission_of_len(1 << 20)] {
+        let file = temp_file(".toml", &text);
+        let mission = config::load_mission(file.path()).unwrap();
+        assert_eq!(mission.name, "tmp");
+    }
+    let file = temp_file(".toml", "");
+    std::fs::write(file.path(), b"name = \"\xff\"\n").unwrap();
+    let shown = the_error(config::load_mission(file.path())).to_string();
+    assert!(shown.contains("cannot read: not UTF-8"), "{shown}");
+}
