@@ -263,6 +263,8 @@ pub struct Ctx {
     /// The interrupt that ended the last state already stopped the arm
     /// (the ladder does not stop it twice).
     pub arm_stopped_by_abort: bool,
+    /// How far apart the fingers closed on the MAV, metres (once grasped).
+    pub grasp_width_m: Option<f64>,
     pub seed: u64,
     /// Set once the pick-up is planned: how to put a gripped MAV back.
     pub dock_return: Option<DockReturn>,
@@ -311,6 +313,7 @@ impl Ctx {
             base_moving: false,
             motors_commanded: false,
             arm_stopped_by_abort: false,
+            grasp_width_m: None,
             seed,
             dock_return: None,
             pause: watch::channel(false).1,

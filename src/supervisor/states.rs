@@ -853,6 +853,7 @@ impl PickUp {
             ctx.enter_step("Verify").await?;
             match outcome {
                 GraspOutcome::Grasped { width_m } => {
+                    ctx.grasp_width_m = Some(width_m);
                     ctx.set_custody(Custody::Gripped);
                     ctx.note(
                         format!("grasped, {:.1} mm between the fingers", width_m * 1e3),
@@ -993,6 +994,26 @@ impl Release {
                     result,
                 },
             );
+            if r.is_err() {
+                // A failed open may have left the MAV in the hand with its
+                // motors spinning: unless the fingers say they are clear of
+                // it, it is gripped (and the abort cuts its motors).
+                let width_m = ctx.grasp_width_m.unwrap_or(ctx.carrier.mav.size_m.y);
+                let position =
+                    tokio::time::timeout(GRIPPER_ASK_TIMEOUT, ctx.devices.gripper.position_m())
+                        .await;
+                let clear = matches!(position, Ok(Ok(p)) if p > width_m + RELEASE_CLEARANCE_M);
+                if !clear {
+                    ctx.custody_uncertain = !matches!(position, Ok(Ok(_)));
+                    super::context::set_custody_fields(
+                        &mut ctx.custody,
+                        &mut ctx.recorder,
+                        &ctx.status,
+                        &open_path,
+                        Custody::Gripped,
+                    );
+                }
+            }
             Some(r)
         } else {
             None
@@ -1063,15 +1084,62 @@ pub struct HoverReport {
     pub observed_hover_z_m: f64,
 }
 
+/// How long a question to the gripper may take in the release.
+const GRIPPER_ASK_TIMEOUT: Duration = Duration::from_millis(500);
+/// The open fingers must stand this far wider than the MAV they held for
+/// it to count as clear of them.
+const RELEASE_CLEARANCE_M: f64 = 0.005;
+/// A keep-alive this often while the hover is confirmed (the Tello lands
+/// by itself after 15 s without a command).
+const HOVER_KEEP_ALIVE: Duration = Duration::from_secs(5);
+
 impl ConfirmHover {
     pub async fn run(self, ctx: &mut Ctx) -> Result<ConfirmHoverNext, Fault> {
+        // Clear of the gripper: the fingers stand open wider than the MAV.
+        let width_m = ctx.grasp_width_m.unwrap_or(ctx.carrier.mav.size_m.y);
+        let position =
+            tokio::time::timeout(GRIPPER_ASK_TIMEOUT, ctx.devices.gripper.position_m()).await;
+        match position {
+            Ok(Ok(p)) if p > width_m + RELEASE_CLEARANCE_M => {}
+            Ok(Ok(p)) => {
+                return Err(fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "check the MAV is clear of the gripper",
+                    format!(
+                        "the fingers stand {:.1} mm apart, not clear of the {:.1} mm MAV",
+                        p * 1e3,
+                        width_m * 1e3
+                    ),
+                ));
+            }
+            Ok(Err(e)) => return Err(ctx.device_fault("read the gripper's opening", 1, &e)),
+            Err(_) => {
+                return Err(fault_msg(
+                    ctx,
+                    AbortCause::DeviceFault { arm_stopped: false },
+                    "read the gripper's opening",
+                    "no answer in time",
+                ));
+            }
+        }
         let mut rx = ctx.devices.mav.telemetry();
+        let mut keep_alive = tokio::time::interval(HOVER_KEEP_ALIVE);
+        keep_alive.tick().await;
         let tolerance = ctx.mission.release.hover_tolerance_m;
         let predicted = &self.choice.setup.takeoff;
         let mut lowest = self.lowest_m;
         let mut settled_for = 0;
         let hover = loop {
-            if rx.changed().await.is_err() {
+            let changed = tokio::select! {
+                changed = rx.changed() => changed,
+                _ = keep_alive.tick() => {
+                    let r = ctx.devices.mav.keep_alive().await;
+                    ctx.command("mav", "keepalive", &r);
+                    continue;
+                }
+            };
+            if changed.is_err() {
                 return Err(fault_msg(
                     ctx,
                     AbortCause::DeviceFault { arm_stopped: false },

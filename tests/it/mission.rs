@@ -279,6 +279,47 @@ async fn a_protective_stop_while_carrying_holds_the_mav() {
     assert!(!r.tello_ran("takeoff"));
 }
 
+/// The gripper's open at the release fails and the fingers stay round the
+/// MAV, its motors already spinning: it is gripped, so the abort cuts the
+/// motors (and never lands a drone that is still in the hand).
+#[tokio::test(start_paused = true)]
+async fn a_failed_open_at_the_release_cuts_the_motors() {
+    let (mut carrier, mission) = lab();
+    let (c, m) = (carrier.clone(), mission.clone());
+    // The release's open is the last open of a clean run.
+    let clean = run(c, m, None).await;
+    let opens = clean.count(Device::Gripper, "open") as u32;
+    carrier.sim.faults.push(FaultSpec {
+        device: Device::Gripper,
+        call: "open".into(),
+        nth: opens,
+        effect: FaultEffect::Timeout { after_s: 1.0 },
+    });
+    let r = run(carrier, mission, None).await;
+    assert_eq!(r.outcome.state, StateId::Aborted);
+    let fault = r.outcome.fault.as_ref().unwrap();
+    assert!(fault.state_path.starts_with("Release"), "{fault:?}");
+    let history = r.custody_history();
+    assert_eq!(
+        history[history.len() - 2..],
+        ["released", "gripped"],
+        "{history:?}"
+    );
+    assert_eq!(r.outcome.custody, Custody::Gripped);
+    let plan = r.outcome.abort.as_ref().unwrap();
+    assert_eq!(
+        plan.actions,
+        [
+            SafeAction::StopArm,
+            SafeAction::KeepGripperClosed,
+            SafeAction::Emergency
+        ]
+    );
+    assert!(r.tello_ran("takeoff"));
+    assert!(r.tello_ran("emergency"), "{:?}", r.tello);
+    assert!(!r.tello_ran("land"), "{:?}", r.tello);
+}
+
 #[tokio::test(start_paused = true)]
 async fn dropped_frames_are_retried() {
     let (mut carrier, mission) = lab();
