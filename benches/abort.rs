@@ -4,9 +4,12 @@
 //! blocking threads. 1,000 aborts; p50, p99 and max.
 //!
 //! Run: `cargo bench --bench abort`. The load runs as the supervisor runs
-//! its computations, at the lowest priority. The path measured is the runner's:
-//! the abort channel wakes `guarded`, which drops the state's future; the
-//! dropped `execute` commands the stop.
+//! its computations, at the lowest priority. Two paths of the runner are
+//! measured, 1,000 aborts each: while the arm moves (the abort channel
+//! wakes `guarded`, which drops the state's future; the dropped `execute`
+//! commands the stop), and while the state itself runs the launch search
+//! on a `compute` thread, as PlanLaunch does (`guarded` drops it, and the
+//! runner stops the arm before it records anything).
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -18,7 +21,9 @@ use mavlaunch::config::{self, Carrier};
 use mavlaunch::launch::{LaunchSetup, find_launch};
 use mavlaunch::map::OccupancyMap;
 use mavlaunch::simulated::sim_config;
-use mavlaunch::supervisor::context::{Heartbeat, HoldClock, lower_current_thread_priority};
+use mavlaunch::supervisor::context::{
+    Heartbeat, HoldClock, compute, lower_current_thread_priority,
+};
 use mavlaunch::supervisor::{Interrupt, guarded};
 use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
 use mavlaunch_hal::sim::SimCarrier;
@@ -56,11 +61,12 @@ fn main() {
         .enable_all()
         .build()
         .unwrap();
-    let mut latencies_us = runtime.block_on(async {
+    let (moving_us, planning_us) = runtime.block_on(async {
         let sim = SimCarrier::new(sim_config(&carrier, scene, Pose::identity(), 1)).expect("sim");
         let log = sim.log();
         let mut arm = sim.arm;
         let mut latencies_us = Vec::with_capacity(ABORTS);
+        let mut planning_us = Vec::with_capacity(ABORTS);
         for i in 0..ABORTS {
             let q = arm.state().await.expect("state").positions_rad;
             let trajectory = JointTrajectory::new(0.002, vec![q; 5000]).expect("trajectory");
@@ -96,18 +102,62 @@ fn main() {
             arm.stop().await.expect("stop");
             log.clear();
         }
-        latencies_us
+        // The state runs the launch search itself, as PlanLaunch does.
+        for i in 0..ABORTS {
+            let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+            let clock = HoldClock::default();
+            let heartbeat = Heartbeat::default();
+            let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
+            let sender = tokio::spawn(async move {
+                tokio::time::sleep(delay).await;
+                let t0 = tokio::time::Instant::now();
+                tx.send("bench".to_owned()).unwrap();
+                t0
+            });
+            let search = setup.clone();
+            let work = async {
+                compute(move |cancel| find_launch(&search.problem(), Some(cancel)).is_ok())
+                    .await
+                    .map_err(|_| unreachable_fault())
+            };
+            let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
+            assert!(
+                matches!(r, Err(Interrupt::Abort(_))),
+                "the abort ends the search"
+            );
+            // The runner's first act on an interrupt, before any record.
+            tokio::time::timeout(Duration::from_secs(2), arm.stop())
+                .await
+                .expect("in time")
+                .expect("stop");
+            let t0 = sender.await.unwrap();
+            let stopped = log
+                .snapshot()
+                .into_iter()
+                .rev()
+                .find(|r| r.device == Device::Arm && r.command == "stop")
+                .expect("a stop was commanded");
+            planning_us.push(stopped.at.saturating_duration_since(t0).as_secs_f64() * 1e6);
+            log.clear();
+        }
+        (latencies_us, planning_us)
     });
     stop.store(true, Ordering::Relaxed);
     let searches: u64 = load.into_iter().map(|h| h.join().unwrap()).sum();
 
+    println!(
+        "abort latency, request to the arm's stop at the HAL, {searches} launch searches meanwhile on both cores:"
+    );
+    report("while the arm moves", moving_us);
+    report("while the state runs the launch search", planning_us);
+}
+
+fn report(what: &str, mut latencies_us: Vec<f64>) {
     latencies_us.sort_by(f64::total_cmp);
     let at = |q: f64| latencies_us[((latencies_us.len() as f64 - 1.0) * q).round() as usize];
     println!(
-        "abort latency over {ABORTS} aborts (request to the arm's stop at the HAL), {searches} launch searches meanwhile:"
-    );
-    println!(
-        "  p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+        "  {what}, {} aborts: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+        latencies_us.len(),
         at(0.5),
         at(0.99),
         latencies_us.last().copied().unwrap_or(f64::NAN)
