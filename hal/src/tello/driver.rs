@@ -82,7 +82,8 @@ const FASTEST_YAW_RATE_DEG_S: f64 = 360.0;
 pub struct TelloCounters {
     /// State datagrams parsed and published.
     pub state_datagrams: u64,
-    /// State datagrams from the drone that did not parse.
+    /// State datagrams from the drone that did not parse, or carried a
+    /// negative motor time.
     pub parse_errors: u64,
     /// Datagrams from another IP than the drone's, dropped.
     pub foreign_datagrams: u64,
@@ -255,6 +256,13 @@ impl TelloDriver {
                         continue;
                     }
                 };
+                // Motor-on time is never negative: such a datagram is
+                // garbage, and would fake a tick with the next good one.
+                if state.time_s < 0 {
+                    counters.parse_errors.fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!("tello: state with a negative time {}", state.time_s);
+                    continue;
+                }
                 let now = Instant::now();
                 match max_time_s {
                     Some(max) if state.time_s > max => {
@@ -263,7 +271,9 @@ impl TelloDriver {
                     }
                     // A reordered datagram is a second behind at most; a
                     // bigger step back is a restarted drone.
-                    Some(max) if state.time_s < max - 2 => max_time_s = Some(state.time_s),
+                    Some(max) if state.time_s < max.saturating_sub(2) => {
+                        max_time_s = Some(state.time_s);
+                    }
                     Some(_) => {}
                     None => max_time_s = Some(state.time_s),
                 }
@@ -450,6 +460,16 @@ impl TelloDriver {
     }
 }
 
+#[cfg(test)]
+impl TelloDriver {
+    /// Ends the state receiver, as a crash of it would.
+    pub(crate) fn end_state_task(&mut self) {
+        if let Some(task) = self.state_task.take() {
+            task.abort();
+        }
+    }
+}
+
 impl Drop for TelloDriver {
     fn drop(&mut self) {
         if let Some(task) = self.state_task.take() {
@@ -624,6 +644,7 @@ impl Mav for TelloDriver {
         let until = start + self.config.emergency_timeout;
         let resend = self.config.emergency_resend.max(Duration::from_millis(10));
         let mut link = self.link_rx.clone();
+        let mut link_closed = false;
         loop {
             if self.stopped_since(start) {
                 return Ok(());
@@ -642,8 +663,15 @@ impl Mav for TelloDriver {
                 if self.stopped_since(start) {
                     return Ok(());
                 }
+                // A closed channel (the state receiver has ended) is no more
+                // telemetry: wait for the next resend rather than spin.
                 tokio::select! {
-                    _ = link.changed() => {}
+                    changed = link.changed(), if !link_closed => {
+                        if changed.is_err() {
+                            tracing::warn!("tello: `emergency`: the state receiver has ended");
+                            link_closed = true;
+                        }
+                    }
                     _ = tokio::time::sleep_until(next) => {}
                 }
             }

@@ -639,3 +639,108 @@ async fn an_instant_ok_does_not_fake_a_move() {
         start.elapsed()
     );
 }
+
+/// A state string as the drone sends it, with `time` set to `time_s`.
+fn state_with_time(time_s: i32) -> String {
+    TelloState {
+        pad: None,
+        pitch_deg: 0,
+        roll_deg: 0,
+        yaw_deg: 0,
+        vgx_dm_s: 0,
+        vgy_dm_s: 0,
+        vgz_dm_s: 0,
+        templ_c: 60,
+        temph_c: 62,
+        tof_cm: 10,
+        h_cm: 0,
+        bat_pct: 87,
+        baro_m: 100.0,
+        time_s,
+        agx_mg: 0.0,
+        agy_mg: 0.0,
+        agz_mg: -1000.0,
+    }
+    .to_string()
+}
+
+#[tokio::test(start_paused = true)]
+async fn extreme_state_times_from_the_drone_do_not_kill_the_receiver() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    // Same IP as the simulator: these count as the drone's.
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let state_addr = SocketAddr::from(([127, 0, 0, 1], driver.state_port()));
+    for time_s in [i32::MIN, i32::MIN, i32::MIN + 1, -1] {
+        let line = state_with_time(time_s);
+        socket.send_to(line.as_bytes(), state_addr).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(30)).await;
+    }
+    let before = driver.counters();
+    assert_eq!(before.parse_errors, 4);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let after = driver.counters();
+    assert!(
+        after.state_datagrams >= before.state_datagrams + 8,
+        "{before:?} → {after:?}"
+    );
+    assert!(driver.link_alive());
+    // Nothing faked a tick of the motor clock.
+    assert!(!driver.telemetry().borrow().unwrap().motors_running);
+    assert!(!sim.state().motors_on);
+    driver.takeoff().await.unwrap();
+    driver.land().await.unwrap();
+}
+
+/// With the state receiver gone, `emergency` keeps resending and gives up
+/// at its deadline. Run on a thread of its own, watched on the real
+/// clock, so that a wait that spins without yielding fails the test
+/// instead of hanging it.
+#[test]
+fn an_emergency_without_a_state_receiver_ends_at_its_deadline() {
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .start_paused(true)
+            .build()
+            .unwrap();
+        let outcome = runtime.block_on(async {
+            let sim_config = TelloSimConfig {
+                faults: FaultConfig {
+                    emergency_reply_prob: 0.0,
+                    ..FaultConfig::default()
+                },
+                ..TelloSimConfig::default()
+            };
+            let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
+            driver.connect().await.unwrap();
+            driver.takeoff().await.unwrap();
+            driver.end_state_task();
+            let start = Instant::now();
+            let result = driver.emergency().await;
+            let elapsed = start.elapsed();
+            let sent = sim
+                .executed()
+                .iter()
+                .filter(|e| e.command == "emergency")
+                .count();
+            (
+                result.map_err(|e| e.kind()),
+                elapsed,
+                driver.config().emergency_timeout,
+                sent,
+                sim.state().motors_on,
+            )
+        });
+        let _ = done_tx.send(outcome);
+    });
+    let (result, elapsed, timeout, sent, motors_on) = done_rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("`emergency` without a state receiver did not end");
+    assert_eq!(result, Err(ErrorKind::Disconnected));
+    assert!(elapsed >= timeout && elapsed < timeout + Duration::from_millis(500));
+    // The first resend stopped the drone; the others went out all the same.
+    assert!(sent >= 2, "{sent}");
+    assert!(!motors_on);
+}
