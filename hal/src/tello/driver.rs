@@ -42,6 +42,9 @@
 //! # Link loss
 //! No state for `telemetry_timeout`: the link is lost ([`TelloDriver::link_alive`]),
 //! and commands fail [`crate::ErrorKind::Disconnected`] at once or while waiting.
+//! `land` and `stop` (hover) are the exceptions: the abort ladder's landing
+//! must go out, so they are sent best-effort first and the link is checked
+//! only to confirm them.
 //!
 //! Dropping the driver stops its background tasks.
 
@@ -601,10 +604,12 @@ impl Mav for TelloDriver {
         }
     }
 
+    /// Sent whatever the telemetry says (a landing the drone hears is
+    /// the safe outcome); the link is checked only to confirm it.
     async fn land(&mut self) -> Result<()> {
-        self.ensure_link("`land`")?;
         let sent_at = Instant::now();
         self.send_once("land").await?;
+        self.ensure_link("`land` (sent, unconfirmed)")?;
         let until = sent_at + self.config.takeoff_land_timeout;
         let mut refused: Option<String> = None;
         loop {
@@ -773,8 +778,17 @@ impl Mav for TelloDriver {
     }
 
     /// `stop`: SDK 2.0's hover-in-place, which works at any time, also
-    /// during a move. Idempotent, so retried like a read.
+    /// during a move. Idempotent, so retried like a read. With the
+    /// telemetry stale it is still sent, once, and the call fails
+    /// `Disconnected`: a stop the drone hears is better than none.
     async fn hover(&mut self) -> Result<()> {
+        if self.ensure_link("`stop`").is_err() {
+            if let Err(e) = self.send_once("stop").await {
+                tracing::warn!("tello: `stop` not sent: {e}");
+            }
+            // Should the state be back, the stop is confirmed below.
+            self.ensure_link("`stop` (sent once, unconfirmed)")?;
+        }
         self.request_ok("stop", true).await
     }
 

@@ -744,3 +744,57 @@ fn an_emergency_without_a_state_receiver_ends_at_its_deadline() {
     assert!(sent >= 2, "{sent}");
     assert!(!motors_on);
 }
+
+/// A relay for the state stream: what arrives on the returned port goes on
+/// to `to_port` on loopback while the flag is true, and is dropped after.
+async fn state_relay(to_port: u16) -> (u16, watch::Sender<bool>) {
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let port = socket.local_addr().unwrap().port();
+    let to = SocketAddr::from(([127, 0, 0, 1], to_port));
+    let (pass_tx, pass_rx) = watch::channel(true);
+    tokio::spawn(async move {
+        let mut buf = vec![0u8; 2048];
+        while let Ok((len, _)) = socket.recv_from(&mut buf).await {
+            if *pass_rx.borrow() {
+                let _ = socket.send_to(&buf[..len], to).await;
+            }
+        }
+    });
+    (port, pass_tx)
+}
+
+#[tokio::test(start_paused = true)]
+async fn land_and_stop_go_out_with_the_state_stream_cut() {
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let (relay_port, pass) = state_relay(driver.state_port()).await;
+    let sim = TelloSim::spawn(
+        TelloSimConfig {
+            bind: loopback(),
+            state_port: relay_port,
+            video_port: driver.video_port(),
+            ..TelloSimConfig::default()
+        },
+        None,
+    )
+    .await
+    .unwrap();
+    driver.set_drone_addr(sim.addr());
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    // The state stream stops; commands still get through.
+    pass.send_replace(false);
+    tokio::time::sleep(driver.config().telemetry_timeout * 2).await;
+    assert!(!driver.link_alive());
+    let hover = driver.hover().await;
+    assert_eq!(hover.unwrap_err().kind(), ErrorKind::Disconnected);
+    let land = driver.land().await;
+    assert_eq!(land.unwrap_err().kind(), ErrorKind::Disconnected);
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let commands: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert!(
+        commands.ends_with(&["takeoff".to_owned(), "stop".to_owned(), "land".to_owned()]),
+        "{commands:?}"
+    );
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert!(!sim.state().motors_on && !sim.state().flying);
+}
