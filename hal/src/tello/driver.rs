@@ -20,10 +20,15 @@
 //! running and the `ok` came, or without the `ok` once the height is above
 //! [`AIRBORNE_HEIGHT_M`] and the climb has ended, or at the timeout if the
 //! motors run (a launch from the gripper hovers at the release height);
-//! `land` when the motors are seen stopped; a lost `ok` for `go` or a turn
-//! is a [`crate::ErrorKind::Timeout`] error, whose kind says the outcome is
-//! unknown. `takeoff` never trusts the `ok` alone: a
-//! stale or duplicated `ok` must not fake a takeoff.
+//! `land` when the motors are seen stopped; a `go` or a turn whose `ok` has
+//! not come by its timeout when the telemetry shows it done and the MAV
+//! settled (under [`SETTLED_M_S`]): the height from `h`, the horizontal
+//! move from the velocity integrated over the state stream, the turn from
+//! the unwrapped yaw, each within a tolerance. Otherwise the move is not
+//! confirmed: a [`crate::ErrorKind::Timeout`] error that says so.
+//! `takeoff` never trusts the `ok` alone: a stale or duplicated `ok` must
+//! not fake a takeoff; nor does a motion take an `ok` sooner than it could
+//! have flown.
 //!
 //! `emergency` is the exception: it is resent every `emergency_resend`
 //! until the telemetry shows the motors stopped (the drone often does not
@@ -73,6 +78,14 @@ pub const MOTOR_WINDOW: Duration = Duration::from_secs(2);
 pub const AIRBORNE_HEIGHT_M: f64 = 0.5;
 /// ... once the climb has ended: the vertical speed under this.
 pub const CLIMB_ENDED_M_S: f64 = 0.1;
+/// A motion whose `ok` is lost is confirmed only once the speed is under
+/// this (the state's velocities are whole dm/s: at most 1 dm/s).
+pub const SETTLED_M_S: f64 = 0.15;
+/// A turn whose `ok` is lost is confirmed within this of the commanded
+/// angle (and within 40 % of it, so that no turn never passes).
+pub const TURN_TOLERANCE_DEG: f64 = 5.0;
+/// A state gap longer than this is integrated as this long.
+const MAX_ODOMETRY_STEP: Duration = Duration::from_secs(1);
 /// How often a wait re-checks the link.
 const LINK_POLL: Duration = Duration::from_millis(100);
 /// Rotation rate assumed when sizing a turn's timeout, degrees per second.
@@ -105,6 +118,111 @@ struct Link {
     telemetry: Option<MavTelemetry>,
     /// When `time` last increased.
     last_tick: Option<Instant>,
+    odometry: Odometry,
+}
+
+/// Dead reckoning from the state stream, to resolve a motion whose `ok`
+/// is lost.
+#[derive(Debug, Clone, Copy, Default)]
+struct Odometry {
+    /// The velocity integrated over time (trapezoids between states), in
+    /// the MAV frame: a displacement only across a stretch without turns,
+    /// which a `go` is.
+    travel_m: Vector3<f64>,
+    /// The yaw, unwrapped: a full turn adds 2π.
+    yaw_rad: f64,
+}
+
+impl Odometry {
+    fn advance(&mut self, previous: Option<&MavTelemetry>, now: &MavTelemetry) {
+        let Some(previous) = previous else {
+            self.yaw_rad = now.yaw_rad;
+            return;
+        };
+        let dt_s = now
+            .stamp
+            .saturating_duration_since(previous.stamp)
+            .min(MAX_ODOMETRY_STEP)
+            .as_secs_f64();
+        self.travel_m += (previous.velocity_m_s + now.velocity_m_s) * (0.5 * dt_s);
+        self.yaw_rad += wrap_angle_rad(now.yaw_rad - previous.yaw_rad);
+    }
+}
+
+/// `angle_rad` in (-π, π].
+fn wrap_angle_rad(angle_rad: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let wrapped = angle_rad.rem_euclid(TAU);
+    if wrapped > PI { wrapped - TAU } else { wrapped }
+}
+
+/// What a single-shot motion changes, to resolve its lost `ok`.
+#[derive(Debug, Clone, Copy)]
+enum Expected {
+    /// A `go`: this displacement in the MAV frame, metres.
+    Offset(Vector3<f64>),
+    /// A turn, counter-clockwise, radians.
+    Turn(f64),
+}
+
+/// How far off a move may end and still count as done: 10 cm and 20 % of
+/// its length, never 40 % of it (a move that did not happen must fail).
+fn offset_tolerance_m(distance_m: f64) -> f64 {
+    (0.1 + 0.2 * distance_m).min(0.4 * distance_m)
+}
+
+/// Whether the telemetry `after` shows `expected` done since `before`,
+/// and the MAV settled; `Err` says what is missing.
+fn motion_done(expected: Expected, before: &Link, after: &Link) -> Result<(), String> {
+    let (Some(b), Some(a)) = (before.telemetry, after.telemetry) else {
+        return Err("no telemetry".into());
+    };
+    if !a.motors_running {
+        return Err("the motors have stopped".into());
+    }
+    let speed_m_s = a.velocity_m_s.norm();
+    if speed_m_s >= SETTLED_M_S {
+        return Err(format!("still moving at {speed_m_s:.2} m/s"));
+    }
+    match expected {
+        Expected::Offset(offset_m) => {
+            // Height from `h`; across from the integrated velocity.
+            let travel_m = after.odometry.travel_m - before.odometry.travel_m;
+            let seen_m = Vector3::new(travel_m.x, travel_m.y, a.height_m - b.height_m);
+            let miss_m = (seen_m - offset_m).norm();
+            let tolerance_m = offset_tolerance_m(offset_m.norm());
+            if miss_m > tolerance_m {
+                return Err(format!(
+                    "the telemetry shows a move by ({:.2}, {:.2}, {:.2}) m, {miss_m:.2} m off \
+                     (tolerance {tolerance_m:.2} m)",
+                    seen_m.x, seen_m.y, seen_m.z
+                ));
+            }
+        }
+        Expected::Turn(yaw_rad) => {
+            let seen_rad = after.odometry.yaw_rad - before.odometry.yaw_rad;
+            let miss_deg = (seen_rad - yaw_rad).abs().to_degrees();
+            let tolerance_deg = TURN_TOLERANCE_DEG.min(0.4 * yaw_rad.abs().to_degrees());
+            if miss_deg > tolerance_deg {
+                return Err(format!(
+                    "the telemetry shows a turn by {:.1}°, {miss_deg:.1}° off (tolerance \
+                     {tolerance_deg:.1}°)",
+                    seen_rad.to_degrees()
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A sent motion's wait: its `ok` is wanted by `until`, and one sooner
+/// than `min_ok_after` the send cannot be its own (the drone cannot have
+/// got there): a late or duplicated answer to an earlier command.
+struct MotionWait<'a> {
+    command: &'a str,
+    sent_at: Instant,
+    until: Instant,
+    min_ok_after: Duration,
 }
 
 struct VideoTask {
@@ -238,6 +356,8 @@ impl TelloDriver {
             let mut buf = vec![0u8; 2048];
             let mut max_time_s: Option<i32> = None;
             let mut last_tick: Option<Instant> = None;
+            let mut previous: Option<MavTelemetry> = None;
+            let mut odometry = Odometry::default();
             loop {
                 let (len, from) = match socket.recv_from(&mut buf).await {
                     Ok(received) => received,
@@ -282,11 +402,14 @@ impl TelloDriver {
                 }
                 let running = last_tick.is_some_and(|t| now.duration_since(t) < MOTOR_WINDOW);
                 let telemetry = state.to_telemetry(now, running);
+                odometry.advance(previous.as_ref(), &telemetry);
+                previous = Some(telemetry);
                 counters.state_datagrams.fetch_add(1, Ordering::Relaxed);
                 telemetry_tx.send_replace(Some(telemetry));
                 link_tx.send_replace(Link {
                     telemetry: Some(telemetry),
                     last_tick,
+                    odometry,
                 });
             }
         }));
@@ -403,46 +526,86 @@ impl TelloDriver {
             .await
     }
 
-    /// A motion other than takeoff and land: sent once, `ok` within
-    /// `timeout`, else `Timeout` (outcome unknown).
-    ///
-    /// An `ok` sooner than `min_duration` after the send cannot be this
-    /// motion's (the drone cannot have got there): it is a late or
-    /// duplicated answer to an earlier command, and is ignored.
+    /// Waits for a sent motion (`takeoff`, `go`, a turn) to end; never
+    /// resends it. Each round `done(self, got_ok)` says whether it has; an
+    /// `error …` answer is `Rejected`; at `until`, `at_deadline(self,
+    /// got_ok)` resolves it from the telemetry.
+    async fn await_motion(
+        &mut self,
+        wait: MotionWait<'_>,
+        done: impl Fn(&Self, bool) -> bool,
+        at_deadline: impl FnOnce(&Self, bool) -> Result<()>,
+    ) -> Result<()> {
+        let command = wait.command;
+        let mut got_ok = false;
+        loop {
+            if done(self, got_ok) {
+                return Ok(());
+            }
+            let wake = wait.until.min(Instant::now() + LINK_POLL);
+            match self.next_reply(command, wake, true).await? {
+                Some(reply) if reply == "ok" => {
+                    let after = wait.sent_at.elapsed();
+                    if after < wait.min_ok_after {
+                        tracing::debug!(
+                            "`{command}`: an `ok` after {after:?} is too soon to be its own; ignored"
+                        );
+                    } else {
+                        got_ok = true;
+                    }
+                }
+                Some(reply) if is_error_reply(&reply) => {
+                    return Err(Error::rejected(
+                        Device::Mav,
+                        format!("`{command}`: the drone answered `{reply}`"),
+                    ));
+                }
+                Some(_) => {}
+                None if Instant::now() >= wait.until => return at_deadline(self, got_ok),
+                None => {}
+            }
+        }
+    }
+
+    /// A motion other than takeoff and land: sent once, done at its `ok`
+    /// within `timeout` (see [`MotionWait`] for `min_duration`). Without
+    /// the `ok`, the telemetry decides: done if it shows `expected` and the
+    /// MAV settled, else `Timeout`, the move not confirmed.
     async fn motion(
         &mut self,
         command: &str,
+        expected: Expected,
         timeout: Duration,
         min_duration: Duration,
     ) -> Result<()> {
         self.ensure_link(&format!("`{command}`"))?;
-        let sent = Instant::now();
+        let before = self.link();
+        let sent_at = Instant::now();
         self.send_once(command).await?;
-        let until = sent + timeout;
-        while let Some(reply) = self.next_reply(command, until, true).await? {
-            if reply == "ok" {
-                if sent.elapsed() < min_duration {
-                    tracing::debug!(
-                        "`{command}`: an `ok` after {:?} is too soon to be its own; ignored",
-                        sent.elapsed()
-                    );
-                    continue;
+        let wait = MotionWait {
+            command,
+            sent_at,
+            until: sent_at + timeout,
+            min_ok_after: min_duration,
+        };
+        self.await_motion(
+            wait,
+            |_, got_ok| got_ok,
+            |driver, _| match motion_done(expected, &before, &driver.link()) {
+                Ok(()) => {
+                    tracing::warn!("tello: `{command}`: no `ok`, but the telemetry shows it done");
+                    Ok(())
                 }
-                return Ok(());
-            }
-            if is_error_reply(&reply) {
-                return Err(Error::rejected(
+                Err(why) => Err(Error::timeout(
                     Device::Mav,
-                    format!("`{command}`: the drone answered `{reply}`"),
-                ));
-            }
-        }
-        Err(Error::timeout(
-            Device::Mav,
-            format!(
-                "`{command}`: no `ok` in {timeout:?}; the motion's outcome is unknown (not resent)"
-            ),
-        ))
+                    format!(
+                        "`{command}`: no `ok` in {timeout:?} and the move was not confirmed: \
+                         {why} (not resent)"
+                    ),
+                )),
+            },
+        )
+        .await
     }
 
     fn link(&self) -> Link {
@@ -566,42 +729,36 @@ impl Mav for TelloDriver {
         }
         let sent_at = Instant::now();
         self.send_once("takeoff").await?;
-        let until = sent_at + self.config.takeoff_land_timeout;
-        let mut got_ok = false;
-        loop {
-            let climbed = self.link().telemetry.is_some_and(|t| {
-                t.height_m >= AIRBORNE_HEIGHT_M && t.velocity_m_s.z.abs() < CLIMB_ENDED_M_S
-            });
-            if self.started_since(sent_at) && (got_ok || climbed) {
-                return Ok(());
-            }
-            let wake = until.min(Instant::now() + LINK_POLL);
-            match self.next_reply("takeoff", wake, true).await? {
-                Some(reply) if reply == "ok" => got_ok = true,
-                Some(reply) if is_error_reply(&reply) => {
-                    return Err(Error::rejected(
-                        Device::Mav,
-                        format!("`takeoff`: the drone answered `{reply}`"),
-                    ));
+        let wait = MotionWait {
+            command: "takeoff",
+            sent_at,
+            until: sent_at + self.config.takeoff_land_timeout,
+            min_ok_after: Duration::ZERO,
+        };
+        self.await_motion(
+            wait,
+            |driver, got_ok| {
+                let climbed = driver.link().telemetry.is_some_and(|t| {
+                    t.height_m >= AIRBORNE_HEIGHT_M && t.velocity_m_s.z.abs() < CLIMB_ENDED_M_S
+                });
+                driver.started_since(sent_at) && (got_ok || climbed)
+            },
+            |driver, got_ok| {
+                if driver.started_since(sent_at) {
+                    tracing::warn!("tello: `takeoff`: no `ok`, but the motors run");
+                    return Ok(());
                 }
-                Some(_) => {}
-                None if Instant::now() >= until => {
-                    if self.started_since(sent_at) {
-                        tracing::warn!("tello: `takeoff`: no `ok`, but the motors run");
-                        return Ok(());
-                    }
-                    return Err(Error::timeout(
-                        Device::Mav,
-                        format!(
-                            "`takeoff`: not airborne after {:?} (ok {}); not resent",
-                            self.config.takeoff_land_timeout,
-                            if got_ok { "received" } else { "not received" }
-                        ),
-                    ));
-                }
-                None => {}
-            }
-        }
+                Err(Error::timeout(
+                    Device::Mav,
+                    format!(
+                        "`takeoff`: not airborne after {:?} (ok {}); not resent",
+                        driver.config.takeoff_land_timeout,
+                        if got_ok { "received" } else { "not received" }
+                    ),
+                ))
+            },
+        )
+        .await
     }
 
     /// Sent whatever the telemetry says (a landing the drone hears is
@@ -726,6 +883,7 @@ impl Mav for TelloDriver {
         // time is a safe floor for its own `ok`.
         self.motion(
             &command,
+            Expected::Offset(cm / 100.0),
             self.config.command_timeout + duration,
             duration / 2,
         )
@@ -752,8 +910,14 @@ impl Mav for TelloDriver {
         };
         let duration = Duration::from_secs_f64(deg.abs() / SLOWEST_YAW_RATE_DEG_S);
         let fastest = Duration::from_secs_f64(deg.abs() / FASTEST_YAW_RATE_DEG_S);
-        self.motion(&command, self.config.command_timeout + duration, fastest)
-            .await
+        let expected = Expected::Turn(deg.to_radians());
+        self.motion(
+            &command,
+            expected,
+            self.config.command_timeout + duration,
+            fastest,
+        )
+        .await
     }
 
     /// `rc roll pitch throttle yaw`, each clamped to ±100; not answered.

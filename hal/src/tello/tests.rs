@@ -580,7 +580,8 @@ async fn lost_answers_are_resolved_from_the_telemetry() {
         "{:?}",
         start.elapsed()
     );
-    // A `go` without an answer: the outcome is unknown, never resent.
+    // A `go` without an answer that nothing in the telemetry confirms:
+    // not confirmed, never resent.
     let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.5).await;
     assert_eq!(moved.unwrap_err().kind(), ErrorKind::Timeout);
     let start = Instant::now();
@@ -625,7 +626,7 @@ async fn hover_interrupts_a_move_so_that_land_is_obeyed() {
 async fn an_instant_ok_does_not_fake_a_move() {
     // The fake drone answers everything `ok` at once and never moves: a
     // 1 m `go` at 0.5 m/s cannot be done in no time, so its `ok`s are stale
-    // and the move times out (outcome unknown) instead of "arriving".
+    // and the move times out (not confirmed) instead of "arriving".
     let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
     let drone = scripted_drone(driver.state_port(), false, true).await;
     driver.set_drone_addr(drone);
@@ -797,4 +798,168 @@ async fn land_and_stop_go_out_with_the_state_stream_cut() {
     );
     tokio::time::sleep(Duration::from_secs(3)).await;
     assert!(!sim.state().motors_on && !sim.state().flying);
+}
+
+/// A datagram through [`command_proxy`].
+#[derive(Debug, Clone, Copy)]
+enum Leg<'a> {
+    /// From the driver to the drone.
+    Command(&'a str),
+    /// From the drone to the driver, after the last command `to`.
+    Reply { to: &'a str, text: &'a str },
+}
+
+/// A relay between the driver and the simulator's command port that drops
+/// what `lose` picks; returns the address the driver should take for the
+/// drone's. The simulator streams its state to the relay's IP, which is
+/// the driver's too.
+async fn command_proxy(
+    sim: SocketAddr,
+    driver: SocketAddr,
+    lose: impl Fn(Leg<'_>) -> bool + Send + 'static,
+) -> SocketAddr {
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let addr = socket.local_addr().unwrap();
+    tokio::spawn(async move {
+        let mut buf = vec![0u8; 2048];
+        let mut last = String::new();
+        while let Ok((len, from)) = socket.recv_from(&mut buf).await {
+            let text = String::from_utf8_lossy(&buf[..len]).trim().to_owned();
+            let (leg, to) = if from == sim {
+                (
+                    Leg::Reply {
+                        to: &last,
+                        text: &text,
+                    },
+                    driver,
+                )
+            } else {
+                (Leg::Command(&text), sim)
+            };
+            if !lose(leg) {
+                let _ = socket.send_to(&buf[..len], to).await;
+            }
+            if from != sim {
+                last = text;
+            }
+        }
+    });
+    addr
+}
+
+/// The rig, with the command link through [`command_proxy`].
+async fn rig_via_proxy(
+    lose: impl Fn(Leg<'_>) -> bool + Send + 'static,
+) -> (TelloDriver, TelloSimHandle) {
+    // A full turn's timeout is longer than the drone's 15 s auto-land.
+    let sim_config = TelloSimConfig {
+        auto_land_s: 60.0,
+        ..TelloSimConfig::default()
+    };
+    let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
+    let proxy = command_proxy(sim.addr(), driver.command_addr(), lose).await;
+    driver.set_drone_addr(proxy);
+    (driver, sim)
+}
+
+fn is_move_or_turn(command: &str) -> bool {
+    ["go ", "cw ", "ccw "]
+        .iter()
+        .any(|p| command.starts_with(p))
+}
+
+fn count(sim: &TelloSimHandle, command: &str) -> usize {
+    sim.executed()
+        .iter()
+        .filter(|e| e.command == command)
+        .count()
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_motion_whose_ok_is_lost_is_confirmed_from_the_telemetry() {
+    let (mut driver, sim) =
+        rig_via_proxy(|leg| matches!(leg, Leg::Reply { to, text: "ok" } if is_move_or_turn(to)))
+            .await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    let timeout = driver.config().command_timeout;
+    let start = Instant::now();
+    driver
+        .move_by(Vector3::new(0.6, -0.3, 0.4), 0.5)
+        .await
+        .unwrap();
+    // Resolved at the timeout, from the telemetry.
+    assert!(start.elapsed() >= timeout, "{:?}", start.elapsed());
+    let start = Instant::now();
+    driver.rotate(1.0).await.unwrap();
+    assert!(start.elapsed() >= timeout, "{:?}", start.elapsed());
+    driver.rotate(-std::f64::consts::PI * 2.0).await.unwrap();
+    driver
+        .move_by(Vector3::new(0.0, 0.0, -0.3), 0.3)
+        .await
+        .unwrap();
+    // Each executed once.
+    for command in ["go 60 -30 40 50", "ccw 57", "cw 360", "go 0 0 -30 30"] {
+        assert_eq!(count(&sim, command), 1, "{command}: {:?}", sim.executed());
+    }
+    assert!(
+        (sim.state().height_m - 0.9).abs() < 0.02,
+        "{:?}",
+        sim.state()
+    );
+    driver.land().await.unwrap();
+    assert_no_motion_twice(&sim, 0);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_motion_that_did_not_happen_is_not_confirmed() {
+    // The drone never hears the motion.
+    let (mut driver, sim) =
+        rig_via_proxy(|leg| matches!(leg, Leg::Command(c) if is_move_or_turn(c))).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    let not_confirmed = |e: crate::Error| {
+        assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+        assert!(e.message().contains("not confirmed"), "{e}");
+    };
+    not_confirmed(
+        driver
+            .move_by(Vector3::new(1.0, 0.0, 0.0), 0.5)
+            .await
+            .unwrap_err(),
+    );
+    not_confirmed(
+        driver
+            .move_by(Vector3::new(0.0, 0.0, 0.2), 0.5)
+            .await
+            .unwrap_err(),
+    );
+    not_confirmed(driver.rotate(-0.5).await.unwrap_err());
+    not_confirmed(driver.rotate(std::f64::consts::PI * 2.0).await.unwrap_err());
+    let executed: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert_eq!(executed, ["command", "takeoff"]);
+    driver.land().await.unwrap();
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_motion_cut_short_is_not_confirmed() {
+    // The move's `ok` is lost, and it is stopped halfway by another client.
+    let (mut driver, sim) =
+        rig_via_proxy(|leg| matches!(leg, Leg::Reply { to, text: "ok" } if is_move_or_turn(to)))
+            .await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    let other = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let sim_addr = sim.addr();
+    let stopper = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        other.send_to(b"stop", sim_addr).await.unwrap();
+    });
+    let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.5).await;
+    stopper.await.unwrap();
+    let e = moved.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+    assert!(e.message().contains("not confirmed"), "{e}");
+    assert_eq!(count(&sim, "go 100 0 0 50"), 1);
+    driver.land().await.unwrap();
 }
