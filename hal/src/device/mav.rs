@@ -61,6 +61,12 @@ pub struct VideoStats {
 /// client's port 8890 at about 10 Hz; H.264 to the client's port 11111
 /// after `streamon`. The drone lands by itself 15 s after its last
 /// command.
+///
+/// Cancel safety: every motion method says what dropping its future
+/// does. Dropping `takeoff`, `move_by` or `rotate` before it returns
+/// leaves the MAV commanded to stop (hover in place); `land` and
+/// `emergency` are exempt, their command standing, since landing and
+/// stopped are the safe states.
 #[async_trait]
 pub trait Mav: Send {
     /// Opens the link and enters SDK mode (Tello: `command` until `ok`),
@@ -78,19 +84,26 @@ pub trait Mav: Send {
     /// Tello: `takeoff`, answered `ok` when the climb ends; never resent
     /// blindly — a lost answer is resolved from the telemetry.
     ///
-    /// Cancel safety: dropping the future does not recall the command;
-    /// the motors may be running. The supervisor follows with `land` or
-    /// `emergency`.
+    /// Cancel safety: dropping the future before it returns commands a
+    /// stop (Tello: `stop`, sent as it drops): the MAV hovers where the
+    /// climb was, or its motors run in the gripper. The supervisor
+    /// follows with `land` or `emergency`.
     async fn takeoff(&mut self) -> Result<()>;
 
-    /// Lands and returns once the motors have stopped. Tello: `land`.
+    /// Lands and returns once the motors have stopped. Tello: `land`, sent
+    /// even when the telemetry is stale (the link is checked to confirm
+    /// the landing, not to send it).
     ///
-    /// Cancel safety: as `takeoff`, the landing goes on.
+    /// Cancel safety: exempt from the stop on drop: the landing goes on,
+    /// landed being the safe state.
     async fn land(&mut self) -> Result<()>;
 
     /// Stops the motors at once, wherever the MAV is. Returns when the
     /// telemetry shows them stopped. Tello: `emergency`, resent until
     /// then (the drone often does not answer it).
+    ///
+    /// Cancel safety: exempt from the stop on drop: what was sent stands,
+    /// and dropping ends the resending.
     async fn emergency(&mut self) -> Result<()>;
 
     /// Moves by `offset_m` in the MAV's frame (x forward, y left, z up) at
@@ -99,12 +112,17 @@ pub trait Mav: Send {
     /// least one beyond ±20 (shorter moves are `Rejected`), speed 10–100
     /// cm/s.
     ///
-    /// Cancel safety: dropping the future does not stop the motion; the
-    /// supervisor follows with `rc` zeros or `land`.
+    /// Never resent blindly: a lost answer is resolved from the telemetry.
+    ///
+    /// Cancel safety: dropping the future before it returns stops the
+    /// motion (Tello: `stop`, sent as it drops); the MAV hovers where it
+    /// is.
     async fn move_by(&mut self, offset_m: Vector3<f64>, speed_m_s: f64) -> Result<()>;
 
     /// Turns by `yaw_rad` (counter-clockwise positive) on the spot. Tello:
-    /// `ccw` or `cw` in whole degrees.
+    /// `ccw` or `cw` in whole degrees; never resent blindly, as `move_by`.
+    ///
+    /// Cancel safety: as `move_by`, dropping the future stops the turn.
     async fn rotate(&mut self, yaw_rad: f64) -> Result<()>;
 
     /// Stops any move and hovers where it is. Tello: `stop`, which the

@@ -51,6 +51,14 @@
 //! must go out, so they are sent best-effort first and the link is checked
 //! only to confirm them.
 //!
+//! # Cancel safety
+//! A `takeoff`, `move_by` or `rotate` future dropped once its command is
+//! sent and before it ends sends `stop` (hover in place) as it drops: one
+//! non-blocking datagram, not answered for, not retried. `land` and
+//! `emergency` are exempt: landing and stopped are the safe states, so
+//! their commands stand. The other calls are single exchanges that move
+//! nothing, or `stop` itself.
+//!
 //! Dropping the driver stops its background tasks.
 
 use std::io::Write;
@@ -215,6 +223,41 @@ fn motion_done(expected: Expected, before: &Link, after: &Link) -> Result<(), St
     Ok(())
 }
 
+/// Sends `stop` (hover) if dropped armed: a motion future dropped before
+/// it ends leaves the drone commanded to stop. The send cannot wait in
+/// `drop`: it is one non-blocking try, logged if it fails.
+struct StopOnDrop {
+    socket: Arc<UdpSocket>,
+    drone_addr: SocketAddr,
+    command: String,
+    armed: bool,
+}
+
+impl StopOnDrop {
+    /// The motion has ended (done or failed): nothing to do on drop.
+    fn disarm(mut self) {
+        self.armed = false;
+    }
+}
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        if !self.armed {
+            return;
+        }
+        match self.socket.try_send_to(b"stop", self.drone_addr) {
+            Ok(_) => tracing::warn!(
+                "tello: `{}` dropped before it ended: `stop` sent",
+                self.command
+            ),
+            Err(e) => tracing::warn!(
+                "tello: `{}` dropped before it ended; `stop` not sent: {e}",
+                self.command
+            ),
+        }
+    }
+}
+
 /// A sent motion's wait: its `ok` is wanted by `until`, and one sooner
 /// than `min_ok_after` the send cannot be its own (the drone cannot have
 /// got there): a late or duplicated answer to an earlier command.
@@ -233,7 +276,8 @@ struct VideoTask {
 /// The Tello SDK 2.0 driver.
 pub struct TelloDriver {
     config: TelloConfig,
-    command: UdpSocket,
+    /// Shared with [`StopOnDrop`].
+    command: Arc<UdpSocket>,
     command_addr: SocketAddr,
     state_port: u16,
     video_port: u16,
@@ -288,7 +332,7 @@ impl TelloDriver {
         let (link_tx, link_rx) = watch::channel(Link::default());
         Ok(Self {
             config,
-            command,
+            command: Arc::new(command),
             command_addr,
             state_port,
             video_port,
@@ -526,6 +570,16 @@ impl TelloDriver {
             .await
     }
 
+    /// Arms a [`StopOnDrop`] for `command`, about to be sent.
+    fn stop_on_drop(&self, command: &str) -> StopOnDrop {
+        StopOnDrop {
+            socket: Arc::clone(&self.command),
+            drone_addr: self.config.drone_addr,
+            command: command.to_owned(),
+            armed: true,
+        }
+    }
+
     /// Waits for a sent motion (`takeoff`, `go`, a turn) to end; never
     /// resends it. Each round `done(self, got_ok)` says whether it has; an
     /// `error …` answer is `Rejected`; at `until`, `at_deadline(self,
@@ -580,32 +634,41 @@ impl TelloDriver {
     ) -> Result<()> {
         self.ensure_link(&format!("`{command}`"))?;
         let before = self.link();
+        let guard = self.stop_on_drop(command);
         let sent_at = Instant::now();
-        self.send_once(command).await?;
+        if let Err(e) = self.send_once(command).await {
+            guard.disarm();
+            return Err(e);
+        }
         let wait = MotionWait {
             command,
             sent_at,
             until: sent_at + timeout,
             min_ok_after: min_duration,
         };
-        self.await_motion(
-            wait,
-            |_, got_ok| got_ok,
-            |driver, _| match motion_done(expected, &before, &driver.link()) {
-                Ok(()) => {
-                    tracing::warn!("tello: `{command}`: no `ok`, but the telemetry shows it done");
-                    Ok(())
-                }
-                Err(why) => Err(Error::timeout(
-                    Device::Mav,
-                    format!(
-                        "`{command}`: no `ok` in {timeout:?} and the move was not confirmed: \
+        let result = self
+            .await_motion(
+                wait,
+                |_, got_ok| got_ok,
+                |driver, _| match motion_done(expected, &before, &driver.link()) {
+                    Ok(()) => {
+                        tracing::warn!(
+                            "tello: `{command}`: no `ok`, but the telemetry shows it done"
+                        );
+                        Ok(())
+                    }
+                    Err(why) => Err(Error::timeout(
+                        Device::Mav,
+                        format!(
+                            "`{command}`: no `ok` in {timeout:?} and the move was not confirmed: \
                          {why} (not resent)"
-                    ),
-                )),
-            },
-        )
-        .await
+                        ),
+                    )),
+                },
+            )
+            .await;
+        guard.disarm();
+        result
     }
 
     fn link(&self) -> Link {
@@ -727,38 +790,45 @@ impl Mav for TelloDriver {
                 "`takeoff`: the motors already run (not sent)",
             ));
         }
+        let guard = self.stop_on_drop("takeoff");
         let sent_at = Instant::now();
-        self.send_once("takeoff").await?;
+        if let Err(e) = self.send_once("takeoff").await {
+            guard.disarm();
+            return Err(e);
+        }
         let wait = MotionWait {
             command: "takeoff",
             sent_at,
             until: sent_at + self.config.takeoff_land_timeout,
             min_ok_after: Duration::ZERO,
         };
-        self.await_motion(
-            wait,
-            |driver, got_ok| {
-                let climbed = driver.link().telemetry.is_some_and(|t| {
-                    t.height_m >= AIRBORNE_HEIGHT_M && t.velocity_m_s.z.abs() < CLIMB_ENDED_M_S
-                });
-                driver.started_since(sent_at) && (got_ok || climbed)
-            },
-            |driver, got_ok| {
-                if driver.started_since(sent_at) {
-                    tracing::warn!("tello: `takeoff`: no `ok`, but the motors run");
-                    return Ok(());
-                }
-                Err(Error::timeout(
-                    Device::Mav,
-                    format!(
-                        "`takeoff`: not airborne after {:?} (ok {}); not resent",
-                        driver.config.takeoff_land_timeout,
-                        if got_ok { "received" } else { "not received" }
-                    ),
-                ))
-            },
-        )
-        .await
+        let result = self
+            .await_motion(
+                wait,
+                |driver, got_ok| {
+                    let climbed = driver.link().telemetry.is_some_and(|t| {
+                        t.height_m >= AIRBORNE_HEIGHT_M && t.velocity_m_s.z.abs() < CLIMB_ENDED_M_S
+                    });
+                    driver.started_since(sent_at) && (got_ok || climbed)
+                },
+                |driver, got_ok| {
+                    if driver.started_since(sent_at) {
+                        tracing::warn!("tello: `takeoff`: no `ok`, but the motors run");
+                        return Ok(());
+                    }
+                    Err(Error::timeout(
+                        Device::Mav,
+                        format!(
+                            "`takeoff`: not airborne after {:?} (ok {}); not resent",
+                            driver.config.takeoff_land_timeout,
+                            if got_ok { "received" } else { "not received" }
+                        ),
+                    ))
+                },
+            )
+            .await;
+        guard.disarm();
+        result
     }
 
     /// Sent whatever the telemetry says (a landing the drone hears is

@@ -963,3 +963,51 @@ async fn a_motion_cut_short_is_not_confirmed() {
     assert_eq!(count(&sim, "go 100 0 0 50"), 1);
     driver.land().await.unwrap();
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_dropped_motion_leaves_the_drone_commanded_to_stop() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    // Dropped in the climb.
+    let takeoff = tokio::time::timeout(Duration::from_secs(1), driver.takeoff()).await;
+    assert!(takeoff.is_err(), "still climbing after 1 s");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let s = sim.state();
+    assert!(s.flying && !s.busy && s.height_m < 0.8, "{s:?}");
+    // Dropped mid-move.
+    let go = driver.move_by(Vector3::new(0.0, 0.0, 1.0), 0.5);
+    assert!(
+        tokio::time::timeout(Duration::from_secs(1), go)
+            .await
+            .is_err()
+    );
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let height_m = sim.state().height_m;
+    assert!(!sim.state().busy);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!((sim.state().height_m - height_m).abs() < 0.01, "it hovers");
+    // Dropped mid-turn.
+    let turn = tokio::time::timeout(Duration::from_millis(500), driver.rotate(2.0)).await;
+    assert!(turn.is_err());
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(!sim.state().busy);
+    let commands: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert_eq!(
+        commands,
+        [
+            "command",
+            "takeoff",
+            "stop",
+            "go 0 0 100 50",
+            "stop",
+            "ccw 115",
+            "stop"
+        ]
+    );
+    // A dropped land is exempt: the landing goes on.
+    let land = tokio::time::timeout(Duration::from_millis(300), driver.land()).await;
+    assert!(land.is_err());
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    assert!(!sim.state().motors_on);
+    assert_eq!(count(&sim, "stop"), 3);
+}
