@@ -11,7 +11,7 @@ use mavlaunch::supervisor::context::{Ctx, Status};
 use mavlaunch::supervisor::events::{EventKind, Recorder};
 use mavlaunch::supervisor::{Custody, Outcome, SafeAction, StateId, run_mission};
 use mavlaunch_hal::sim::{CommandRecord, FaultEffect, FaultSpec};
-use mavlaunch_hal::tello::ExecutedCommand;
+use mavlaunch_hal::tello::{ExecutedCommand, TelloSimHandle};
 use mavlaunch_hal::{Device, Pose};
 
 struct Run {
@@ -78,6 +78,19 @@ async fn run_with(
     abort_in: Option<(StateId, &'static str)>,
     recorder: Recorder,
 ) -> Run {
+    let (run, tello) = run_keeping_tello(carrier, mission, abort_in, recorder).await;
+    tello.shutdown().await;
+    run
+}
+
+/// As [`run_with`], the Tello simulator kept running after the mission,
+/// to see what the drone does next.
+async fn run_keeping_tello(
+    carrier: Carrier,
+    mission: Mission,
+    abort_in: Option<(StateId, &'static str)>,
+    recorder: Recorder,
+) -> (Run, TelloSimHandle) {
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let SimulatedCarrier {
         devices,
@@ -118,8 +131,7 @@ async fn run_with(
         tello: tello.executed(),
         events: ctx.recorder.events().to_vec(),
     };
-    tello.shutdown().await;
-    run
+    (run, tello)
 }
 
 #[tokio::test(start_paused = true)]
@@ -320,7 +332,7 @@ async fn mav_link_loss_in_scout_lands() {
         .map(|e| e.t_s)
         .unwrap();
     carrier.sim.tello.link_loss_after_secs = Some(scout_at + 1.0);
-    let r = run(carrier, mission, None).await;
+    let (r, tello) = run_keeping_tello(carrier, mission, None, Recorder::in_memory()).await;
     assert_eq!(r.outcome.state, StateId::Aborted);
     let fault = r.outcome.fault.as_ref().unwrap();
     assert!(fault.state_path.starts_with("Scout"), "{fault:?}");
@@ -332,11 +344,24 @@ async fn mav_link_loss_in_scout_lands() {
             .actions
             .contains(&SafeAction::Land)
     );
-    // The land command could not reach it; the drone lands on its own.
     let attempted = r.events.iter().any(
         |e| matches!(&e.what, EventKind::Command { command, .. } if command == "land (abort)"),
     );
     assert!(attempted);
+    // It took off, and the abort's land never reached it.
+    assert!(r.tello_ran("takeoff"), "{:?}", r.tello);
+    assert!(!r.tello_ran("land"), "{:?}", r.tello);
+    // The landing was never confirmed: the supervisor still counts it
+    // airborne.
+    assert_eq!(r.outcome.custody, Custody::Airborne);
+    // The drone lands by itself 15 s after the last command it heard.
+    tokio::time::sleep(std::time::Duration::from_secs(20)).await;
+    let s = tello.state();
+    assert!(
+        !s.motors_on && !s.flying && s.ground_clearance_m.abs() < 1e-9,
+        "{s:?}"
+    );
+    tello.shutdown().await;
 }
 
 /// An abort requested in each state: the ladder's actions and the final
