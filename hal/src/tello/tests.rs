@@ -580,7 +580,8 @@ async fn lost_answers_are_resolved_from_the_telemetry() {
         "{:?}",
         start.elapsed()
     );
-    // A `go` without an answer: the outcome is unknown, never resent.
+    // A `go` without an answer that nothing in the telemetry confirms:
+    // not confirmed, never resent.
     let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.5).await;
     assert_eq!(moved.unwrap_err().kind(), ErrorKind::Timeout);
     let start = Instant::now();
@@ -625,7 +626,7 @@ async fn hover_interrupts_a_move_so_that_land_is_obeyed() {
 async fn an_instant_ok_does_not_fake_a_move() {
     // The fake drone answers everything `ok` at once and never moves: a
     // 1 m `go` at 0.5 m/s cannot be done in no time, so its `ok`s are stale
-    // and the move times out (outcome unknown) instead of "arriving".
+    // and the move times out (not confirmed) instead of "arriving".
     let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
     let drone = scripted_drone(driver.state_port(), false, true).await;
     driver.set_drone_addr(drone);
@@ -638,4 +639,375 @@ async fn an_instant_ok_does_not_fake_a_move() {
         "{:?}",
         start.elapsed()
     );
+}
+
+/// A state string as the drone sends it, with `time` set to `time_s`.
+fn state_with_time(time_s: i32) -> String {
+    TelloState {
+        pad: None,
+        pitch_deg: 0,
+        roll_deg: 0,
+        yaw_deg: 0,
+        vgx_dm_s: 0,
+        vgy_dm_s: 0,
+        vgz_dm_s: 0,
+        templ_c: 60,
+        temph_c: 62,
+        tof_cm: 10,
+        h_cm: 0,
+        bat_pct: 87,
+        baro_m: 100.0,
+        time_s,
+        agx_mg: 0.0,
+        agy_mg: 0.0,
+        agz_mg: -1000.0,
+    }
+    .to_string()
+}
+
+#[tokio::test(start_paused = true)]
+async fn extreme_state_times_from_the_drone_do_not_kill_the_receiver() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    // Same IP as the simulator: these count as the drone's.
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let state_addr = SocketAddr::from(([127, 0, 0, 1], driver.state_port()));
+    for time_s in [i32::MIN, i32::MIN, i32::MIN + 1, -1] {
+        let line = state_with_time(time_s);
+        socket.send_to(line.as_bytes(), state_addr).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(30)).await;
+    }
+    let before = driver.counters();
+    assert_eq!(before.parse_errors, 4);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let after = driver.counters();
+    assert!(
+        after.state_datagrams >= before.state_datagrams + 8,
+        "{before:?} → {after:?}"
+    );
+    assert!(driver.link_alive());
+    // Nothing faked a tick of the motor clock.
+    assert!(!driver.telemetry().borrow().unwrap().motors_running);
+    assert!(!sim.state().motors_on);
+    driver.takeoff().await.unwrap();
+    driver.land().await.unwrap();
+}
+
+/// With the state receiver gone, `emergency` keeps resending and gives up
+/// at its deadline. Run on a thread of its own, watched on the real
+/// clock, so that a wait that spins without yielding fails the test
+/// instead of hanging it.
+#[test]
+fn an_emergency_without_a_state_receiver_ends_at_its_deadline() {
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .start_paused(true)
+            .build()
+            .unwrap();
+        let outcome = runtime.block_on(async {
+            let sim_config = TelloSimConfig {
+                faults: FaultConfig {
+                    emergency_reply_prob: 0.0,
+                    ..FaultConfig::default()
+                },
+                ..TelloSimConfig::default()
+            };
+            let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
+            driver.connect().await.unwrap();
+            driver.takeoff().await.unwrap();
+            driver.end_state_task();
+            let start = Instant::now();
+            let result = driver.emergency().await;
+            let elapsed = start.elapsed();
+            let sent = sim
+                .executed()
+                .iter()
+                .filter(|e| e.command == "emergency")
+                .count();
+            (
+                result.map_err(|e| e.kind()),
+                elapsed,
+                driver.config().emergency_timeout,
+                sent,
+                sim.state().motors_on,
+            )
+        });
+        let _ = done_tx.send(outcome);
+    });
+    let (result, elapsed, timeout, sent, motors_on) = done_rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("`emergency` without a state receiver did not end");
+    assert_eq!(result, Err(ErrorKind::Disconnected));
+    assert!(elapsed >= timeout && elapsed < timeout + Duration::from_millis(500));
+    // The first resend stopped the drone; the others went out all the same.
+    assert!(sent >= 2, "{sent}");
+    assert!(!motors_on);
+}
+
+/// A relay for the state stream: what arrives on the returned port goes on
+/// to `to_port` on loopback while the flag is true, and is dropped after.
+async fn state_relay(to_port: u16) -> (u16, watch::Sender<bool>) {
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let port = socket.local_addr().unwrap().port();
+    let to = SocketAddr::from(([127, 0, 0, 1], to_port));
+    let (pass_tx, pass_rx) = watch::channel(true);
+    tokio::spawn(async move {
+        let mut buf = vec![0u8; 2048];
+        while let Ok((len, _)) = socket.recv_from(&mut buf).await {
+            if *pass_rx.borrow() {
+                let _ = socket.send_to(&buf[..len], to).await;
+            }
+        }
+    });
+    (port, pass_tx)
+}
+
+#[tokio::test(start_paused = true)]
+async fn land_and_stop_go_out_with_the_state_stream_cut() {
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let (relay_port, pass) = state_relay(driver.state_port()).await;
+    let sim = TelloSim::spawn(
+        TelloSimConfig {
+            bind: loopback(),
+            state_port: relay_port,
+            video_port: driver.video_port(),
+            ..TelloSimConfig::default()
+        },
+        None,
+    )
+    .await
+    .unwrap();
+    driver.set_drone_addr(sim.addr());
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    // The state stream stops; commands still get through.
+    pass.send_replace(false);
+    tokio::time::sleep(driver.config().telemetry_timeout * 2).await;
+    assert!(!driver.link_alive());
+    let hover = driver.hover().await;
+    assert_eq!(hover.unwrap_err().kind(), ErrorKind::Disconnected);
+    let land = driver.land().await;
+    assert_eq!(land.unwrap_err().kind(), ErrorKind::Disconnected);
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let commands: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert!(
+        commands.ends_with(&["takeoff".to_owned(), "stop".to_owned(), "land".to_owned()]),
+        "{commands:?}"
+    );
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert!(!sim.state().motors_on && !sim.state().flying);
+}
+
+/// A datagram through [`command_proxy`].
+#[derive(Debug, Clone, Copy)]
+enum Leg<'a> {
+    /// From the driver to the drone.
+    Command(&'a str),
+    /// From the drone to the driver, after the last command `to`.
+    Reply { to: &'a str, text: &'a str },
+}
+
+/// A relay between the driver and the simulator's command port that drops
+/// what `lose` picks; returns the address the driver should take for the
+/// drone's. The simulator streams its state to the relay's IP, which is
+/// the driver's too.
+async fn command_proxy(
+    sim: SocketAddr,
+    driver: SocketAddr,
+    lose: impl Fn(Leg<'_>) -> bool + Send + 'static,
+) -> SocketAddr {
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let addr = socket.local_addr().unwrap();
+    tokio::spawn(async move {
+        let mut buf = vec![0u8; 2048];
+        let mut last = String::new();
+        while let Ok((len, from)) = socket.recv_from(&mut buf).await {
+            let text = String::from_utf8_lossy(&buf[..len]).trim().to_owned();
+            let (leg, to) = if from == sim {
+                (
+                    Leg::Reply {
+                        to: &last,
+                        text: &text,
+                    },
+                    driver,
+                )
+            } else {
+                (Leg::Command(&text), sim)
+            };
+            if !lose(leg) {
+                let _ = socket.send_to(&buf[..len], to).await;
+            }
+            if from != sim {
+                last = text;
+            }
+        }
+    });
+    addr
+}
+
+/// The rig, with the command link through [`command_proxy`].
+async fn rig_via_proxy(
+    lose: impl Fn(Leg<'_>) -> bool + Send + 'static,
+) -> (TelloDriver, TelloSimHandle) {
+    // A full turn's timeout is longer than the drone's 15 s auto-land.
+    let sim_config = TelloSimConfig {
+        auto_land_s: 60.0,
+        ..TelloSimConfig::default()
+    };
+    let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
+    let proxy = command_proxy(sim.addr(), driver.command_addr(), lose).await;
+    driver.set_drone_addr(proxy);
+    (driver, sim)
+}
+
+fn is_move_or_turn(command: &str) -> bool {
+    ["go ", "cw ", "ccw "]
+        .iter()
+        .any(|p| command.starts_with(p))
+}
+
+fn count(sim: &TelloSimHandle, command: &str) -> usize {
+    sim.executed()
+        .iter()
+        .filter(|e| e.command == command)
+        .count()
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_motion_whose_ok_is_lost_is_confirmed_from_the_telemetry() {
+    let (mut driver, sim) =
+        rig_via_proxy(|leg| matches!(leg, Leg::Reply { to, text: "ok" } if is_move_or_turn(to)))
+            .await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    let timeout = driver.config().command_timeout;
+    let start = Instant::now();
+    driver
+        .move_by(Vector3::new(0.6, -0.3, 0.4), 0.5)
+        .await
+        .unwrap();
+    // Resolved at the timeout, from the telemetry.
+    assert!(start.elapsed() >= timeout, "{:?}", start.elapsed());
+    let start = Instant::now();
+    driver.rotate(1.0).await.unwrap();
+    assert!(start.elapsed() >= timeout, "{:?}", start.elapsed());
+    driver.rotate(-std::f64::consts::PI * 2.0).await.unwrap();
+    driver
+        .move_by(Vector3::new(0.0, 0.0, -0.3), 0.3)
+        .await
+        .unwrap();
+    // Each executed once.
+    for command in ["go 60 -30 40 50", "ccw 57", "cw 360", "go 0 0 -30 30"] {
+        assert_eq!(count(&sim, command), 1, "{command}: {:?}", sim.executed());
+    }
+    assert!(
+        (sim.state().height_m - 0.9).abs() < 0.02,
+        "{:?}",
+        sim.state()
+    );
+    driver.land().await.unwrap();
+    assert_no_motion_twice(&sim, 0);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_motion_that_did_not_happen_is_not_confirmed() {
+    // The drone never hears the motion.
+    let (mut driver, sim) =
+        rig_via_proxy(|leg| matches!(leg, Leg::Command(c) if is_move_or_turn(c))).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    let not_confirmed = |e: crate::Error| {
+        assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+        assert!(e.message().contains("not confirmed"), "{e}");
+    };
+    not_confirmed(
+        driver
+            .move_by(Vector3::new(1.0, 0.0, 0.0), 0.5)
+            .await
+            .unwrap_err(),
+    );
+    not_confirmed(
+        driver
+            .move_by(Vector3::new(0.0, 0.0, 0.2), 0.5)
+            .await
+            .unwrap_err(),
+    );
+    not_confirmed(driver.rotate(-0.5).await.unwrap_err());
+    not_confirmed(driver.rotate(std::f64::consts::PI * 2.0).await.unwrap_err());
+    let executed: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert_eq!(executed, ["command", "takeoff"]);
+    driver.land().await.unwrap();
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_motion_cut_short_is_not_confirmed() {
+    // The move's `ok` is lost, and it is stopped halfway by another client.
+    let (mut driver, sim) =
+        rig_via_proxy(|leg| matches!(leg, Leg::Reply { to, text: "ok" } if is_move_or_turn(to)))
+            .await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    let other = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let sim_addr = sim.addr();
+    let stopper = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        other.send_to(b"stop", sim_addr).await.unwrap();
+    });
+    let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.5).await;
+    stopper.await.unwrap();
+    let e = moved.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+    assert!(e.message().contains("not confirmed"), "{e}");
+    assert_eq!(count(&sim, "go 100 0 0 50"), 1);
+    driver.land().await.unwrap();
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_dropped_motion_leaves_the_drone_commanded_to_stop() {
+    let (mut driver, sim) = rig(driver_config(), TelloSimConfig::default(), None).await;
+    driver.connect().await.unwrap();
+    // Dropped in the climb.
+    let takeoff = tokio::time::timeout(Duration::from_secs(1), driver.takeoff()).await;
+    assert!(takeoff.is_err(), "still climbing after 1 s");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let s = sim.state();
+    assert!(s.flying && !s.busy && s.height_m < 0.8, "{s:?}");
+    // Dropped mid-move.
+    let go = driver.move_by(Vector3::new(0.0, 0.0, 1.0), 0.5);
+    assert!(
+        tokio::time::timeout(Duration::from_secs(1), go)
+            .await
+            .is_err()
+    );
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let height_m = sim.state().height_m;
+    assert!(!sim.state().busy);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert!((sim.state().height_m - height_m).abs() < 0.01, "it hovers");
+    // Dropped mid-turn.
+    let turn = tokio::time::timeout(Duration::from_millis(500), driver.rotate(2.0)).await;
+    assert!(turn.is_err());
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert!(!sim.state().busy);
+    let commands: Vec<String> = sim.executed().into_iter().map(|e| e.command).collect();
+    assert_eq!(
+        commands,
+        [
+            "command",
+            "takeoff",
+            "stop",
+            "go 0 0 100 50",
+            "stop",
+            "ccw 115",
+            "stop"
+        ]
+    );
+    // A dropped land is exempt: the landing goes on.
+    let land = tokio::time::timeout(Duration::from_millis(300), driver.land()).await;
+    assert!(land.is_err());
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    assert!(!sim.state().motors_on);
+    assert_eq!(count(&sim, "stop"), 3);
 }
