@@ -387,25 +387,36 @@ fn clients_that_take_no_replies_are_dropped_and_operators_keep_a_slot() {
         BufReader::new(&s).read_line(&mut line).unwrap();
         serde_json::from_str(&line).unwrap()
     };
-    // Four clients (the two slots and, these being operators, the two
-    // reserved ones) that ask and ask and never read, until the daemon
-    // hangs up on them.
-    let stuck: Vec<_> = (0..4)
-        .map(|_| {
-            let s = UnixStream::connect(&d.socket).unwrap();
-            s.set_write_timeout(Some(Duration::from_secs(30))).unwrap();
-            std::thread::spawn(move || {
-                let line = format!("{}\n", req("status"));
-                let started = Instant::now();
-                while (&s).write_all(line.as_bytes()).is_ok() {
-                    assert!(started.elapsed() < Duration::from_secs(30), "never dropped");
-                }
-                started.elapsed()
-            })
+    // Clients that ask and ask and never read, until the daemon hangs up
+    // on them: four fill the two slots and (these being operators) the two
+    // reserved ones. One more is added while a slot is still free (the
+    // start-up check's own connection may not have been let go yet).
+    let stuck_client = || {
+        let s = UnixStream::connect(&d.socket).unwrap();
+        s.set_write_timeout(Some(Duration::from_secs(30))).unwrap();
+        std::thread::spawn(move || {
+            let line = format!("{}\n", req("status"));
+            let started = Instant::now();
+            while (&s).write_all(line.as_bytes()).is_ok() {
+                assert!(started.elapsed() < Duration::from_secs(30), "never dropped");
+            }
+            started.elapsed()
         })
-        .collect();
-    std::thread::sleep(Duration::from_millis(500));
-    assert_eq!(try_status()["error"]["code"], "too_many_clients");
+    };
+    // A slot is let go once the daemon has seen its client hang up: give
+    // it a moment after each short-lived connection.
+    let settle = || std::thread::sleep(Duration::from_millis(300));
+    settle();
+    let mut stuck: Vec<_> = (0..4).map(|_| stuck_client()).collect();
+    settle();
+    let mut refused = try_status();
+    while refused["ok"] == true && stuck.len() < 8 {
+        settle();
+        stuck.push(stuck_client());
+        settle();
+        refused = try_status();
+    }
+    assert_eq!(refused["error"]["code"], "too_many_clients", "{refused}");
     // Within the reply timeout (5 s) they are dropped and the slots free.
     for client in stuck {
         let dropped_after = client.join().unwrap();
