@@ -26,7 +26,7 @@ use mavlaunch::supervisor::context::{
 };
 use mavlaunch::supervisor::{Interrupt, guarded};
 use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
-use mavlaunch_hal::sim::SimCarrier;
+use mavlaunch_hal::sim::{CommandLog, SimCarrier};
 use mavlaunch_hal::{Device, Pose};
 
 const ABORTS: usize = 1000;
@@ -73,14 +73,7 @@ fn main() {
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
             let clock = HoldClock::default();
             let heartbeat = Heartbeat::default();
-            // Abort 1-4 ms into the motion.
-            let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
-            let sender = tokio::spawn(async move {
-                tokio::time::sleep(delay).await;
-                let t0 = tokio::time::Instant::now();
-                tx.send("bench".to_owned()).unwrap();
-                t0
-            });
+            let sender = abort_later(i, tx);
             let work = async {
                 arm.execute(&trajectory, &Progress::none())
                     .await
@@ -91,14 +84,7 @@ fn main() {
                 matches!(r, Err(Interrupt::Abort(_))),
                 "the abort ends the motion"
             );
-            let t0 = sender.await.unwrap();
-            let stopped = log
-                .snapshot()
-                .into_iter()
-                .rev()
-                .find(|r| r.device == Device::Arm && r.command == "stop")
-                .expect("a stop was commanded");
-            latencies_us.push(stopped.at.saturating_duration_since(t0).as_secs_f64() * 1e6);
+            latencies_us.push(stop_latency_us(&log, sender.await.unwrap()));
             arm.stop().await.expect("stop");
             log.clear();
         }
@@ -107,13 +93,7 @@ fn main() {
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
             let clock = HoldClock::default();
             let heartbeat = Heartbeat::default();
-            let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
-            let sender = tokio::spawn(async move {
-                tokio::time::sleep(delay).await;
-                let t0 = tokio::time::Instant::now();
-                tx.send("bench".to_owned()).unwrap();
-                t0
-            });
+            let sender = abort_later(i, tx);
             let search = setup.clone();
             let work = async {
                 compute(move |cancel| find_launch(&search.problem(), Some(cancel)).is_ok())
@@ -130,14 +110,7 @@ fn main() {
                 .await
                 .expect("in time")
                 .expect("stop");
-            let t0 = sender.await.unwrap();
-            let stopped = log
-                .snapshot()
-                .into_iter()
-                .rev()
-                .find(|r| r.device == Device::Arm && r.command == "stop")
-                .expect("a stop was commanded");
-            planning_us.push(stopped.at.saturating_duration_since(t0).as_secs_f64() * 1e6);
+            planning_us.push(stop_latency_us(&log, sender.await.unwrap()));
             log.clear();
         }
         (latencies_us, planning_us)
@@ -150,6 +123,32 @@ fn main() {
     );
     report("while the arm moves", moving_us);
     report("while the state runs the launch search", planning_us);
+}
+
+/// Sends the `i`th abort 1-4 ms from now; the task ends with the instant
+/// it was sent.
+fn abort_later(
+    i: usize,
+    tx: tokio::sync::mpsc::UnboundedSender<String>,
+) -> tokio::task::JoinHandle<tokio::time::Instant> {
+    let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
+    tokio::spawn(async move {
+        tokio::time::sleep(delay).await;
+        let t0 = tokio::time::Instant::now();
+        tx.send("bench".to_owned()).unwrap();
+        t0
+    })
+}
+
+/// From `t0` to the last arm stop in `log`, microseconds.
+fn stop_latency_us(log: &CommandLog, t0: tokio::time::Instant) -> f64 {
+    let stopped = log
+        .snapshot()
+        .into_iter()
+        .rev()
+        .find(|r| r.device == Device::Arm && r.command == "stop")
+        .expect("a stop was commanded");
+    stopped.at.saturating_duration_since(t0).as_secs_f64() * 1e6
 }
 
 fn report(what: &str, mut latencies_us: Vec<f64>) {

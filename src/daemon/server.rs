@@ -771,11 +771,9 @@ mod tests {
         out
     }
 
-    /// A watcher that stops reading fills its socket, falls behind the
-    /// broadcast and is cut off: what it had, in order, then the marker,
-    /// then the end of the stream. The publisher never waits on it.
-    #[tokio::test(start_paused = true)]
-    async fn a_watcher_that_stops_reading_is_dropped_with_a_marker() {
+    /// A daemon's shared state with one watcher streaming to the returned
+    /// client end, subscribed before this returns.
+    async fn subscribed_watcher() -> (Arc<Shared>, tokio::task::JoinHandle<()>, UnixStream) {
         let shared = Shared::new(Phase::Idle, Box::new(|_: &Value| Ok(())));
         let (server, client) = UnixStream::pair().unwrap();
         let watcher = tokio::spawn({
@@ -785,6 +783,15 @@ mod tests {
         while shared.watchers.events.receiver_count() == 0 {
             tokio::task::yield_now().await;
         }
+        (shared, watcher, client)
+    }
+
+    /// A watcher that stops reading fills its socket, falls behind the
+    /// broadcast and is cut off: what it had, in order, then the marker,
+    /// then the end of the stream. The publisher never waits on it.
+    #[tokio::test(start_paused = true)]
+    async fn a_watcher_that_stops_reading_is_dropped_with_a_marker() {
+        let (shared, watcher, client) = subscribed_watcher().await;
         let published = 4 * WATCH_BUFFER;
         let pad = "x".repeat(512);
         for chunk in 0..published / 64 {
@@ -820,15 +827,7 @@ mod tests {
     /// write is bounded too, so its task ends and holds no receiver.
     #[tokio::test(start_paused = true)]
     async fn a_watcher_that_never_reads_again_is_let_go() {
-        let shared = Shared::new(Phase::Idle, Box::new(|_: &Value| Ok(())));
-        let (server, _client) = UnixStream::pair().unwrap();
-        let watcher = tokio::spawn({
-            let shared = Arc::clone(&shared);
-            async move { watch_stream(server, &shared).await }
-        });
-        while shared.watchers.events.receiver_count() == 0 {
-            tokio::task::yield_now().await;
-        }
+        let (shared, watcher, _client) = subscribed_watcher().await;
         let pad = "x".repeat(512);
         for seq in 0..4 * WATCH_BUFFER {
             shared.watchers.publish(json!({ "seq": seq, "pad": pad }));

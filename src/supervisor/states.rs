@@ -972,7 +972,8 @@ impl Release {
         let opened = if early.is_none() {
             // Custody turns at the open command, before the fingers move: from
             // here an abort lands the MAV (it may be flying free) and never cuts
-            // its motors. A failed open is a fault that lands it too.
+            // its motors. A failed open is a fault; it turns custody back
+            // to Gripped unless the fingers stand clear of the MAV.
             super::context::set_custody_fields(
                 &mut ctx.custody,
                 &mut ctx.recorder,
@@ -998,11 +999,9 @@ impl Release {
                 // A failed open may have left the MAV in the hand with its
                 // motors spinning: unless the fingers say they are clear of
                 // it, it is gripped (and the abort cuts its motors).
-                let width_m = ctx.grasp_width_m.unwrap_or(ctx.carrier.mav.size_m.y);
-                let position =
-                    tokio::time::timeout(GRIPPER_ASK_TIMEOUT, ctx.devices.gripper.position_m())
-                        .await;
-                let clear = matches!(position, Ok(Ok(p)) if p > width_m + RELEASE_CLEARANCE_M);
+                let width_m = held_width_m(ctx.grasp_width_m, &ctx.carrier);
+                let position = ask_opening_m(ctx.devices.gripper.as_mut()).await;
+                let clear = matches!(position, Ok(Ok(p)) if clear_of(p, width_m));
                 if !clear {
                     ctx.custody_uncertain = !matches!(position, Ok(Ok(_)));
                     super::context::set_custody_fields(
@@ -1089,6 +1088,24 @@ const GRIPPER_ASK_TIMEOUT: Duration = Duration::from_millis(500);
 /// The open fingers must stand this far wider than the MAV they held for
 /// it to count as clear of them.
 const RELEASE_CLEARANCE_M: f64 = 0.005;
+/// How wide the MAV between the fingers is: as the grasp measured it, else
+/// its nominal width.
+fn held_width_m(grasp_width_m: Option<f64>, carrier: &crate::config::Carrier) -> f64 {
+    grasp_width_m.unwrap_or(carrier.mav.size_m.y)
+}
+
+/// The gripper's opening, asked within [`GRIPPER_ASK_TIMEOUT`].
+async fn ask_opening_m(
+    gripper: &mut dyn mavlaunch_hal::device::Gripper,
+) -> Result<mavlaunch_hal::Result<f64>, tokio::time::error::Elapsed> {
+    tokio::time::timeout(GRIPPER_ASK_TIMEOUT, gripper.position_m()).await
+}
+
+/// Whether fingers `opening_m` apart stand clear of a MAV `width_m` wide.
+fn clear_of(opening_m: f64, width_m: f64) -> bool {
+    opening_m > width_m + RELEASE_CLEARANCE_M
+}
+
 /// A keep-alive this often while the hover is confirmed (the Tello lands
 /// by itself after 15 s without a command).
 const HOVER_KEEP_ALIVE: Duration = Duration::from_secs(5);
@@ -1096,11 +1113,9 @@ const HOVER_KEEP_ALIVE: Duration = Duration::from_secs(5);
 impl ConfirmHover {
     pub async fn run(self, ctx: &mut Ctx) -> Result<ConfirmHoverNext, Fault> {
         // Clear of the gripper: the fingers stand open wider than the MAV.
-        let width_m = ctx.grasp_width_m.unwrap_or(ctx.carrier.mav.size_m.y);
-        let position =
-            tokio::time::timeout(GRIPPER_ASK_TIMEOUT, ctx.devices.gripper.position_m()).await;
-        match position {
-            Ok(Ok(p)) if p > width_m + RELEASE_CLEARANCE_M => {}
+        let width_m = held_width_m(ctx.grasp_width_m, &ctx.carrier);
+        match ask_opening_m(ctx.devices.gripper.as_mut()).await {
+            Ok(Ok(p)) if clear_of(p, width_m) => {}
             Ok(Ok(p)) => {
                 return Err(fault_msg(
                     ctx,

@@ -478,12 +478,15 @@ fn peers_are_checked_against_the_allow_list() {
         std::fs::Permissions::from_mode(0o755),
     )
     .unwrap();
-    let as_user = |uid: &str, cmd: &str| -> (Option<i32>, String) {
+    // The client as user `uid` with primary group `uid` and only the
+    // supplementary `groups` (none: cleared).
+    let run_as = |uid: &str, groups: Option<&str>, cmd: &str| -> (Option<i32>, String) {
+        let groups = groups.map_or("--clear-groups".to_owned(), |g| format!("--groups={g}"));
         let out = Command::new(&setpriv)
             .args([
                 &format!("--reuid={uid}"),
                 &format!("--regid={uid}"),
-                "--clear-groups",
+                &groups,
                 BIN,
                 cmd,
                 "--json",
@@ -501,6 +504,7 @@ fn peers_are_checked_against_the_allow_list() {
             ),
         )
     };
+    let as_user = |uid: &str, cmd: &str| run_as(uid, None, cmd);
     let (code, out) = as_user("65534", "status");
     assert_eq!(code, Some(0), "{out}");
     let (code, out) = as_user("65534", "abort");
@@ -512,29 +516,7 @@ fn peers_are_checked_against_the_allow_list() {
 
     // By supplementary group, as `usermod -aG` grants it: the primary
     // group is the user's own.
-    let as_member = |group: &str, cmd: &str| -> (Option<i32>, String) {
-        let out = Command::new(&setpriv)
-            .args([
-                "--reuid=65533",
-                "--regid=65533",
-                &format!("--groups={group}"),
-                BIN,
-                cmd,
-                "--json",
-                "--socket",
-            ])
-            .arg(&d.socket)
-            .output()
-            .unwrap();
-        (
-            out.status.code(),
-            format!(
-                "{}{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            ),
-        )
-    };
+    let as_member = |group: &str, cmd: &str| run_as("65533", Some(group), cmd);
     // Group 4242 operates: abort gets past the check (nothing runs).
     let (code, out) = as_member("4242", "abort");
     assert_eq!(code, Some(1));
