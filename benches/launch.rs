@@ -1,4 +1,5 @@
-//! Algorithm 1 on the lab mock-up: the time to the first valid launch, the
+//! Algorithm 1 on the lab mock-up: the time to the first valid launch (the
+//! planner's seed 1, and seeds 1 to 12 in turn), the
 //! classification of a 1 m cube at 5 cm (checks 1-3), and the rate of the
 //! cheap prune (checks 1-2: MAV body and takeoff sweep against the map and
 //! the carrier).
@@ -40,6 +41,24 @@ fn bench(c: &mut Criterion) {
     g.sample_size(20);
     g.bench_function("first_valid_launch_lab_mockup", |b| {
         b.iter(|| black_box(find_launch(&problem, None).map(|l| l.examined)))
+    });
+    // The planner's seed decides how quickly RRT-Connect finds the mouth of
+    // the pocket: the first launch under each of twelve seeds, in turn
+    // (one iteration is twelve searches; divide by 12).
+    let planners: Vec<_> = (1..=12u64)
+        .map(|seed| {
+            let mut p = setup.planner.clone();
+            p.rrt.seed = seed;
+            p
+        })
+        .collect();
+    g.bench_function("first_valid_launch_lab_mockup_seeds_1_to_12", |b| {
+        b.iter(|| {
+            for planner in &planners {
+                let p = LaunchProblem { planner, ..problem };
+                black_box(find_launch(&p, None).map(|l| l.examined).ok());
+            }
+        })
     });
     g.bench_function("classify_1m_cube_checks_1_to_3", |b| {
         b.iter(|| {

@@ -7,6 +7,7 @@
 //! `plan.json` (the callers decide where files go).
 
 mod figure;
+mod reach;
 pub mod report;
 mod search;
 mod setup;

@@ -285,7 +285,8 @@ pub struct Classified {
 }
 
 /// Classifies every candidate (checks 1-3; with `paths`, check 4 on the
-/// valid ones too). `progress` hears (done, total) now and then.
+/// valid ones too, for the whole region at once: [`super::reach`]).
+/// `progress` hears (done, total) now and then, over checks 1-3.
 pub fn classify_region(
     problem: &LaunchProblem<'_>,
     paths: bool,
@@ -295,6 +296,7 @@ pub fn classify_region(
     let all = candidates(problem);
     let total = all.len();
     let mut out = Vec::with_capacity(total);
+    let mut goals = Vec::new();
     let mut rejected = RejectionCounts::default();
     for (i, c) in all.into_iter().enumerate() {
         if cancel.is_some_and(|f| f.load(Ordering::Relaxed)) {
@@ -303,27 +305,37 @@ pub fn classify_region(
                 rejected,
             });
         }
-        let (mut class, goals) = classify(problem, &c);
-        if paths
-            && class == CandidateClass::Valid
-            && plan(
-                problem.attached,
-                &problem.start,
-                &goals,
-                problem.planner,
-                cancel,
-            )
-            .is_err()
-        {
-            class = CandidateClass::PathInfeasible;
-        }
+        let (class, valid_goals) = classify(problem, &c);
         rejected.count(class);
         out.push(Classified {
             candidate: c,
             class,
         });
+        if paths {
+            goals.push(valid_goals);
+        }
         if i % 256 == 0 || i + 1 == total {
             progress(i + 1, total);
+        }
+    }
+    if paths {
+        let reached = super::reach::reachable(
+            problem.attached,
+            &problem.start,
+            &goals,
+            problem.planner,
+            cancel,
+        )
+        .map_err(
+            |super::reach::ReachError::Cancelled| LaunchError::Cancelled {
+                examined: total,
+                rejected,
+            },
+        )?;
+        for (c, reached) in out.iter_mut().zip(reached) {
+            if c.class == CandidateClass::Valid && !reached {
+                c.class = CandidateClass::PathInfeasible;
+            }
         }
     }
     Ok(out)

@@ -14,7 +14,12 @@
 //! motion bound are its own: each sphere is grown by half its largest
 //! travel to the neighbouring 500 Hz samples (joint steps times the lever
 //! arms), so the continuous motion between samples is covered, not
-//! sampled.
+//! sampled. Where the grown spheres touch and the sample itself does not,
+//! the motion to halfway to each neighbour is halved until it is
+//! certified or a configuration on it touches, down to the planner's own
+//! floor: the second opinion is as exact as the planner's guarantee, not
+//! stricter, so a path that passes a few millimetres from the plank at
+//! speed is not refused for its speed.
 
 use std::collections::HashSet;
 
@@ -161,6 +166,63 @@ fn travel_m(lever_m: &[f64; 6], a: &Joints, b: &Joints) -> f64 {
     (0..6).map(|j| (a[j] - b[j]).abs() * lever_m[j]).sum()
 }
 
+/// A motion the second opinion halves down to this growth (m) without
+/// certifying it passes that close to something: a hit, as the planner's
+/// own motion check refuses it
+/// ([`crate::collision::MIN_GROWTH_M`]).
+const REFINE_FLOOR_M: f64 = crate::collision::MIN_GROWTH_M;
+
+/// Most configurations the refinement of one sample visits; more counts as
+/// a hit (the motion grazes something along a stretch).
+const MAX_REFINED_CHECKS: usize = 1 << 13;
+
+fn midpoint(a: &Joints, b: &Joints) -> Joints {
+    std::array::from_fn(|j| 0.5 * (a[j] + b[j]))
+}
+
+/// The first contact on the straight joint motion from `a` to `b` (`a`
+/// checked already): its midpoint with every sphere grown by half the
+/// motion's largest travel certifies the whole motion; where that touches
+/// and the midpoint itself does not, both halves are checked in turn.
+fn motion_hits(
+    checker: &CollisionChecker,
+    judge: &Judge<'_>,
+    carrier: &[(PPose, Cuboid)],
+    lever_m: &[f64; 6],
+    a: &Joints,
+    b: &Joints,
+    budget: &mut usize,
+) -> Option<String> {
+    if let Some(hit) = robot_hits(checker, judge, carrier, b, 0.0) {
+        return Some(hit);
+    }
+    let mut pending = vec![(*a, *b)];
+    while let Some((a, b)) = pending.pop() {
+        if *budget == 0 {
+            return Some(
+                "the motion between samples grazes an obstacle too long to certify".into(),
+            );
+        }
+        *budget -= 1;
+        let m = midpoint(&a, &b);
+        let g = travel_m(lever_m, &a, &b) / 2.0;
+        if robot_hits(checker, judge, carrier, &m, g).is_none() {
+            continue;
+        }
+        if let Some(hit) = robot_hits(checker, judge, carrier, &m, 0.0) {
+            return Some(hit);
+        }
+        if g < REFINE_FLOOR_M {
+            return Some(format!(
+                "the motion between samples passes within {REFINE_FLOOR_M} m of an obstacle"
+            ));
+        }
+        pending.push((m, b));
+        pending.push((a, m));
+    }
+    None
+}
+
 /// Checks the robot of `checker` at `q` with every sphere grown by
 /// `grow_m`; the first contact, described.
 fn robot_hits(
@@ -249,7 +311,25 @@ pub fn verify_launch(
     };
     let dt = plan.plan.trajectory.dt_s;
     for (k, q) in samples.iter().enumerate() {
-        if let Some(hit) = robot_hits(checker, &judge, &carrier, q, growth[k]) {
+        if robot_hits(checker, &judge, &carrier, q, growth[k]).is_none() {
+            continue;
+        }
+        // The grown spheres touch: the sample itself, then the motion to
+        // halfway to either neighbour, halved until it is certified or a
+        // configuration on it touches.
+        let halfway = |n: Option<&Joints>| n.map(|n| midpoint(q, n));
+        let sides = [
+            halfway(k.checked_sub(1).map(|p| &samples[p])),
+            halfway(samples.get(k + 1)),
+        ];
+        let mut budget = MAX_REFINED_CHECKS;
+        let hit = robot_hits(checker, &judge, &carrier, q, 0.0).or_else(|| {
+            sides
+                .iter()
+                .flatten()
+                .find_map(|end| motion_hits(checker, &judge, &carrier, &lever, q, end, &mut budget))
+        });
+        if let Some(hit) = hit {
             return verdict(Some(format!(
                 "sample {k} ({:.3} s) of the launch path: {hit}",
                 k as f64 * dt

@@ -1,6 +1,14 @@
 //! RRT-Connect (Kuffner & LaValle) in joint space: two trees, one from the
 //! start and one from every goal, each step extends one tree towards a
 //! random sample and then tries to connect the other tree to the new node.
+//!
+//! The tree extended is the smaller one (balanced growth), not the two in
+//! turn: a goal deep in a narrow pocket grows a small tree, and strict
+//! turns spend half the samples growing the start tree in open space
+//! while the pocket's tree stays a few nodes. A tree can also be trapped
+//! (every extension blocked); after [`STARVED_AFTER`] blocked extensions
+//! in a row the other tree gets one turn, so that it can come to the
+//! trapped one.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -52,6 +60,9 @@ pub enum PlanError {
     #[error("planning cancelled after {iterations} iterations")]
     Cancelled { iterations: usize },
 }
+
+/// Blocked extensions in a row after which the larger tree gets a turn.
+pub const STARVED_AFTER: usize = 16;
 
 struct Tree {
     nodes: Vec<Joints>,
@@ -199,13 +210,20 @@ pub fn rrt_connect(
             limits.min_rad[j] + u * (limits.max_rad[j] - limits.min_rad[j])
         })
     };
-    let mut a_is_start = true;
+    let mut blocked_in_a_row = 0usize;
     for iteration in 0..params.max_iterations {
         if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
             return Err(PlanError::Cancelled {
                 iterations: iteration,
             });
         }
+        let start_is_smaller = start_tree.nodes.len() <= goal_tree.nodes.len();
+        let a_is_start = if blocked_in_a_row >= STARVED_AFTER {
+            blocked_in_a_row = 0;
+            !start_is_smaller
+        } else {
+            start_is_smaller
+        };
         let q = sample();
         let (a, b) = if a_is_start {
             (&mut start_tree, &mut goal_tree)
@@ -213,8 +231,14 @@ pub fn rrt_connect(
             (&mut goal_tree, &mut start_tree)
         };
         let new = match extend(a, checker, &q, params.range_rad) {
-            Extend::Trapped => None,
-            Extend::Advanced(i) | Extend::Reached(i) => Some(i),
+            Extend::Trapped => {
+                blocked_in_a_row += 1;
+                None
+            }
+            Extend::Advanced(i) | Extend::Reached(i) => {
+                blocked_in_a_row = 0;
+                Some(i)
+            }
         };
         if let Some(i) = new {
             let target = a.nodes[i];
@@ -229,7 +253,6 @@ pub fn rrt_connect(
                 return Ok(path);
             }
         }
-        a_is_start = !a_is_start;
     }
     Err(PlanError::BudgetExhausted {
         iterations: params.max_iterations,
