@@ -20,6 +20,8 @@ pub mod nav2;
 pub mod pose;
 pub mod realsense;
 pub mod robotiq;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod scene;
 pub mod sim;
 pub mod takeoff;
