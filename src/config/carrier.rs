@@ -19,6 +19,7 @@ use super::devices::{
 use super::gripper::{RawRobotiq, RobotiqSettings, robotiq};
 use super::load::Schema;
 use super::mav::{MavConfig, RawMav, mav};
+use super::ros2::{RawRos2, Ros2Settings, ros2};
 use super::source::ConfigPath;
 use super::validate::{Checker, MAX_ANGLE_DEG, RawPose, pose_from_xyz_rpy_deg};
 
@@ -52,6 +53,8 @@ pub struct Carrier {
     pub sim: SimSettings,
     /// The daemon's operator socket (`[daemon]`).
     pub daemon: DaemonSettings,
+    /// The executive on ROS 2 (`[ros2]`).
+    pub ros2: Ros2Settings,
 }
 
 /// The manipulator.
@@ -154,6 +157,7 @@ impl Carrier {
             tello: TelloConfig::default(),
             sim: SimSettings::default(),
             daemon: DaemonSettings::default(),
+            ros2: Ros2Settings::default(),
         }
     }
 }
@@ -186,6 +190,7 @@ pub(crate) struct RawCarrier {
     tello: Option<RawTello>,
     sim: Option<RawSim>,
     daemon: Option<RawDaemon>,
+    ros2: Option<RawRos2>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -369,6 +374,7 @@ impl Schema for Carrier {
             }
         }
         let daemon = daemon(ck, &root.key("daemon"), raw.daemon.unwrap_or_default());
+        let ros2 = ros2(ck, &root.key("ros2"), raw.ros2.unwrap_or_default());
 
         Carrier {
             name,
@@ -381,6 +387,7 @@ impl Schema for Carrier {
             tello,
             sim,
             daemon,
+            ros2,
         }
     }
 }

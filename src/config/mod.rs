@@ -33,6 +33,7 @@ mod load;
 mod mav;
 mod mission;
 mod pair;
+mod ros2;
 mod scene;
 mod source;
 mod validate;
@@ -54,6 +55,7 @@ pub use mission::{
     PlanningConfig, ReleaseConfig, ScoutConfig, SearchRegion, SiteConfig, Timeouts, UnknownSpace,
     Waypoint,
 };
+pub use ros2::Ros2Settings;
 pub use source::Format;
 
 /// Which of the two file kinds a file holds.
