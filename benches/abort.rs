@@ -73,6 +73,7 @@ fn main() {
         let tape = r.tape();
         let _ = tape.send(Sample::Setup {
             carrier: Arc::new(carrier.clone()),
+            mission: mission.name.clone(),
         });
         let (map, region) = (
             Arc::new(map.clone()),

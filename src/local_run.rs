@@ -10,6 +10,7 @@ use tokio::sync::{mpsc, watch};
 
 use crate::config::{Carrier, Mission};
 use crate::devices::{self, StartError};
+use crate::ros2::Ros2Link;
 use crate::run_folder::{self, Record, RunFolder, RunFolderError};
 use crate::supervisor::context::{Ctx, Status};
 use crate::supervisor::events::EventKind;
@@ -23,6 +24,8 @@ pub enum LocalRunError {
     Devices(#[from] StartError),
     #[error("the run folder: {0}")]
     Folder(#[from] RunFolderError),
+    #[error(transparent)]
+    Ros2(#[from] crate::ros2::Ros2Error),
 }
 
 /// Runs `mission` on `carrier` in `scene`, its files in `out`. `started`
@@ -59,10 +62,28 @@ pub async fn run_local_with(
     record: Record,
     started_with: impl FnOnce(watch::Receiver<Status>, AbortLine),
 ) -> Result<Outcome, LocalRunError> {
+    // On the ROS 2 graph before the devices start, so that subscribers
+    // have found the node by the time the mission begins.
+    let ros2 = if carrier.ros2.enabled {
+        Some(Ros2Link::start(&carrier.ros2, false)?)
+    } else {
+        None
+    };
     let started = devices::start(&carrier, scene, mavlaunch_hal::Pose::identity(), seed).await?;
     let (abort_line, aborts) =
         AbortLine::channel(started.devices.arm.stop_line().into_iter().collect());
-    let folder = RunFolder::create_with(out, record)?;
+    if let Some(link) = &ros2 {
+        let (line, service) = (abort_line.clone(), ros2_abort_name(&carrier));
+        link.set_abort(Arc::new(move |caller: &str| {
+            let reason = format!("{service} (ROS 2) from {caller}");
+            if line.abort(&reason) {
+                Ok(format!("aborting: {reason}"))
+            } else {
+                Err("no mission is running".into())
+            }
+        }));
+    }
+    let folder = RunFolder::create_tapped(out, record, ros2.as_ref().map(Ros2Link::tap))?;
     let recorder = folder.recorder()?;
     let (_control_tx, control_rx) = mpsc::unbounded_channel();
     let (ctx, status) = Ctx::new(
@@ -93,5 +114,14 @@ pub async fn run_local_with(
     );
     folder.finish(summary)?;
     started.simulators.shutdown().await;
+    #[cfg(feature = "ros2")]
+    if let Some(link) = ros2 {
+        link.finish().await;
+    }
     Ok(outcome)
+}
+
+/// `<namespace>/abort`.
+fn ros2_abort_name(carrier: &Carrier) -> String {
+    format!("{}/abort", carrier.ros2.namespace.trim_end_matches('/'))
 }

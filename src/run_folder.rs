@@ -16,7 +16,7 @@ use mavlaunch_hal::device::VideoSink;
 use serde_json::{Value, json};
 
 use crate::launch::report::write_plan_files;
-use crate::recording::{Recording, Sample, Tape, TeeVideo};
+use crate::recording::{Recording, Sample, Tap, Tape, TeeVideo};
 use crate::supervisor::Outcome;
 use crate::supervisor::events::{Event, EventKind, Recorder};
 use crate::supervisor::products::{Product, ProductSink};
@@ -71,6 +71,9 @@ pub struct RunFolder {
     start: tokio::time::Instant,
     /// `run.mcap`, or why there is none.
     recording: Result<Recording, String>,
+    /// What the run's states and sinks record through: the recording's
+    /// tape, feeding the tap (ROS 2) too when there is one.
+    tape: Tape,
 }
 
 impl std::fmt::Debug for RunFolder {
@@ -93,6 +96,15 @@ impl RunFolder {
 
     /// [`RunFolder::create`], recorded as `record` says.
     pub fn create_with(dir: &Path, record: Record) -> Result<Self, RunFolderError> {
+        Self::create_tapped(dir, record, None)
+    }
+
+    /// [`RunFolder::create_with`], every sample going to `tap` as well.
+    pub fn create_tapped(
+        dir: &Path,
+        record: Record,
+        tap: Option<Tap>,
+    ) -> Result<Self, RunFolderError> {
         crate::state_fs::create_dir_all(dir).map_err(io_error(dir))?;
         let start = tokio::time::Instant::now();
         let live = match record {
@@ -109,7 +121,9 @@ impl RunFolder {
         };
         let tape = recording
             .as_ref()
-            .map_or_else(|_| Tape::off(), Recording::tape);
+            .map_or_else(|_| Tape::off(), Recording::tape)
+            .with_tap(tap);
+        let run_tape = tape.clone();
         let (tx, rx) = mpsc::channel::<Msg>();
         let written = Arc::new(Mutex::new(Vec::new()));
         let (out, log) = (dir.to_owned(), written.clone());
@@ -144,14 +158,13 @@ impl RunFolder {
             written,
             start,
             recording,
+            tape: run_tape,
         })
     }
 
-    /// The run's recording (off when it could not start).
+    /// The run's recording (off when it could not start), and the tap.
     pub fn tape(&self) -> Tape {
-        self.recording
-            .as_ref()
-            .map_or_else(|_| Tape::off(), Recording::tape)
+        self.tape.clone()
     }
 
     pub fn dir(&self) -> &Path {

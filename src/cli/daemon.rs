@@ -144,6 +144,13 @@ async fn serve(
         None => None,
     };
 
+    // On the ROS 2 graph before the devices, as `run` is.
+    let ros2 = if carrier.ros2.enabled {
+        Some(mavlaunch::ros2::Ros2Link::start(&carrier.ros2, false)?)
+    } else {
+        None
+    };
+
     status("connecting the devices");
     let started = devices::start(&carrier, scene, mavlaunch_hal::Pose::identity(), args.seed)
         .await
@@ -181,8 +188,13 @@ async fn serve(
         own_uid: nix_free_uid(),
         own_gid: nix_free_gid(),
     };
+    if let Some(link) = &ros2 {
+        let service = format!("{}/abort", carrier.ros2.namespace.trim_end_matches('/'));
+        link.set_abort(daemon::requests::ros2_abort_target(shared.clone(), service));
+    }
     let mut core = Core::new(Arc::new(carrier), devices, shared, args.seed);
     core.live = live.as_ref().map(mavlaunch::recording::Live::context);
+    core.tap = ros2.as_ref().map(mavlaunch::ros2::Ros2Link::tap);
     // SIGTERM and SIGINT become stop requests: the first aborts a running
     // mission through its ladder, further ones change nothing.
     let (stop_tx, stops) = mpsc::unbounded_channel();
@@ -207,6 +219,7 @@ async fn serve(
         abort_listener: Some(abort_listener),
     };
     daemon::run(listener, core, options, stops).await;
+    drop(ros2);
     signals.abort();
     simulators.shutdown().await;
     let _ = std::fs::remove_file(&args.socket);

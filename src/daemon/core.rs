@@ -315,6 +315,8 @@ pub struct Core {
     pub seed: u64,
     /// The live view's context: each run's recording streams there too.
     pub live: Option<Arc<foxglove::Context>>,
+    /// The ROS 2 bridge's tap (`[ros2] enabled`): each run feeds it.
+    pub tap: Option<crate::recording::Tap>,
     state_dir: PathBuf,
 }
 
@@ -327,6 +329,7 @@ impl Core {
             shared,
             seed,
             live: None,
+            tap: None,
             state_dir,
         }
     }
@@ -438,7 +441,8 @@ impl Core {
             .live
             .clone()
             .map_or(run_folder::Record::File, run_folder::Record::Live);
-        let folder = RunFolder::create_with(run.dir(), record).map_err(|e| e.to_string())?;
+        let folder = RunFolder::create_tapped(run.dir(), record, self.tap.clone())
+            .map_err(|e| e.to_string())?;
         let recorder = folder.recorder().map_err(|e| e.to_string())?;
         Ok((run.run_id, Arc::new(Mutex::new(journal)), folder, recorder))
     }

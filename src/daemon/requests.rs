@@ -49,6 +49,22 @@ pub fn journal_abort(shared: &Shared, peer: &str, reason: &str) {
     }
 }
 
+/// Where an allowed ROS 2 `~/abort` (the service `service`) goes: the
+/// socket's abort, with the same record, its peer the caller's DDS GID.
+pub fn ros2_abort_target(
+    shared: std::sync::Arc<Shared>,
+    service: String,
+) -> crate::ros2::AbortTarget {
+    std::sync::Arc::new(move |caller: &str| {
+        let reason = format!("{service} (ROS 2)");
+        let answer = send_abort(&shared, &reason);
+        journal_abort(&shared, &format!("ros2 {caller}"), &reason);
+        answer
+            .map(|_| format!("aborting: {reason}"))
+            .map_err(|e| e.message)
+    })
+}
+
 /// Serves one request from `peer`.
 pub async fn handle(
     request: Request,

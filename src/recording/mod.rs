@@ -54,7 +54,11 @@ pub const QUEUE_CAPACITY: usize = 8192;
 pub enum Sample {
     /// The carrier the run is on: frames, kinematics, the bodies. Comes
     /// first; samples before it that need it are skipped.
-    Setup { carrier: Arc<Carrier> },
+    Setup {
+        carrier: Arc<Carrier>,
+        /// The mission's name.
+        mission: String,
+    },
     /// One record of `events.jsonl`.
     Event(Event),
     /// The base's pose in the world.
@@ -82,16 +86,124 @@ pub enum Sample {
     Telemetry { t_s: f64, telemetry: MavTelemetry },
     /// Bytes of the MAV's H.264 stream as they arrived.
     Video { t_s: f64, bytes: Vec<u8> },
+    /// For the tap only: the current step's progress in [0, 1].
+    Progress { t_s: f64, fraction: f64 },
+    /// For the tap only: the launch planned, the MAV's pose at the
+    /// release in the world (what [`Sample::Launch`] becomes on the tap).
+    LaunchPose { t_s: f64, world_from_mav: Pose },
     /// Everything sent before is to be in the file; then close it.
     Finish,
 }
 
+impl Sample {
+    /// What the tap gets of this sample: the state of the run (events,
+    /// joints, the base, the map, the launch's pose, progress), not its
+    /// bulk (scans, video, telemetry); cheap (the map is shared).
+    fn for_tap(&self) -> Option<Sample> {
+        Some(match self {
+            Sample::Setup { carrier, mission } => Sample::Setup {
+                carrier: carrier.clone(),
+                mission: mission.clone(),
+            },
+            Sample::Event(e) => Sample::Event(e.clone()),
+            Sample::Base {
+                t_s,
+                world_from_base,
+            } => Sample::Base {
+                t_s: *t_s,
+                world_from_base: *world_from_base,
+            },
+            Sample::Joints { t_s, joints_rad } => Sample::Joints {
+                t_s: *t_s,
+                joints_rad: *joints_rad,
+            },
+            Sample::Map { t_s, map, region } => Sample::Map {
+                t_s: *t_s,
+                map: map.clone(),
+                region: *region,
+            },
+            Sample::Launch { t_s, launch } => Sample::LaunchPose {
+                t_s: *t_s,
+                world_from_mav: launch.plan.as_ref()?.candidate.world_from_mav,
+            },
+            Sample::Progress { t_s, fraction } => Sample::Progress {
+                t_s: *t_s,
+                fraction: *fraction,
+            },
+            Sample::LaunchPose {
+                t_s,
+                world_from_mav,
+            } => Sample::LaunchPose {
+                t_s: *t_s,
+                world_from_mav: *world_from_mav,
+            },
+            Sample::Scan { .. }
+            | Sample::Telemetry { .. }
+            | Sample::Video { .. }
+            | Sample::Finish => return None,
+        })
+    }
+
+    /// Whether the recording writes it (the tap-only samples it does not).
+    fn for_recording(&self) -> bool {
+        !matches!(self, Sample::Progress { .. } | Sample::LaunchPose { .. })
+    }
+}
+
+/// A second reader of the same samples (the ROS 2 bridge), with a bounded
+/// queue of its own: it outlives runs (each run's tape is given it), and
+/// a full queue drops and counts, as the recording's does.
+#[derive(Debug, Clone)]
+pub struct Tap {
+    tx: SyncSender<Sample>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl Tap {
+    /// A tap of `capacity` samples and the receiver its reader takes them
+    /// from.
+    pub fn channel(capacity: usize) -> (Tap, mpsc::Receiver<Sample>) {
+        let (tx, rx) = mpsc::sync_channel(capacity);
+        (
+            Tap {
+                tx,
+                dropped: Arc::new(AtomicU64::new(0)),
+            },
+            rx,
+        )
+    }
+
+    /// Samples dropped for a full queue so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Waits until the reader has taken everything queued before, and
+    /// [`Sample::Finish`] (not for the supervisor's loop: it blocks).
+    pub fn flush(&self) -> bool {
+        self.tx.send(Sample::Finish).is_ok()
+    }
+
+    /// False once the reader is gone.
+    fn send(&self, sample: Sample) -> bool {
+        match self.tx.try_send(sample) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                true
+            }
+            Err(TrySendError::Disconnected(_)) => false,
+        }
+    }
+}
+
 /// The cheap handle states and sinks record through; a clone per user.
 /// An off tape (tests, benches, a recording that could not start) takes
-/// everything and keeps nothing.
+/// everything and keeps nothing. A tape may feed a [`Tap`] as well.
 #[derive(Debug, Clone)]
 pub struct Tape {
     tx: Option<SyncSender<Sample>>,
+    tap: Option<Tap>,
     start: Instant,
     dropped: Arc<AtomicU64>,
 }
@@ -101,15 +213,27 @@ impl Tape {
     pub fn off() -> Self {
         Self {
             tx: None,
+            tap: None,
             start: Instant::now(),
             dropped: Arc::new(AtomicU64::new(0)),
         }
     }
 
+    /// The same tape, feeding `tap` too.
+    pub fn with_tap(mut self, tap: Option<Tap>) -> Self {
+        self.tap = tap;
+        self
+    }
+
     /// Whether anything sent is kept (callers skip building samples
     /// otherwise).
     pub fn is_on(&self) -> bool {
-        self.tx.is_some()
+        self.tx.is_some() || self.tap.is_some()
+    }
+
+    /// Whether it feeds a tap.
+    pub fn is_tapped(&self) -> bool {
+        self.tap.is_some()
     }
 
     /// Seconds on the run's clock.
@@ -120,15 +244,33 @@ impl Tape {
     /// Queues `sample`; never blocks. A full queue drops it and counts it.
     /// False once the recording has ended (its thread finished or
     /// failed): what comes after is not recorded.
+    /// The tap gets its copy first (cheap: see [`Sample::for_tap`]).
     pub fn send(&self, sample: Sample) -> bool {
-        let Some(tx) = &self.tx else { return false };
+        let tapped = match (&self.tap, sample.for_tap()) {
+            (Some(tap), Some(copy)) => tap.send(copy),
+            _ => false,
+        };
+        let Some(tx) = &self.tx else { return tapped };
+        if !sample.for_recording() {
+            return true;
+        }
         match tx.try_send(sample) {
             Ok(()) => true,
             Err(TrySendError::Full(_)) => {
                 self.dropped.fetch_add(1, Ordering::Relaxed);
                 true
             }
-            Err(TrySendError::Disconnected(_)) => false,
+            Err(TrySendError::Disconnected(_)) => tapped,
+        }
+    }
+
+    /// The current step's progress, for the tap alone.
+    pub fn progress(&self, fraction: f64) {
+        if self.tap.is_some() {
+            let _ = self.send(Sample::Progress {
+                t_s: self.t_s(),
+                fraction,
+            });
         }
     }
 
@@ -283,6 +425,7 @@ impl Recording {
         Ok(Self {
             tape: Tape {
                 tx: Some(tx),
+                tap: None,
                 start,
                 dropped,
             },

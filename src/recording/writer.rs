@@ -218,7 +218,7 @@ impl Writer {
     fn handle(&mut self, sample: Sample, end_ns: &mut u64) {
         let t_of = |t_s: f64| m::nanos(t_s);
         match sample {
-            Sample::Setup { carrier } => self.setup(carrier),
+            Sample::Setup { carrier, .. } => self.setup(carrier),
             Sample::Event(event) => {
                 *end_ns = (*end_ns).max(t_of(event.t_s));
                 self.event(&event);
@@ -257,7 +257,8 @@ impl Writer {
                 }
                 self.video_ns = t;
             }
-            Sample::Finish => {}
+            // The tap's alone: never sent here.
+            Sample::Progress { .. } | Sample::LaunchPose { .. } | Sample::Finish => {}
         }
     }
 

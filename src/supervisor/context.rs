@@ -275,6 +275,7 @@ impl Ctx {
         if tape.is_on() {
             let _ = tape.send(crate::recording::Sample::Setup {
                 carrier: self.carrier.clone(),
+                mission: self.mission.name.clone(),
             });
             tape.follow_telemetry(self.devices.mav.telemetry());
         }
@@ -389,11 +390,12 @@ impl Ctx {
         if let Some(trajectory) = trajectory {
             self.tape.follow_motion(trajectory, rx.clone());
         }
-        let status = self.status.clone();
+        let (status, tape) = (self.status.clone(), self.tape.clone());
         let forward = tokio::spawn(async move {
             while rx.changed().await.is_ok() {
                 let p = *rx.borrow_and_update();
                 status.send_modify(|s| s.progress = Some(p));
+                tape.progress(p);
             }
         });
         (progress, forward)

@@ -24,6 +24,8 @@ mod readme;
 mod recording;
 mod repeat;
 mod robotiq;
+#[cfg(feature = "ros2")]
+mod ros2;
 mod run_cli;
 mod supervisor_motion;
 mod systemd;
