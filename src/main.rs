@@ -94,6 +94,10 @@ enum Command {
     /// mission's simulated frames, dump what our reader reads, compare maps.
     #[command(hide = true)]
     BagPeer(cli::bag_peer::BagPeerArgs),
+    /// The check against a stock ROS 2 stack (benches/peers/ros2): our
+    /// action client or server on test_msgs/action/Fibonacci.
+    #[command(hide = true)]
+    Ros2PeerCheck(cli::ros2_peer_check::Ros2PeerCheckArgs),
 }
 
 fn parse_custody(name: &str) -> Result<Custody, String> {
@@ -156,6 +160,7 @@ fn main() -> ExitCode {
         Command::Nav2Sim(args) => cli::nav2_sim::run(&args),
         Command::Journal(args) => cli::journal::run(&args),
         Command::BagPeer(args) => cli::bag_peer::run(&args),
+        Command::Ros2PeerCheck(args) => cli::ros2_peer_check::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -15,6 +15,7 @@ pub mod nav2_sim;
 pub mod out;
 pub mod plan;
 pub mod robotiq_sim;
+pub mod ros2_peer_check;
 pub mod run;
 pub mod tello_sim;
 pub mod ur_sim;
