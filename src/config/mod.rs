@@ -72,7 +72,15 @@ const MISSION_KEYS: [&str; 2] = ["launch", "site"];
 /// Top-level keys only a scene has.
 const SCENE_KEYS: [&str; 2] = ["boxes", "bounds"];
 /// Top-level keys only a carrier has.
-const CARRIER_KEYS: [&str; 6] = ["arm", "gripper", "camera", "mav", "base", "collision"];
+const CARRIER_KEYS: [&str; 7] = [
+    "arm",
+    "gripper",
+    "camera",
+    "mav",
+    "base",
+    "collision",
+    "ros2",
+];
 
 /// Reads and validates a carrier file.
 ///
@@ -168,7 +176,7 @@ pub fn mission_from_str(text: &str, file: &str, format: Format) -> Result<Missio
 
 /// Tells a carrier file from a mission file by its top-level keys: `launch`
 /// or `site` make a mission; otherwise any of `arm`, `gripper`, `camera`,
-/// `mav`, `base`, `collision` make a carrier.
+/// `mav`, `base`, `collision`, `ros2` make a carrier.
 ///
 /// # Errors
 /// The file cannot be read or parsed, or has none of those keys.
@@ -200,7 +208,7 @@ pub fn detect_kind_from_str(
             ErrorKind::UnknownFileKind,
             "neither a mission, a scene nor a carrier: a mission has a top-level `launch` or \
              `site` key, a scene `boxes` or `bounds`, a carrier one of `arm`, `gripper`, \
-             `camera`, `mav`, `base`, `collision`",
+             `camera`, `mav`, `base`, `collision`, `ros2`",
         )
         .into())
     }

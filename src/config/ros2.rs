@@ -129,7 +129,7 @@ mod tests {
             e.contains("c.toml:4:13: ros2.namespace: \"mavlaunch\" is not a ROS 2 namespace: it must be absolute"),
             "{e}"
         );
-        assert!(e.contains("c.toml:5:1: ros2: unknown field `abort`"), "{e}");
+        assert!(e.contains("c.toml:5:1: ros2.abort: unknown key"), "{e}");
         let e = carrier("[ros2]\nnamespace = \"/a//b\"\n").expect_err("bad");
         assert!(e.contains("c.toml:2:13: ros2.namespace:"), "{e}");
     }

@@ -36,7 +36,7 @@ fn kinds_are_told_from_top_level_keys() {
         e.to_string(),
         "f.toml: neither a mission, a scene nor a carrier: a mission has a top-level `launch` \
          or `site` key, a scene `boxes` or `bounds`, a carrier one of `arm`, `gripper`, \
-         `camera`, `mav`, `base`, `collision`"
+         `camera`, `mav`, `base`, `collision`, `ros2`"
     );
     assert_eq!(
         kind("[collision]\nlink_scale = 1.2\n"),

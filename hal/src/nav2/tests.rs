@@ -426,6 +426,66 @@ async fn feedback_for_a_goal_we_did_not_send_is_ignored_and_ends_in_a_timeout() 
     assert!(e.to_string().contains("(0 received)"), "{e}");
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_goal_reply_for_a_goal_we_did_not_send_is_ignored_and_ends_in_a_timeout() {
+    // A server that answers every goal request as if it were another
+    // request (a sequence number we never used), accepting it.
+    let mut ros = start_node(119, true, "/", "impostor").expect("node");
+    let qos = ActionServerQosPolicies {
+        goal_service: services_qos(),
+        result_service: services_qos(),
+        cancel_service: services_qos(),
+        feedback_publisher: services_qos(),
+        status_publisher: status_qos(),
+    };
+    let server = ros
+        .node
+        .create_action_server::<NavigateToPoseGoal, NavigateToPoseResult, NavigateToPoseFeedback>(
+            ServiceMapping::Enhanced,
+            &Name::parse("/navigate_to_pose").expect("name"),
+            &ActionTypeName::new("nav2_msgs", "NavigateToPose"),
+            qos,
+        )
+        .expect("server");
+    let impostor = tokio::spawn(async move {
+        let mut replies = 0u32;
+        loop {
+            if let Ok(Some((mut request, _goal))) = server.receive_goal() {
+                request.sequence_number += 1000;
+                let _ = server.send_goal_response(
+                    request,
+                    SendGoalResponse {
+                        accepted: true,
+                        stamp: ros2_client::builtin_interfaces::Time::now(),
+                    },
+                );
+                replies += 1;
+            }
+            if replies > 0 {
+                // And feedback for a goal we never sent, for good measure.
+                let _ = server.send_feedback(goal_id(7), NavigateToPoseFeedback::default());
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    });
+    let mut config = driver_config(119);
+    config.server_timeout = Duration::from_secs(3);
+    let mut base = Nav2Base::connect(config).expect("driver starts");
+    let e = base
+        .navigate(&goal(1.0, 0.0), &Progress::none())
+        .await
+        .expect_err("no answer to our goal");
+    impostor.abort();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+    assert!(
+        e.to_string()
+            .contains("did not answer the goal within 3.0 s"),
+        "{e}"
+    );
+    // Its cancel is sent, and the goal stays listed for `stop` to confirm.
+    assert_eq!(base.active_goals(), 1);
+}
+
 #[test]
 fn a_domain_id_out_of_range_is_refused_before_any_traffic() {
     let rt = tokio::runtime::Builder::new_current_thread()
