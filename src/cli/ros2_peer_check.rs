@@ -10,6 +10,11 @@
 //! - `fibonacci-server`: our action server at `--action` until Ctrl-C:
 //!   orders 1 to 45 accepted (one term per `--period-ms`, feedback each),
 //!   others rejected, cancels honoured.
+//! - `nav2-client`: our Nav2 base driver (`[base] backend = "nav2"`)
+//!   against a NavigateToPose server at `--action` with its pose on
+//!   `/amcl_pose`: the first pose, a goal reached (the pose within 1 cm of
+//!   it), a goal dropped after its first feedback and the stop that
+//!   confirms its cancel, a goal the server refuses (`Rejected`).
 
 use std::process::ExitCode;
 
@@ -19,6 +24,7 @@ use clap::{Args, ValueEnum};
 pub enum Role {
     FibonacciClient,
     FibonacciServer,
+    Nav2Client,
 }
 
 #[derive(Debug, Args)]
@@ -82,6 +88,11 @@ pub fn run(args: &Ros2PeerCheckArgs) -> anyhow::Result<ExitCode> {
                     println!("ok: {line}");
                 }
             }
+            Role::Nav2Client => {
+                for line in nav2_client(args).await? {
+                    println!("ok: {line}");
+                }
+            }
             Role::FibonacciServer => {
                 eprintln!(
                     "ros2-peer-check: Fibonacci server at {} on ROS domain {}; Ctrl-C stops",
@@ -101,6 +112,78 @@ pub fn run(args: &Ros2PeerCheckArgs) -> anyhow::Result<ExitCode> {
         anyhow::Ok(())
     })?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The `nav2-client` role's steps.
+#[cfg(feature = "ros2")]
+async fn nav2_client(args: &Ros2PeerCheckArgs) -> anyhow::Result<Vec<String>> {
+    use std::time::Duration;
+
+    use anyhow::Context;
+    use mavlaunch_hal::device::{MobileBase, Progress};
+    use mavlaunch_hal::nav2::{Nav2Base, Nav2Config};
+    use mavlaunch_hal::{ErrorKind, pose_from_xyz_rpy};
+
+    let timeout = Duration::from_secs(args.timeout_secs);
+    let mut base = Nav2Base::connect(Nav2Config {
+        domain_id: args.domain_id,
+        action: args.action.clone(),
+        loopback_only: args.localhost_only,
+        server_timeout: timeout,
+        ..Nav2Config::default()
+    })
+    .context("our Nav2 driver")?;
+    let mut report = Vec::new();
+    let first = base
+        .wait_for_pose(timeout)
+        .await
+        .context("the first pose")?;
+    report.push(format!(
+        "the first pose on /amcl_pose at ({:.2}, {:.2})",
+        first.translation.x, first.translation.y
+    ));
+
+    let goal = pose_from_xyz_rpy([1.0, 0.5, 0.0], 0.0, 0.0, 0.0);
+    let reached = base
+        .navigate(&goal, &Progress::none())
+        .await
+        .context("a goal to (1, 0.5)")?;
+    let off_m = (reached.translation.vector - goal.translation.vector).norm();
+    anyhow::ensure!(off_m < 0.01, "the goal reached {off_m:.3} m off");
+    report.push(format!(
+        "a goal accepted, followed and reached ({off_m:.3} m off)"
+    ));
+
+    let goal = pose_from_xyz_rpy([-2.0, 1.0, 0.0], 0.0, 0.0, 0.0);
+    let (progress, mut rx) = Progress::channel();
+    {
+        let drive = base.navigate(&goal, &progress);
+        tokio::select! {
+            r = drive => anyhow::bail!("the goal to be dropped ended first: {r:?}"),
+            r = tokio::time::timeout(timeout, rx.wait_for(|p| *p > 0.0)) => {
+                r.context("no feedback for the goal to drop")?
+                    .context("the progress channel")?;
+            }
+        }
+    }
+    tokio::time::timeout(timeout, base.stop())
+        .await
+        .context("the stop")?
+        .context("the stop: the cancel")?;
+    anyhow::ensure!(
+        base.active_goals() == 0,
+        "a goal is still listed after the stop"
+    );
+    report.push("a goal dropped after its feedback: cancelled, and the stop confirmed it".into());
+
+    let goal = pose_from_xyz_rpy([100.0, 0.0, 0.0], 0.0, 0.0, 0.0);
+    match base.navigate(&goal, &Progress::none()).await {
+        Err(e) if e.kind() == ErrorKind::Rejected => {
+            report.push(format!("a goal the server refuses: {e}"));
+        }
+        other => anyhow::bail!("a goal to (100, 0) should be refused, got {other:?}"),
+    }
+    Ok(report)
 }
 
 /// Without the `ros2` feature there is nothing to check.

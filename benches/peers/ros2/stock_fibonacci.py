@@ -70,7 +70,8 @@ def serve(period):
 def wait(node, future, timeout, what):
     deadline = time.monotonic() + timeout
     while not future.done():
-        check(time.monotonic() < deadline, f"{what} within {timeout} s")
+        if time.monotonic() >= deadline:
+            raise SystemExit(f"FAIL: {what}: nothing within {timeout} s")
         rclpy.spin_once(node, timeout_sec=0.05)
     return future.result()
 
@@ -97,8 +98,10 @@ def client(timeout):
     check(handle.accepted, "order 40 accepted")
     deadline = time.monotonic() + timeout
     while not feedbacks:
-        check(time.monotonic() < deadline, "a first feedback for order 40")
+        if time.monotonic() >= deadline:
+            raise SystemExit("FAIL: no feedback for order 40")
         rclpy.spin_once(node, timeout_sec=0.05)
+    print("ok: a first feedback for order 40", flush=True)
     cancel = wait(node, handle.cancel_goal_async(), timeout, "the cancel's answer")
     check(len(cancel.goals_canceling) == 1, "the cancel acknowledged for our goal")
     result = wait(node, handle.get_result_async(), timeout, "the cancelled goal's result")
