@@ -96,7 +96,7 @@ fn main() {
         });
         (r, feeder)
     });
-    let (moving_us, planning_us, line_us) = runtime.block_on(async {
+    let (moving_us, planning_us, line_us, ros2_us) = runtime.block_on(async {
         let sim = SimCarrier::new(sim_config(&carrier, scene, Pose::identity(), 1)).expect("sim");
         let log = sim.log();
         let mut arm = sim.arm;
@@ -175,7 +175,55 @@ fn main() {
             line_us.push(stop_latency_us(&log, sender.await.unwrap()));
             log.clear();
         }
-        (latencies_us, planning_us, line_us)
+        // The same, the abort a ROS 2 client's call of `~/abort`
+        // (std_srvs/srv/Trigger) over DDS on loopback: from the call's
+        // sending to the arm's stop at the HAL.
+        #[cfg(feature = "ros2")]
+        let ros2_us = {
+            let (link, client, caller) = ros2_abort_client().await;
+            let client = Arc::new(client);
+            let mut ros2_us = Vec::with_capacity(ABORTS);
+            for i in 0..ABORTS {
+                let (line, mut rx) = AbortLine::channel(arm.stop_line().into_iter().collect());
+                let target = line.clone();
+                link.set_abort(Arc::new(move |_caller: &str| {
+                    if target.abort("bench (ROS 2)") {
+                        Ok("aborting".into())
+                    } else {
+                        Err("no mission is running".into())
+                    }
+                }));
+                let clock = HoldClock::default();
+                let heartbeat = Heartbeat::default();
+                let sender = ros2_abort_later(i, client.clone());
+                let search = setup.clone();
+                let work = async {
+                    compute(move |cancel| find_launch(&search.problem(), Some(cancel)).is_ok())
+                        .await
+                        .map_err(|_| unreachable_fault())
+                };
+                let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
+                assert!(
+                    matches!(r, Err(Interrupt::Abort(_))),
+                    "the abort ends the search"
+                );
+                tokio::time::timeout(Duration::from_secs(2), arm.stop())
+                    .await
+                    .expect("in time")
+                    .expect("stop");
+                ros2_us.push(stop_latency_us(&log, sender.await.unwrap()));
+                log.clear();
+                drop(line);
+            }
+            // The client before the node it was made on.
+            drop(client);
+            drop(caller);
+            drop(link);
+            ros2_us
+        };
+        #[cfg(not(feature = "ros2"))]
+        let ros2_us: Vec<f64> = Vec::new();
+        (latencies_us, planning_us, line_us, ros2_us)
     });
     stop.store(true, Ordering::Relaxed);
     let searches: u64 = load.into_iter().map(|h| h.join().unwrap()).sum();
@@ -193,6 +241,74 @@ fn main() {
         "while the state runs the launch search, through the abort line",
         line_us,
     );
+    if !ros2_us.is_empty() {
+        report(
+            "while the state runs the launch search, through ROS 2 ~/abort on loopback",
+            ros2_us,
+        );
+    }
+}
+
+#[cfg(feature = "ros2")]
+type TriggerClient = ros2_client::Client<
+    mavlaunch_hal::ros2::msgs::TriggerRequest,
+    mavlaunch_hal::ros2::msgs::TriggerResponse,
+>;
+
+/// The executive's ROS 2 link (abort allowed, loopback only, a domain of
+/// its own) and a client of its `~/abort`, found.
+#[cfg(feature = "ros2")]
+async fn ros2_abort_client() -> (
+    mavlaunch::ros2::Ros2Link,
+    TriggerClient,
+    mavlaunch_hal::nav2::RosNode,
+) {
+    use mavlaunch_hal::ros2::msgs::{TriggerRequest, TriggerResponse};
+    let settings = mavlaunch::config::Ros2Settings {
+        enabled: true,
+        domain_id: 161,
+        namespace: "/mavlaunch_bench".into(),
+        localhost_only: true,
+        allow_abort: true,
+    };
+    let link = mavlaunch::ros2::Ros2Link::start(&settings, true).expect("ROS 2 link");
+    let mut caller = mavlaunch_hal::nav2::start_node(161, true, "/", "bench_caller").expect("node");
+    let client = caller
+        .node
+        .create_client::<TriggerRequest, TriggerResponse>(
+            ros2_client::ServiceMapping::Enhanced,
+            &ros2_client::Name::parse("/mavlaunch_bench/abort").expect("name"),
+            &ros2_client::ServiceTypeName::new("std_srvs", "Trigger"),
+            mavlaunch_hal::nav2::services_qos(),
+            mavlaunch_hal::nav2::services_qos(),
+        )
+        .expect("client");
+    tokio::time::timeout(
+        Duration::from_secs(30),
+        client.wait_for_service(&caller.node),
+    )
+    .await
+    .expect("the abort service is found");
+    (link, client, caller)
+}
+
+/// As [`abort_later`], as a call of `~/abort`.
+#[cfg(feature = "ros2")]
+fn ros2_abort_later(
+    i: usize,
+    client: Arc<TriggerClient>,
+) -> tokio::task::JoinHandle<tokio::time::Instant> {
+    let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
+    tokio::spawn(async move {
+        tokio::time::sleep(delay).await;
+        let t0 = tokio::time::Instant::now();
+        let reply = client
+            .async_call_service(mavlaunch_hal::ros2::msgs::TriggerRequest::default())
+            .await
+            .expect("answered");
+        assert!(reply.success, "{}", reply.message);
+        t0
+    })
 }
 
 /// Sends the `i`th abort 1-4 ms from now; the task ends with the instant

@@ -17,7 +17,7 @@
 mod live;
 mod messages;
 mod video;
-mod writer;
+pub(crate) mod writer;
 
 pub use live::{Live, LiveError};
 

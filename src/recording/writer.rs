@@ -184,7 +184,7 @@ pub fn run(
 
 /// User and system CPU time of a `/proc` task, seconds (Linux; `None`
 /// elsewhere). `/proc` counts in USER_HZ, which is 100 on Linux.
-fn cpu_s(path: &str) -> Option<f64> {
+pub(crate) fn cpu_s(path: &str) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
     // The command name may hold spaces: count fields after its `)`.
     let rest = text.get(text.rfind(')')? + 2..)?;

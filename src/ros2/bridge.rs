@@ -37,6 +37,8 @@ pub struct Counts {
     pub errors: AtomicU64,
     /// Flushes done (see [`Ros2Link::finish`]).
     pub flushed: AtomicU64,
+    /// The bridge thread's CPU time when it ended (Linux), microseconds.
+    pub thread_cpu_us: AtomicU64,
 }
 
 /// The executive on ROS 2: its node, the bridge thread, and where
@@ -114,6 +116,9 @@ impl Ros2Link {
             .spawn(move || {
                 crate::supervisor::runtime::lower_current_thread_priority();
                 run(&n, &rx, &s, &c);
+                let cpu_s = crate::recording::writer::cpu_s("/proc/thread-self/stat");
+                c.thread_cpu_us
+                    .store(cpu_s.map_or(0, |s| (s * 1e6) as u64), Ordering::Relaxed);
             })
             .map_err(Ros2Error::Thread)?;
         Ok(Self {
@@ -161,7 +166,24 @@ impl Ros2Link {
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
         tokio::time::sleep(LINGER).await;
-        drop(self);
+        let mut link = self;
+        link.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = link.thread.take() {
+            let _ = tokio::task::spawn_blocking(move || t.join()).await;
+        }
+        let c = &link.counts;
+        let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        tracing::info!(
+            "ROS 2: published {} state, {} diagnostics, {} joint states, {} launch pose, {} map; {} errors, {} samples dropped; the bridge thread used {:.3} s of CPU",
+            n(&c.state),
+            n(&c.diagnostics),
+            n(&c.joint_states),
+            n(&c.launch_pose),
+            n(&c.map),
+            n(&c.errors),
+            link.tap.dropped(),
+            n(&c.thread_cpu_us) as f64 * 1e-6
+        );
     }
 }
 
