@@ -379,3 +379,95 @@ async fn ros2_abort_when_allowed_runs_the_abort_ladder() {
         .expect("the ladder's record");
     assert_eq!(abort["actions"][0], "stop the arm", "{abort}");
 }
+
+/// The daemon with `[ros2]` enabled: `~/abort` is the socket's abort,
+/// journaled as the socket journals it (`operator`, `abort: <reason>`,
+/// the peer), with the caller's DDS GID as the peer.
+#[test]
+fn the_daemons_ros2_abort_is_journaled_as_the_sockets() {
+    use crate::daemon::{BIN, spawn_in, start, wait_status};
+
+    let ns = format!("/mavlaunch_it_daemon_{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let carrier = dir.path().join("carrier.toml");
+    std::fs::write(
+        &carrier,
+        format!(
+            "name = \"ros2-daemon\"\n[ros2]\nenabled = true\ndomain_id = 153\nnamespace = \"{ns}\"\nlocalhost_only = true\nallow_abort = true\n"
+        ),
+    )
+    .unwrap();
+    let d = spawn_in(dir, Some(&carrier));
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let _enter = rt.enter();
+    let mut ros = start_node(153, true, "/", "daemon_caller").unwrap();
+    let client = trigger_client(&mut ros, &format!("{ns}/abort"));
+    rt.block_on(async {
+        tokio::time::timeout(Duration::from_secs(30), client.wait_for_service(&ros.node))
+            .await
+            .expect("the daemon's abort service is found");
+    });
+    // Nothing to abort yet: said so, and nothing recorded as done.
+    let idle = rt
+        .block_on(client.async_call_service(TriggerRequest::default()))
+        .unwrap();
+    assert!(!idle.success);
+    assert_eq!(idle.message, "no mission is running");
+
+    assert_eq!(start(&d)["ok"], true);
+    wait_status(&d, "the mission", Duration::from_secs(60), |s| {
+        s["phase"] == "running" && s["state"] == "navigate"
+    });
+    let reply = rt
+        .block_on(async {
+            tokio::time::timeout(
+                Duration::from_secs(10),
+                client.async_call_service(TriggerRequest::default()),
+            )
+            .await
+        })
+        .expect("answered in time")
+        .expect("answered");
+    assert!(reply.success, "{}", reply.message);
+    let end = wait_status(&d, "the abort", Duration::from_secs(120), |s| {
+        s["phase"] != "running"
+    });
+    assert!(
+        end["last_fault"]
+            .as_str()
+            .is_some_and(|f| f.contains("(ROS 2)")),
+        "{end}"
+    );
+
+    let shown = std::process::Command::new(BIN)
+        .args(["journal", "show", "latest", "--json", "--state-dir"])
+        .arg(&d.state)
+        .output()
+        .unwrap();
+    assert_eq!(shown.status.code(), Some(0));
+    let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let abort = records
+        .iter()
+        .find(|r| {
+            r["kind"] == "operator" && r["request"] == format!("abort: {ns}/abort (ROS 2)").as_str()
+        })
+        .unwrap_or_else(|| panic!("no operator abort record: {records:?}"));
+    assert!(
+        abort["peer"]
+            .as_str()
+            .is_some_and(|p| p.starts_with("ros2 ")),
+        "{abort}"
+    );
+    // The ladder ran: its plan, the arm stopped first.
+    let ladder = records.iter().find(|r| r["kind"] == "abort").unwrap();
+    assert_eq!(ladder["actions"][0], "stop the arm", "{ladder}");
+    drop(client);
+    drop(ros);
+}
