@@ -246,9 +246,9 @@ impl Tape {
     /// failed): what comes after is not recorded.
     /// The tap gets its copy first (cheap: see [`Sample::for_tap`]).
     pub fn send(&self, sample: Sample) -> bool {
-        let tapped = match (&self.tap, sample.for_tap()) {
-            (Some(tap), Some(copy)) => tap.send(copy),
-            _ => false,
+        let tapped = match &self.tap {
+            Some(tap) => sample.for_tap().is_some_and(|copy| tap.send(copy)),
+            None => false,
         };
         let Some(tx) = &self.tx else { return tapped };
         if !sample.for_recording() {
