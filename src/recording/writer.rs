@@ -184,7 +184,7 @@ pub fn run(
 
 /// User and system CPU time of a `/proc` task, seconds (Linux; `None`
 /// elsewhere). `/proc` counts in USER_HZ, which is 100 on Linux.
-fn cpu_s(path: &str) -> Option<f64> {
+pub(crate) fn cpu_s(path: &str) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
     // The command name may hold spaces: count fields after its `)`.
     let rest = text.get(text.rfind(')')? + 2..)?;
@@ -218,7 +218,7 @@ impl Writer {
     fn handle(&mut self, sample: Sample, end_ns: &mut u64) {
         let t_of = |t_s: f64| m::nanos(t_s);
         match sample {
-            Sample::Setup { carrier } => self.setup(carrier),
+            Sample::Setup { carrier, .. } => self.setup(carrier),
             Sample::Event(event) => {
                 *end_ns = (*end_ns).max(t_of(event.t_s));
                 self.event(&event);
@@ -257,7 +257,8 @@ impl Writer {
                 }
                 self.video_ns = t;
             }
-            Sample::Finish => {}
+            // The tap's alone: never sent here.
+            Sample::Progress { .. } | Sample::LaunchPose { .. } | Sample::Finish => {}
         }
     }
 
