@@ -24,6 +24,7 @@ pub mod local_run;
 pub mod map;
 pub mod planning;
 pub mod recording;
+pub mod replay;
 pub mod run_folder;
 pub mod site;
 pub mod state_fs;

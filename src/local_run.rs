@@ -10,6 +10,7 @@ use tokio::sync::{mpsc, watch};
 
 use crate::config::{Carrier, Mission};
 use crate::devices::{self, StartError};
+use crate::replay::{ReplayRecorder, RunSource};
 use crate::run_folder::{self, Record, RunFolder, RunFolderError};
 use crate::supervisor::context::{Ctx, Status};
 use crate::supervisor::events::EventKind;
@@ -44,12 +45,16 @@ pub async fn run_local(
         out,
         seed,
         Record::File,
+        None,
         started_with,
     )
     .await
 }
 
-/// [`run_local`], recorded as `record` says (`run.mcap`, live, or not).
+/// [`run_local`], recorded as `record` says (`run.mcap`, live, or not),
+/// and, given the files it was started from, with its replay record
+/// (`replay.mlr`: what every device answered, for `mavlaunch replay`).
+#[allow(clippy::too_many_arguments)]
 pub async fn run_local_with(
     carrier: Carrier,
     mission: Mission,
@@ -57,6 +62,7 @@ pub async fn run_local_with(
     out: &Path,
     seed: u64,
     record: Record,
+    source: Option<RunSource>,
     started_with: impl FnOnce(watch::Receiver<Status>, AbortLine),
 ) -> Result<Outcome, LocalRunError> {
     let started = devices::start(&carrier, scene, mavlaunch_hal::Pose::identity(), seed).await?;
@@ -64,9 +70,26 @@ pub async fn run_local_with(
         AbortLine::channel(started.devices.arm.stop_line().into_iter().collect());
     let folder = RunFolder::create_with(out, record)?;
     let recorder = folder.recorder()?;
+    // The devices are wrapped on the run clock's zero.
+    let (replay, devices) = match source {
+        None => (
+            Err("no replay record: the run's files were not given".to_owned()),
+            started.devices,
+        ),
+        Some(source) => {
+            match ReplayRecorder::start(folder.dir(), folder.start(), source, seed, started.devices)
+            {
+                Ok((r, d)) => (Ok(r), d),
+                Err((e, d)) => {
+                    tracing::error!("the replay record: {e}");
+                    (Err(e.to_string()), d)
+                }
+            }
+        }
+    };
     let (_control_tx, control_rx) = mpsc::unbounded_channel();
     let (ctx, status) = Ctx::new(
-        started.devices,
+        devices,
         Arc::new(carrier),
         Arc::new(mission),
         recorder,
@@ -91,6 +114,14 @@ pub async fn run_local_with(
         ctx.recorder.events(),
         ctx.recorder.write_error(),
     );
+    let mut summary = summary;
+    if let Some(o) = summary.as_object_mut() {
+        let replay = match replay {
+            Ok(r) => r.finish(),
+            Err(e) => serde_json::json!({ "file": null, "error": e }),
+        };
+        o.insert("replay".into(), replay);
+    }
     folder.finish(summary)?;
     started.simulators.shutdown().await;
     Ok(outcome)

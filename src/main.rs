@@ -36,6 +36,9 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// Run a whole mission on the simulated carrier, leaving a run folder.
     Run(cli::run::RunArgs),
+    /// Re-run a run's decisions from its replay record, with no devices,
+    /// and check them against the run's events and launch pose.
+    Replay(cli::replay::ReplayArgs),
     /// Print the mission flowchart as a Mermaid state diagram.
     Graph,
     /// Run as the carrier's service: the operator socket, one mission at a time.
@@ -113,6 +116,7 @@ fn main() -> ExitCode {
         Command::Plan(args) => cli::plan::run(&args),
         Command::Bench(args) => cli::bench::run(&args),
         Command::Run(args) => cli::run::run(&args),
+        Command::Replay(args) => cli::replay::run(&args),
         Command::Daemon(args) => cli::daemon::run(&args),
         Command::Status(c) => cli::client::request(&c, &Request::Status),
         Command::Watch(c) => cli::client::request(&c, &Request::Watch),

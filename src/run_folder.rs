@@ -158,6 +158,11 @@ impl RunFolder {
         &self.dir
     }
 
+    /// The run clock's zero: when the folder was made.
+    pub fn start(&self) -> tokio::time::Instant {
+        self.start
+    }
+
     /// A recorder that writes `events.jsonl` here (and each event into
     /// the recording), on the run's clock.
     pub fn recorder(&self) -> Result<Recorder, RunFolderError> {

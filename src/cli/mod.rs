@@ -14,6 +14,7 @@ pub mod map_bag;
 pub mod nav2_sim;
 pub mod out;
 pub mod plan;
+pub mod replay;
 pub mod robotiq_sim;
 pub mod run;
 pub mod tello_sim;

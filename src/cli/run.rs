@@ -12,6 +12,7 @@ use clap::Args;
 use mavlaunch::config::{self, Carrier, Mission};
 use mavlaunch::local_run::run_local_with;
 use mavlaunch::recording::Live;
+use mavlaunch::replay::RunSource;
 use mavlaunch::run_folder::Record;
 use mavlaunch::supervisor::Outcome;
 
@@ -89,6 +90,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| default_run_dir(&mission));
 
+    // The files as they were read, for the replay record.
+    let source = match RunSource::read(&args.mission, args.carrier.as_deref()) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            eprintln!("{e}");
+            return Ok(ExitCode::from(BAD_INPUT));
+        }
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -130,6 +139,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             &out,
             seed,
             record,
+            source,
             |status, line| {
                 display = Some(tokio::spawn(show_progress(status)));
                 ctrl_c = Some(tokio::spawn(async move {

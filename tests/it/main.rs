@@ -23,6 +23,7 @@ mod planning;
 mod readme;
 mod recording;
 mod repeat;
+mod replay;
 mod robotiq;
 mod run_cli;
 mod supervisor_motion;

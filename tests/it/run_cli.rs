@@ -32,6 +32,7 @@ fn the_lab_mission_completes_and_leaves_its_run_folder() {
         "run.mcap",
         "summary.json",
         "events.jsonl",
+        "replay.mlr",
     ] {
         let len = std::fs::metadata(out.join(file))
             .map(|m| m.len())

@@ -1,0 +1,851 @@
+//! Recording what the devices answer: each device trait wrapped by a
+//! type that forwards every call to the real backend and writes the call,
+//! its arguments, its reply, its progress and its times into the replay
+//! record; the MAV's telemetry and video as they arrive.
+//!
+//! The supervisor's thread only queues (an unbounded channel: the record
+//! is bounded by the mission's calls and its size cap, and must be
+//! lossless); a thread of its own at the lowest priority shuffles,
+//! compresses and writes.
+
+use std::future::Future;
+use std::io::{BufWriter, Write as _};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+
+use async_trait::async_trait;
+use mavlaunch_hal::device::{
+    Arm, ArmState, DepthCamera, DepthFrame, Devices, GraspOutcome, GripStatus, Gripper,
+    GripperFault, Intrinsics, JointTrajectory, Mav, MavTelemetry, MobileBase, Progress, RcCommand,
+    StopLine, VideoSink, VideoStats,
+};
+use mavlaunch_hal::{Pose, Result};
+use nalgebra::{Point3, Vector3};
+use serde_json::{Value, json};
+use tokio::sync::watch;
+
+use super::record::{
+    ArmStateRecord, Call, CallRecord, CameraInfo, Clock, DeviceName, Entry, ErrorRecord, Header,
+    MAX_RECORD_BYTES, PoseRecord, REPLAY_FILE, Reply, SourceFile, Telemetry, TrajectoryDigest,
+    VERSION, encoder, points_to_blob, write_entry, write_preamble,
+};
+
+/// The arm's named configurations the record keeps (the supervisor asks
+/// for these only).
+pub const NAMED: [&str; 1] = ["rest"];
+
+/// What a run was started from, for the record's header.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSource {
+    pub mission: SourceFile,
+    /// `None`: the built-in carrier.
+    pub carrier: Option<SourceFile>,
+}
+
+impl RunSource {
+    /// The mission file (and the carrier file, if any) as they are now.
+    ///
+    /// # Errors
+    /// A file cannot be read (it names the file).
+    pub fn read(mission: &Path, carrier: Option<&Path>) -> std::result::Result<Self, String> {
+        let read = |p: &Path| {
+            crate::input::read_regular_text(p, 1 << 20)
+                .map(|text| SourceFile {
+                    name: p.display().to_string(),
+                    text,
+                })
+                .map_err(|e| format!("{}: {e}", p.display()))
+        };
+        Ok(Self {
+            mission: read(mission)?,
+            carrier: carrier.map(read).transpose()?,
+        })
+    }
+}
+
+enum Blob {
+    None,
+    Bytes(Vec<u8>),
+    Points(Vec<Point3<f32>>),
+}
+
+enum Msg {
+    Entry(Box<Entry>, Blob),
+    Finish,
+}
+
+/// Where the wrappers write: a cheap clone per device.
+#[derive(Clone)]
+pub struct RecordTx {
+    tx: mpsc::Sender<Msg>,
+    clock: Clock,
+}
+
+impl RecordTx {
+    fn send(&self, entry: Entry, blob: Blob) {
+        // A writer that has stopped (its file failed) loses only itself.
+        let _ = self.tx.send(Msg::Entry(Box::new(entry), blob));
+    }
+
+    fn begin(&self, device: DeviceName, call: Call) -> CallGuard {
+        CallGuard {
+            tx: self.clone(),
+            record: Some(CallRecord {
+                device,
+                t_start_ns: self.clock.now_ns(),
+                t_end_ns: 0,
+                call,
+                reply: Reply::Dropped,
+                progress: Vec::new(),
+            }),
+        }
+    }
+}
+
+/// A call under way: written with its reply by `end`, or as dropped when
+/// the caller drops the future first.
+struct CallGuard {
+    tx: RecordTx,
+    record: Option<CallRecord>,
+}
+
+impl CallGuard {
+    fn progress(&mut self, fraction: f64) {
+        if let Some(r) = &mut self.record {
+            r.progress.push((self.tx.clock.now_ns(), fraction));
+        }
+    }
+
+    fn end(mut self, reply: Reply, blob: Blob) {
+        if let Some(mut r) = self.record.take() {
+            r.t_end_ns = self.tx.clock.now_ns();
+            r.reply = reply;
+            self.tx.send(Entry::Call(r), blob);
+        }
+    }
+}
+
+impl Drop for CallGuard {
+    fn drop(&mut self) {
+        if let Some(mut r) = self.record.take() {
+            r.t_end_ns = self.tx.clock.now_ns();
+            self.tx.send(Entry::Call(r), Blob::None);
+        }
+    }
+}
+
+fn reply_of<T>(r: &Result<T>, ok: impl FnOnce(&T) -> Reply) -> Reply {
+    match r {
+        Ok(v) => ok(v),
+        Err(e) => Reply::Error(ErrorRecord::of(e)),
+    }
+}
+
+/// Runs `fut` as one recorded call.
+async fn taped<T>(
+    tx: &RecordTx,
+    device: DeviceName,
+    call: Call,
+    fut: impl Future<Output = Result<T>>,
+    ok: impl FnOnce(&T) -> Reply,
+) -> Result<T> {
+    let guard = tx.begin(device, call);
+    let r = fut.await;
+    guard.end(reply_of(&r, ok), Blob::None);
+    r
+}
+
+/// Runs a motion as one recorded call, forwarding its progress to
+/// `outer` and recording each report.
+async fn taped_motion<T>(
+    tx: &RecordTx,
+    device: DeviceName,
+    call: Call,
+    outer: &Progress,
+    mut rx: watch::Receiver<f64>,
+    fut: impl Future<Output = Result<T>>,
+    ok: impl FnOnce(&T) -> Reply,
+) -> Result<T> {
+    let mut guard = tx.begin(device, call);
+    tokio::pin!(fut);
+    let r = loop {
+        tokio::select! {
+            biased;
+            Ok(()) = rx.changed() => {
+                let f = *rx.borrow_and_update();
+                outer.report(f);
+                guard.progress(f);
+            }
+            r = &mut fut => break r,
+        }
+    };
+    if rx.has_changed().unwrap_or(false) {
+        let f = *rx.borrow_and_update();
+        outer.report(f);
+        guard.progress(f);
+    }
+    guard.end(reply_of(&r, ok), Blob::None);
+    r
+}
+
+struct TapedBase {
+    inner: Box<dyn MobileBase>,
+    tx: RecordTx,
+}
+
+#[async_trait]
+impl MobileBase for TapedBase {
+    async fn navigate(&mut self, world_from_goal: &Pose, progress: &Progress) -> Result<Pose> {
+        let call = Call::Navigate {
+            goal: PoseRecord::of(world_from_goal),
+        };
+        let (inner, rx) = Progress::channel();
+        let fut = self.inner.navigate(world_from_goal, &inner);
+        taped_motion(&self.tx, DeviceName::Base, call, progress, rx, fut, |p| {
+            Reply::Pose(PoseRecord::of(p))
+        })
+        .await
+    }
+
+    async fn stop(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Base,
+            Call::Stop,
+            self.inner.stop(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn pose(&mut self) -> Result<Pose> {
+        taped(
+            &self.tx,
+            DeviceName::Base,
+            Call::Pose,
+            self.inner.pose(),
+            |p| Reply::Pose(PoseRecord::of(p)),
+        )
+        .await
+    }
+
+    async fn is_moving(&mut self) -> Result<bool> {
+        taped(
+            &self.tx,
+            DeviceName::Base,
+            Call::IsMoving,
+            self.inner.is_moving(),
+            |&value| Reply::Bool { value },
+        )
+        .await
+    }
+}
+
+struct TapedArm {
+    inner: Box<dyn Arm>,
+    tx: RecordTx,
+}
+
+#[async_trait]
+impl Arm for TapedArm {
+    async fn state(&mut self) -> Result<ArmState> {
+        let clock = self.tx.clock;
+        taped(
+            &self.tx,
+            DeviceName::Arm,
+            Call::State,
+            self.inner.state(),
+            |s| Reply::ArmState(ArmStateRecord::of(s, &clock)),
+        )
+        .await
+    }
+
+    async fn execute(&mut self, trajectory: &JointTrajectory, progress: &Progress) -> Result<()> {
+        let call = Call::Execute {
+            trajectory: TrajectoryDigest::of(trajectory),
+        };
+        let (inner, rx) = Progress::channel();
+        let fut = self.inner.execute(trajectory, &inner);
+        taped_motion(&self.tx, DeviceName::Arm, call, progress, rx, fut, |()| {
+            Reply::Unit
+        })
+        .await
+    }
+
+    async fn stop(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Arm,
+            Call::Stop,
+            self.inner.stop(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    fn stop_line(&self) -> Option<std::sync::Arc<dyn StopLine>> {
+        self.inner.stop_line()
+    }
+
+    async fn clear_protective_stop(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Arm,
+            Call::ClearProtectiveStop,
+            self.inner.clear_protective_stop(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    fn named_configuration(&self, name: &str) -> Option<[f64; 6]> {
+        self.inner.named_configuration(name)
+    }
+
+    async fn move_to_named(&mut self, name: &str, progress: &Progress) -> Result<()> {
+        let call = Call::MoveToNamed {
+            name: name.to_owned(),
+        };
+        let (inner, rx) = Progress::channel();
+        let fut = self.inner.move_to_named(name, &inner);
+        taped_motion(&self.tx, DeviceName::Arm, call, progress, rx, fut, |()| {
+            Reply::Unit
+        })
+        .await
+    }
+}
+
+struct TapedGripper {
+    inner: Box<dyn Gripper>,
+    tx: RecordTx,
+}
+
+#[async_trait]
+impl Gripper for TapedGripper {
+    async fn activate(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Gripper,
+            Call::Activate,
+            self.inner.activate(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn open(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Gripper,
+            Call::Open,
+            self.inner.open(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn close(&mut self, force_n: f64, speed_m_s: f64) -> Result<GraspOutcome> {
+        taped(
+            &self.tx,
+            DeviceName::Gripper,
+            Call::Close { force_n, speed_m_s },
+            self.inner.close(force_n, speed_m_s),
+            |&g| Reply::grasp(g),
+        )
+        .await
+    }
+
+    async fn position_m(&mut self) -> Result<f64> {
+        taped(
+            &self.tx,
+            DeviceName::Gripper,
+            Call::PositionM,
+            self.inner.position_m(),
+            |&value| Reply::Meters { value },
+        )
+        .await
+    }
+
+    async fn fault(&mut self) -> Result<Option<GripperFault>> {
+        taped(
+            &self.tx,
+            DeviceName::Gripper,
+            Call::Fault,
+            self.inner.fault(),
+            Reply::fault,
+        )
+        .await
+    }
+
+    async fn grip_status(&mut self) -> Result<GripStatus> {
+        taped(
+            &self.tx,
+            DeviceName::Gripper,
+            Call::GripStatus,
+            self.inner.grip_status(),
+            |&s| Reply::grip(s),
+        )
+        .await
+    }
+}
+
+struct TapedCamera {
+    inner: Box<dyn DepthCamera>,
+    tx: RecordTx,
+}
+
+#[async_trait]
+impl DepthCamera for TapedCamera {
+    async fn capture(&mut self) -> Result<DepthFrame> {
+        let guard = self.tx.begin(DeviceName::Camera, Call::Capture);
+        let r = self.inner.capture().await;
+        let frames_dropped = self.inner.frames_dropped();
+        let clock = self.tx.clock;
+        let (reply, blob) = match &r {
+            Ok(f) => (
+                Reply::Frame {
+                    stamp_ns: clock.ns(f.stamp),
+                    sequence: f.sequence,
+                    points: f.points_in_camera.len(),
+                    frames_dropped,
+                },
+                // The copy is a memcpy here; the shuffle and the
+                // compression happen on the writer's thread.
+                Blob::Points(f.points_in_camera.points.clone()),
+            ),
+            Err(e) => (Reply::Error(ErrorRecord::of(e)), Blob::None),
+        };
+        guard.end(reply, blob);
+        r
+    }
+
+    fn intrinsics(&self) -> Intrinsics {
+        self.inner.intrinsics()
+    }
+
+    fn range_m(&self) -> (f64, f64) {
+        self.inner.range_m()
+    }
+
+    fn frames_dropped(&self) -> u64 {
+        self.inner.frames_dropped()
+    }
+}
+
+struct TapedMav {
+    inner: Box<dyn Mav>,
+    tx: RecordTx,
+    follow: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for TapedMav {
+    fn drop(&mut self) {
+        self.follow.abort();
+    }
+}
+
+/// The video sink the driver writes into: each piece recorded as it
+/// arrives, then passed on.
+struct TapedSink {
+    inner: VideoSink,
+    tx: RecordTx,
+}
+
+impl std::io::Write for TapedSink {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        if n > 0 {
+            self.tx.send(
+                Entry::Video {
+                    t_ns: self.tx.clock.now_ns(),
+                },
+                Blob::Bytes(buf[..n].to_vec()),
+            );
+        }
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+#[async_trait]
+impl Mav for TapedMav {
+    async fn connect(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::Connect,
+            self.inner.connect(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn battery_pct(&mut self) -> Result<u8> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::BatteryPct,
+            self.inner.battery_pct(),
+            |&pct| Reply::Battery { pct },
+        )
+        .await
+    }
+
+    fn telemetry(&self) -> watch::Receiver<Option<MavTelemetry>> {
+        self.inner.telemetry()
+    }
+
+    async fn takeoff(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::Takeoff,
+            self.inner.takeoff(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn land(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::Land,
+            self.inner.land(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn emergency(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::Emergency,
+            self.inner.emergency(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn move_by(&mut self, offset_m: Vector3<f64>, speed_m_s: f64) -> Result<()> {
+        let call = Call::MoveBy {
+            offset_m: [offset_m.x, offset_m.y, offset_m.z],
+            speed_m_s,
+        };
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            call,
+            self.inner.move_by(offset_m, speed_m_s),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn rotate(&mut self, yaw_rad: f64) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::Rotate { yaw_rad },
+            self.inner.rotate(yaw_rad),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn hover(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::Hover,
+            self.inner.hover(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn rc(&mut self, command: RcCommand) -> Result<()> {
+        let call = Call::Rc {
+            roll: command.roll,
+            pitch: command.pitch,
+            throttle: command.throttle,
+            yaw: command.yaw,
+        };
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            call,
+            self.inner.rc(command),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn keep_alive(&mut self) -> Result<()> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::KeepAlive,
+            self.inner.keep_alive(),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn video_on(&mut self, sink: VideoSink) -> Result<()> {
+        let sink: VideoSink = Box::new(TapedSink {
+            inner: sink,
+            tx: self.tx.clone(),
+        });
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::VideoOn,
+            self.inner.video_on(sink),
+            |()| Reply::Unit,
+        )
+        .await
+    }
+
+    async fn video_off(&mut self) -> Result<VideoStats> {
+        taped(
+            &self.tx,
+            DeviceName::Mav,
+            Call::VideoOff,
+            self.inner.video_off(),
+            |&s| Reply::video(s),
+        )
+        .await
+    }
+}
+
+/// What the writer did, for the run's summary.
+#[derive(Debug, Clone, Default)]
+struct WriterReport {
+    entries: u64,
+    bytes: u64,
+    cut: bool,
+    error: Option<String>,
+}
+
+/// The replay record of one run: its writer thread and the channel that
+/// feeds it.
+pub struct ReplayRecorder {
+    tx: RecordTx,
+    path: PathBuf,
+    thread: Option<std::thread::JoinHandle<WriterReport>>,
+}
+
+impl std::fmt::Debug for ReplayRecorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReplayRecorder")
+            .field("path", &self.path)
+            .finish()
+    }
+}
+
+impl ReplayRecorder {
+    /// Creates `dir/replay.mlr`, writes the header (from `source`, `seed`
+    /// and what `devices` say without being asked) and starts the writer;
+    /// `zero` is the run clock's zero. Returns the devices wrapped.
+    ///
+    /// # Errors
+    /// The file cannot be created or its writer started.
+    pub fn start(
+        dir: &Path,
+        zero: tokio::time::Instant,
+        source: RunSource,
+        seed: u64,
+        devices: Devices,
+    ) -> std::result::Result<(Self, Devices), (std::io::Error, Devices)> {
+        let path = dir.join(REPLAY_FILE);
+        let clock = Clock { zero };
+        let file = match crate::state_fs::create_file(&path) {
+            Ok(f) => f,
+            Err(e) => return Err((e, devices)),
+        };
+        let header = Header {
+            version: VERSION,
+            mission: source.mission,
+            carrier: source.carrier,
+            seed,
+            camera: CameraInfo::new(
+                devices.camera.intrinsics(),
+                devices.camera.range_m(),
+                devices.camera.frames_dropped(),
+            ),
+            named_rad: NAMED
+                .iter()
+                .map(|n| ((*n).to_owned(), devices.arm.named_configuration(n)))
+                .collect(),
+            telemetry: devices
+                .mav
+                .telemetry()
+                .borrow()
+                .as_ref()
+                .map(|t| Telemetry::of(t, &clock)),
+        };
+        let (sender, rx) = mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("replay-record".into())
+            .spawn(move || {
+                crate::supervisor::runtime::lower_current_thread_priority();
+                write_all(file, &header, rx)
+            });
+        let thread = match thread {
+            Ok(t) => t,
+            Err(e) => return Err((e, devices)),
+        };
+        let tx = RecordTx { tx: sender, clock };
+        let mut telemetry = devices.mav.telemetry();
+        let follow_tx = tx.clone();
+        let follow = tokio::spawn(async move {
+            while telemetry.changed().await.is_ok() {
+                let t = telemetry
+                    .borrow_and_update()
+                    .as_ref()
+                    .map(|t| Telemetry::of(t, &follow_tx.clock));
+                follow_tx.send(
+                    Entry::Telemetry {
+                        t_ns: follow_tx.clock.now_ns(),
+                        telemetry: t,
+                    },
+                    Blob::None,
+                );
+            }
+        });
+        let Devices {
+            base,
+            arm,
+            gripper,
+            camera,
+            mav,
+        } = devices;
+        let wrapped = Devices {
+            base: Box::new(TapedBase {
+                inner: base,
+                tx: tx.clone(),
+            }),
+            arm: Box::new(TapedArm {
+                inner: arm,
+                tx: tx.clone(),
+            }),
+            gripper: Box::new(TapedGripper {
+                inner: gripper,
+                tx: tx.clone(),
+            }),
+            camera: Box::new(TapedCamera {
+                inner: camera,
+                tx: tx.clone(),
+            }),
+            mav: Box::new(TapedMav {
+                inner: mav,
+                tx: tx.clone(),
+                follow,
+            }),
+        };
+        Ok((
+            Self {
+                tx,
+                path,
+                thread: Some(thread),
+            },
+            wrapped,
+        ))
+    }
+
+    /// Writes the end once everything queued is written, closes the file,
+    /// and says what it holds (for the run's summary).
+    pub fn finish(mut self) -> Value {
+        let report = self.close();
+        let bytes_file = std::fs::metadata(&self.path).map(|m| m.len()).ok();
+        json!({
+            "file": REPLAY_FILE,
+            "entries": report.entries,
+            "bytes_uncompressed": report.bytes,
+            "bytes_file": bytes_file,
+            "cut": report.cut,
+            "error": report.error,
+        })
+    }
+
+    fn close(&mut self) -> WriterReport {
+        let _ = self.tx.tx.send(Msg::Finish);
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(report)) => report,
+            Some(Err(_)) => WriterReport {
+                error: Some("the replay record's writer panicked".into()),
+                ..WriterReport::default()
+            },
+            None => WriterReport::default(),
+        }
+    }
+}
+
+impl Drop for ReplayRecorder {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.close();
+        }
+    }
+}
+
+/// The writer thread: the preamble, the header, each entry as it comes
+/// (until the size cap), the end.
+fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> WriterReport {
+    let mut report = WriterReport::default();
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    if let Err(e) = write_preamble(&mut out) {
+        report.error = Some(e.to_string());
+        return report;
+    }
+    let mut lz = encoder(out);
+    let mut write = |report: &mut WriterReport, entry: &Entry, blob: &[u8]| {
+        if report.error.is_some() {
+            return;
+        }
+        match write_entry(&mut lz, entry, blob) {
+            Ok(n) => {
+                report.entries += 1;
+                report.bytes += n;
+            }
+            Err(e) => report.error = Some(e.to_string()),
+        }
+    };
+    write(&mut report, &Entry::Header(header.clone()), &[]);
+    for msg in rx {
+        let Msg::Entry(entry, blob) = msg else { break };
+        if report.cut {
+            continue;
+        }
+        let blob = match blob {
+            Blob::None => Vec::new(),
+            Blob::Bytes(b) => b,
+            Blob::Points(p) => points_to_blob(&p),
+        };
+        if report.bytes + blob.len() as u64 + 4096 > MAX_RECORD_BYTES {
+            report.cut = true;
+            continue;
+        }
+        write(&mut report, &entry, &blob);
+    }
+    let end = Entry::End {
+        entries: report.entries,
+        cut: report.cut,
+    };
+    write(&mut report, &end, &[]);
+    if report.error.is_none() {
+        let flushed = lz
+            .finish()
+            .map_err(|e| e.to_string())
+            .and_then(|mut w| w.flush().map_err(|e| e.to_string()));
+        if let Err(e) = flushed {
+            report.error = Some(e);
+        }
+    }
+    report
+}

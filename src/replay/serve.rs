@@ -1,0 +1,572 @@
+//! The replay backends: each device trait served from the record. A call
+//! is answered with the next recorded call of its device when it is the
+//! same call with the same arguments, at the recorded time of its reply
+//! (its progress reports at theirs), on the tokio clock; anything else is
+//! answered `Rejected` with "replay diverged: …", the first such answer
+//! kept for the report. The MAV's telemetry and video are published at
+//! their recorded times by a task of their own.
+
+use std::collections::VecDeque;
+use std::io::Write as _;
+use std::sync::{Arc, Mutex};
+
+use async_trait::async_trait;
+use mavlaunch_hal::device::{
+    Arm, ArmState, DepthCamera, DepthFrame, Devices, GraspOutcome, GripStatus, Gripper,
+    GripperFault, Intrinsics, JointTrajectory, Mav, MavTelemetry, MobileBase, Progress, RcCommand,
+    VideoSink, VideoStats,
+};
+use mavlaunch_hal::{Device, Error, PointCloud, Pose, Result};
+use nalgebra::Vector3;
+use tokio::sync::watch;
+
+use super::record::{
+    Call, CallRecord, Clock, DeviceName, Entry, Header, PoseRecord, ReadEntry, Reply,
+    TrajectoryDigest, points_from_blob,
+};
+
+/// How replay keeps time: the tokio clock follows the record; with a
+/// speed, the wall clock is held back to the record's pace as well.
+#[derive(Debug, Clone, Copy)]
+pub struct Pace {
+    pub clock: Clock,
+    /// Recorded seconds per wall second; `None`: as fast as possible.
+    pub speed: Option<f64>,
+    pub wall_zero: std::time::Instant,
+}
+
+impl Pace {
+    /// Waits until `t_ns` on the run clock (a past time: at once).
+    ///
+    /// With a speed, the thread then sleeps until the wall clock catches
+    /// up: replay runs on a runtime of its own whose clock is paused, so
+    /// the block holds back that runtime's timers and nothing else.
+    pub async fn until(&self, t_ns: i64) {
+        tokio::time::sleep_until(self.clock.at(t_ns)).await;
+        if let Some(speed) = self.speed {
+            let due = std::time::Duration::from_secs_f64(t_ns.max(0) as f64 * 1e-9 / speed);
+            let target = self.wall_zero + due;
+            let now = std::time::Instant::now();
+            if target > now {
+                std::thread::sleep(target - now);
+            }
+        }
+    }
+}
+
+/// What every replay device shares: the pace, the first divergence, the
+/// count of replies served.
+#[derive(Debug)]
+pub struct Shared {
+    pub pace: Pace,
+    divergence: Mutex<Option<String>>,
+    served: Mutex<u64>,
+}
+
+impl Shared {
+    pub fn new(pace: Pace) -> Arc<Self> {
+        Arc::new(Self {
+            pace,
+            divergence: Mutex::new(None),
+            served: Mutex::new(0),
+        })
+    }
+
+    /// The first divergence, if any.
+    pub fn divergence(&self) -> Option<String> {
+        self.divergence.lock().map_or(None, |d| d.clone())
+    }
+
+    /// Recorded replies served.
+    pub fn served(&self) -> u64 {
+        self.served.lock().map_or(0, |n| *n)
+    }
+
+    fn diverged(&self, device: Device, what: String) -> Error {
+        let message = format!("replay diverged: {what}");
+        tracing::error!("{device}: {message}");
+        if let Ok(mut d) = self.divergence.lock() {
+            d.get_or_insert_with(|| format!("{device}: {message}"));
+        }
+        Error::rejected(device, message)
+    }
+}
+
+/// One device's recorded calls, in order.
+struct Script {
+    device: DeviceName,
+    calls: VecDeque<(CallRecord, Vec<u8>)>,
+    shared: Arc<Shared>,
+}
+
+impl Script {
+    fn diverged(&self, what: String) -> Error {
+        self.shared.diverged(self.device.device(), what)
+    }
+
+    /// Serves `call`: the recorded call's reply (and blob) at its time,
+    /// its progress reported on the way; never returns for a call the
+    /// run's caller dropped (the caller drops it again).
+    async fn serve(&mut self, call: Call, progress: Option<&Progress>) -> Result<(Reply, Vec<u8>)> {
+        let (record, blob) = match self.calls.front() {
+            Some((r, _)) if r.call == call => match self.calls.pop_front() {
+                Some(next) => next,
+                None => return Err(self.diverged("the record ran out".into())),
+            },
+            Some((r, _)) => {
+                let what = format!(
+                    "asked {}, the run asked {} (at t = {:.3} s)",
+                    describe(&call),
+                    describe(&r.call),
+                    r.t_start_ns as f64 * 1e-9
+                );
+                return Err(self.diverged(what));
+            }
+            None => {
+                let what = format!(
+                    "asked {} after the run's last call to the {}",
+                    describe(&call),
+                    self.device.device()
+                );
+                return Err(self.diverged(what));
+            }
+        };
+        if let Ok(mut n) = self.shared.served.lock() {
+            *n += 1;
+        }
+        let pace = self.shared.pace;
+        if record.reply == Reply::Dropped {
+            std::future::pending::<()>().await;
+        }
+        // Once replay has diverged the record's times no longer fit: what
+        // still matches (the abort's stops) is answered at once.
+        let on_time = self.shared.divergence().is_none();
+        if let Some(progress) = progress {
+            for &(t, f) in &record.progress {
+                if on_time {
+                    pace.until(t).await;
+                }
+                progress.report(f);
+            }
+        }
+        if on_time {
+            pace.until(record.t_end_ns).await;
+        }
+        match record.reply {
+            Reply::Error(e) => Err(e.error(self.device.device()).unwrap_or_else(|| {
+                self.diverged(format!("the record holds an error of kind {:?}", e.kind))
+            })),
+            reply => Ok((reply, blob)),
+        }
+    }
+
+    fn wrong(&self, call: &Call, reply: &Reply) -> Error {
+        self.diverged(format!(
+            "the record answers {} with {reply:?}",
+            describe(call)
+        ))
+    }
+
+    async fn unit(&mut self, call: Call, progress: Option<&Progress>) -> Result<()> {
+        match self.serve(call.clone(), progress).await? {
+            (Reply::Unit, _) => Ok(()),
+            (r, _) => Err(self.wrong(&call, &r)),
+        }
+    }
+}
+
+/// A call as a person reads it.
+fn describe(call: &Call) -> String {
+    match call {
+        Call::Execute { trajectory: t } => format!(
+            "execute a trajectory of {} samples at {} s ending at {:?} rad (CRC {:08x})",
+            t.samples, t.dt_s, t.last_rad, t.crc32
+        ),
+        other => serde_json::to_string(other).unwrap_or_else(|_| format!("{other:?}")),
+    }
+}
+
+struct ReplayBase(Script);
+
+#[async_trait]
+impl MobileBase for ReplayBase {
+    async fn navigate(&mut self, world_from_goal: &Pose, progress: &Progress) -> Result<Pose> {
+        let call = Call::Navigate {
+            goal: PoseRecord::of(world_from_goal),
+        };
+        match self.0.serve(call.clone(), Some(progress)).await? {
+            (Reply::Pose(p), _) => Ok(p.pose()),
+            (r, _) => Err(self.0.wrong(&call, &r)),
+        }
+    }
+
+    async fn stop(&mut self) -> Result<()> {
+        self.0.unit(Call::Stop, None).await
+    }
+
+    async fn pose(&mut self) -> Result<Pose> {
+        match self.0.serve(Call::Pose, None).await? {
+            (Reply::Pose(p), _) => Ok(p.pose()),
+            (r, _) => Err(self.0.wrong(&Call::Pose, &r)),
+        }
+    }
+
+    async fn is_moving(&mut self) -> Result<bool> {
+        match self.0.serve(Call::IsMoving, None).await? {
+            (Reply::Bool { value }, _) => Ok(value),
+            (r, _) => Err(self.0.wrong(&Call::IsMoving, &r)),
+        }
+    }
+}
+
+struct ReplayArm {
+    script: Script,
+    named: Vec<(String, Option<[f64; 6]>)>,
+}
+
+#[async_trait]
+impl Arm for ReplayArm {
+    async fn state(&mut self) -> Result<ArmState> {
+        let clock = self.script.shared.pace.clock;
+        match self.script.serve(Call::State, None).await? {
+            (Reply::ArmState(s), _) => Ok(s.state(&clock)),
+            (r, _) => Err(self.script.wrong(&Call::State, &r)),
+        }
+    }
+
+    async fn execute(&mut self, trajectory: &JointTrajectory, progress: &Progress) -> Result<()> {
+        let call = Call::Execute {
+            trajectory: TrajectoryDigest::of(trajectory),
+        };
+        self.script.unit(call, Some(progress)).await
+    }
+
+    async fn stop(&mut self) -> Result<()> {
+        self.script.unit(Call::Stop, None).await
+    }
+
+    async fn clear_protective_stop(&mut self) -> Result<()> {
+        self.script.unit(Call::ClearProtectiveStop, None).await
+    }
+
+    fn named_configuration(&self, name: &str) -> Option<[f64; 6]> {
+        match self.named.iter().find(|(n, _)| n == name) {
+            Some((_, q)) => *q,
+            None => {
+                let _ = self.script.diverged(format!(
+                    "the arm's named configuration {name:?}, which the record does not hold"
+                ));
+                None
+            }
+        }
+    }
+
+    async fn move_to_named(&mut self, name: &str, progress: &Progress) -> Result<()> {
+        let call = Call::MoveToNamed {
+            name: name.to_owned(),
+        };
+        self.script.unit(call, Some(progress)).await
+    }
+}
+
+struct ReplayGripper(Script);
+
+#[async_trait]
+impl Gripper for ReplayGripper {
+    async fn activate(&mut self) -> Result<()> {
+        self.0.unit(Call::Activate, None).await
+    }
+
+    async fn open(&mut self) -> Result<()> {
+        self.0.unit(Call::Open, None).await
+    }
+
+    async fn close(&mut self, force_n: f64, speed_m_s: f64) -> Result<GraspOutcome> {
+        let call = Call::Close { force_n, speed_m_s };
+        match self.0.serve(call.clone(), None).await? {
+            (Reply::Grasped { width_m }, _) => Ok(GraspOutcome::Grasped { width_m }),
+            (Reply::Missed, _) => Ok(GraspOutcome::Missed),
+            (r, _) => Err(self.0.wrong(&call, &r)),
+        }
+    }
+
+    async fn position_m(&mut self) -> Result<f64> {
+        match self.0.serve(Call::PositionM, None).await? {
+            (Reply::Meters { value }, _) => Ok(value),
+            (r, _) => Err(self.0.wrong(&Call::PositionM, &r)),
+        }
+    }
+
+    async fn fault(&mut self) -> Result<Option<GripperFault>> {
+        match self.0.serve(Call::Fault, None).await? {
+            (Reply::Fault { fault }, _) => {
+                Ok(fault.map(|(code, description)| GripperFault { code, description }))
+            }
+            (r, _) => Err(self.0.wrong(&Call::Fault, &r)),
+        }
+    }
+
+    async fn grip_status(&mut self) -> Result<GripStatus> {
+        match self.0.serve(Call::GripStatus, None).await? {
+            (Reply::Grip { status, width_m }, _) => match status.as_str() {
+                "moving" => Ok(GripStatus::Moving { width_m }),
+                "holding" => Ok(GripStatus::Holding { width_m }),
+                "empty" => Ok(GripStatus::Empty { width_m }),
+                _ => Err(self
+                    .0
+                    .diverged(format!("a grip status {status:?} in the record"))),
+            },
+            (r, _) => Err(self.0.wrong(&Call::GripStatus, &r)),
+        }
+    }
+}
+
+struct ReplayCamera {
+    script: Script,
+    intrinsics: Intrinsics,
+    range_m: (f64, f64),
+    frames_dropped: u64,
+}
+
+#[async_trait]
+impl DepthCamera for ReplayCamera {
+    async fn capture(&mut self) -> Result<DepthFrame> {
+        let clock = self.script.shared.pace.clock;
+        match self.script.serve(Call::Capture, None).await? {
+            (
+                Reply::Frame {
+                    stamp_ns,
+                    sequence,
+                    points,
+                    frames_dropped,
+                },
+                blob,
+            ) => {
+                let Some(points) = points_from_blob(&blob, points) else {
+                    return Err(self.script.diverged(format!(
+                        "a frame of {points} points in {} bytes in the record",
+                        blob.len()
+                    )));
+                };
+                self.frames_dropped = frames_dropped;
+                Ok(DepthFrame {
+                    points_in_camera: PointCloud::new(points),
+                    stamp: clock.at(stamp_ns),
+                    sequence,
+                })
+            }
+            (r, _) => Err(self.script.wrong(&Call::Capture, &r)),
+        }
+    }
+
+    fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics
+    }
+
+    fn range_m(&self) -> (f64, f64) {
+        self.range_m
+    }
+
+    fn frames_dropped(&self) -> u64 {
+        self.frames_dropped
+    }
+}
+
+type SharedSink = Arc<Mutex<Option<VideoSink>>>;
+
+struct ReplayMav {
+    script: Script,
+    telemetry: watch::Receiver<Option<MavTelemetry>>,
+    sink: SharedSink,
+    publisher: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for ReplayMav {
+    fn drop(&mut self) {
+        self.publisher.abort();
+    }
+}
+
+/// What the MAV's publisher sends at its time.
+enum Timed {
+    Telemetry(Option<MavTelemetry>),
+    Video(Vec<u8>),
+}
+
+#[async_trait]
+impl Mav for ReplayMav {
+    async fn connect(&mut self) -> Result<()> {
+        self.script.unit(Call::Connect, None).await
+    }
+
+    async fn battery_pct(&mut self) -> Result<u8> {
+        match self.script.serve(Call::BatteryPct, None).await? {
+            (Reply::Battery { pct }, _) => Ok(pct),
+            (r, _) => Err(self.script.wrong(&Call::BatteryPct, &r)),
+        }
+    }
+
+    fn telemetry(&self) -> watch::Receiver<Option<MavTelemetry>> {
+        self.telemetry.clone()
+    }
+
+    async fn takeoff(&mut self) -> Result<()> {
+        self.script.unit(Call::Takeoff, None).await
+    }
+
+    async fn land(&mut self) -> Result<()> {
+        self.script.unit(Call::Land, None).await
+    }
+
+    async fn emergency(&mut self) -> Result<()> {
+        self.script.unit(Call::Emergency, None).await
+    }
+
+    async fn move_by(&mut self, offset_m: Vector3<f64>, speed_m_s: f64) -> Result<()> {
+        let call = Call::MoveBy {
+            offset_m: [offset_m.x, offset_m.y, offset_m.z],
+            speed_m_s,
+        };
+        self.script.unit(call, None).await
+    }
+
+    async fn rotate(&mut self, yaw_rad: f64) -> Result<()> {
+        self.script.unit(Call::Rotate { yaw_rad }, None).await
+    }
+
+    async fn hover(&mut self) -> Result<()> {
+        self.script.unit(Call::Hover, None).await
+    }
+
+    async fn rc(&mut self, command: RcCommand) -> Result<()> {
+        let call = Call::Rc {
+            roll: command.roll,
+            pitch: command.pitch,
+            throttle: command.throttle,
+            yaw: command.yaw,
+        };
+        self.script.unit(call, None).await
+    }
+
+    async fn keep_alive(&mut self) -> Result<()> {
+        self.script.unit(Call::KeepAlive, None).await
+    }
+
+    async fn video_on(&mut self, sink: VideoSink) -> Result<()> {
+        // The sink is the publisher's from the call on: the run's driver
+        // had it from then, and bytes may come before the reply.
+        if let Ok(mut s) = self.sink.lock() {
+            *s = Some(sink);
+        }
+        self.script.unit(Call::VideoOn, None).await
+    }
+
+    async fn video_off(&mut self) -> Result<VideoStats> {
+        let r = self.script.serve(Call::VideoOff, None).await;
+        let sink = self.sink.lock().ok().and_then(|mut s| s.take());
+        if let Some(mut sink) = sink {
+            let _ = sink.flush();
+        }
+        match r? {
+            (
+                Reply::Video {
+                    bytes,
+                    frames,
+                    datagrams,
+                },
+                _,
+            ) => Ok(VideoStats {
+                bytes,
+                frames,
+                datagrams,
+            }),
+            (r, _) => Err(self.script.wrong(&Call::VideoOff, &r)),
+        }
+    }
+}
+
+/// The replay's devices over the record's entries (from within the
+/// runtime that runs the replay: the MAV's publisher is a task).
+pub fn devices(header: &Header, entries: Vec<ReadEntry>, shared: &Arc<Shared>) -> Devices {
+    let clock = shared.pace.clock;
+    let mut queues: [VecDeque<(CallRecord, Vec<u8>)>; 5] = Default::default();
+    let mut timed: Vec<(i64, Timed)> = Vec::new();
+    for ReadEntry { entry, blob } in entries {
+        match entry {
+            Entry::Call(c) => {
+                let k = match c.device {
+                    DeviceName::Base => 0,
+                    DeviceName::Arm => 1,
+                    DeviceName::Gripper => 2,
+                    DeviceName::Camera => 3,
+                    DeviceName::Mav => 4,
+                };
+                queues[k].push_back((c, blob));
+            }
+            Entry::Telemetry { t_ns, telemetry } => timed.push((
+                t_ns,
+                Timed::Telemetry(telemetry.map(|t| t.telemetry(&clock))),
+            )),
+            Entry::Video { t_ns } => timed.push((t_ns, Timed::Video(blob))),
+            Entry::Header(_) | Entry::End { .. } => {}
+        }
+    }
+    // Written from several tasks: in time order, ties as written.
+    timed.sort_by_key(|(t, _)| *t);
+    let [base, arm, gripper, camera, mav] = queues;
+    let script = |device, calls| Script {
+        device,
+        calls,
+        shared: shared.clone(),
+    };
+    let (telemetry_tx, telemetry) = watch::channel(header.telemetry.map(|t| t.telemetry(&clock)));
+    let sink: SharedSink = Arc::new(Mutex::new(None));
+    let publisher = tokio::spawn(publish(timed, telemetry_tx, sink.clone(), shared.pace));
+    Devices {
+        base: Box::new(ReplayBase(script(DeviceName::Base, base))),
+        arm: Box::new(ReplayArm {
+            script: script(DeviceName::Arm, arm),
+            named: header.named_rad.clone(),
+        }),
+        gripper: Box::new(ReplayGripper(script(DeviceName::Gripper, gripper))),
+        camera: Box::new(ReplayCamera {
+            script: script(DeviceName::Camera, camera),
+            intrinsics: header.camera.intrinsics(),
+            range_m: header.camera.range_m,
+            frames_dropped: header.camera.frames_dropped,
+        }),
+        mav: Box::new(ReplayMav {
+            script: script(DeviceName::Mav, mav),
+            telemetry,
+            sink,
+            publisher,
+        }),
+    }
+}
+
+/// The MAV's telemetry and video, each at its recorded time.
+async fn publish(
+    timed: Vec<(i64, Timed)>,
+    telemetry: watch::Sender<Option<MavTelemetry>>,
+    sink: SharedSink,
+    pace: Pace,
+) {
+    for (t_ns, what) in timed {
+        pace.until(t_ns).await;
+        match what {
+            Timed::Telemetry(t) => {
+                telemetry.send_replace(t);
+            }
+            Timed::Video(bytes) => {
+                if let Ok(mut s) = sink.lock()
+                    && let Some(sink) = s.as_mut()
+                    && let Err(e) = sink.write_all(&bytes)
+                {
+                    tracing::warn!("the replayed video's sink: {e}");
+                }
+            }
+        }
+    }
+    // The stream stays open (its last value holds) until the MAV is dropped.
+    std::future::pending::<()>().await;
+}
