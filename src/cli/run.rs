@@ -37,7 +37,8 @@ pub struct RunArgs {
     /// live_hosts` allows another; read-only.
     #[arg(long, value_name = "ADDR")]
     pub live: Option<std::net::SocketAddr>,
-    /// Leaves out the recording (`run.mcap`), to measure what it costs.
+    /// Leaves out the recordings (`run.mcap` and the replay record
+    /// `replay.mlr`), to measure what they cost.
     #[arg(long, conflicts_with = "live")]
     pub no_recording: bool,
 }
@@ -92,6 +93,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
 
     // The files as they were read, for the replay record.
     let source = match RunSource::read(&args.mission, args.carrier.as_deref()) {
+        Ok(_) if args.no_recording => None,
         Ok(s) => Some(s),
         Err(e) => {
             eprintln!("{e}");

@@ -30,6 +30,10 @@ use crate::supervisor::custody::Custody;
 use crate::supervisor::events::{Event, EventKind};
 use crate::supervisor::products::LaunchProducts;
 
+/// How long the thread sleeps after it has emptied its queue, so that
+/// samples are taken in batches (the live view lags by at most this).
+pub(crate) const BATCH_PAUSE: std::time::Duration = std::time::Duration::from_millis(20);
+
 /// Points of the tool path drawn at most.
 const PATH_POINTS: usize = 400;
 
@@ -157,11 +161,19 @@ pub fn run(
         video_ns: 0,
     };
     let mut end_ns = 0;
-    for sample in rx {
-        if let Sample::Finish = sample {
-            break;
+    'run: while let Ok(first) = rx.recv() {
+        let mut next = Some(first);
+        while let Some(sample) = next {
+            if let Sample::Finish = sample {
+                break 'run;
+            }
+            w.handle(sample, &mut end_ns);
+            next = rx.try_recv().ok();
         }
-        w.handle(sample, &mut end_ns);
+        // Taken in batches: while this thread sleeps, a sender queues
+        // without waking it (no futex wake on the supervisor's threads,
+        // no park and unpark here per sample).
+        std::thread::sleep(BATCH_PAUSE);
     }
     if let Some(unit) = w.video.finish() {
         let t = w.video_ns;
@@ -184,7 +196,7 @@ pub fn run(
 
 /// User and system CPU time of a `/proc` task, seconds (Linux; `None`
 /// elsewhere). `/proc` counts in USER_HZ, which is 100 on Linux.
-fn cpu_s(path: &str) -> Option<f64> {
+pub(crate) fn cpu_s(path: &str) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
     // The command name may hold spaces: count fields after its `)`.
     let rest = text.get(text.rfind(')')? + 2..)?;

@@ -30,6 +30,8 @@ use super::record::{
     VERSION, encoder, points_to_blob, write_entry, write_preamble,
 };
 
+const BATCH_PAUSE: std::time::Duration = std::time::Duration::from_millis(20);
+
 /// The arm's named configurations the record keeps (the supervisor asks
 /// for these only).
 pub const NAMED: [&str; 1] = ["rest"];
@@ -626,6 +628,8 @@ impl Mav for TapedMav {
 /// What the writer did, for the run's summary.
 #[derive(Debug, Clone, Default)]
 struct WriterReport {
+    /// CPU time the writer's thread used (Linux), seconds.
+    thread_cpu_s: Option<f64>,
     entries: u64,
     bytes: u64,
     cut: bool,
@@ -770,6 +774,7 @@ impl ReplayRecorder {
             "bytes_file": bytes_file,
             "cut": report.cut,
             "error": report.error,
+            "thread_cpu_s": report.thread_cpu_s,
         })
     }
 
@@ -817,8 +822,19 @@ fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> W
         }
     };
     write(&mut report, &Entry::Header(header.clone()), &[]);
-    for msg in rx {
+    let mut queued = rx.recv().ok();
+    while let Some(msg) = queued {
         let Msg::Entry(entry, blob) = msg else { break };
+        queued = match rx.try_recv() {
+            Ok(m) => Some(m),
+            // Taken in batches, as the recording's thread does: senders
+            // queue without waking this thread while it sleeps.
+            Err(mpsc::TryRecvError::Empty) => {
+                std::thread::sleep(BATCH_PAUSE);
+                rx.recv().ok()
+            }
+            Err(mpsc::TryRecvError::Disconnected) => None,
+        };
         if report.cut {
             continue;
         }
@@ -847,5 +863,6 @@ fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> W
             report.error = Some(e);
         }
     }
+    report.thread_cpu_s = crate::recording::thread_cpu_s();
     report
 }
