@@ -669,38 +669,29 @@ pub fn encoder<W: Write>(out: W) -> lz4_flex::frame::FrameEncoder<W> {
 /// Reads the whole record at `path`: its header, then every entry up to
 /// `End`. Every error names the file (and the entry where it is damaged).
 pub fn read(path: &Path) -> Result<(Header, Vec<ReadEntry>), RecordError> {
-    let file = crate::input::open_regular_capped(path, MAX_FILE_BYTES).map_err(|source| {
-        RecordError::Read {
+    // Whole, so that the frame's end can be checked: the decoder takes a
+    // stream that stops at a block's end as finished.
+    let bytes =
+        crate::input::read_regular(path, MAX_FILE_BYTES).map_err(|source| RecordError::Read {
             path: path.to_owned(),
             source,
-        }
-    })?;
-    let mut file = std::io::BufReader::new(file);
-    let mut pre = [0u8; 12];
-    if let Err(source) = file.read_exact(&mut pre) {
-        return Err(if source.kind() == std::io::ErrorKind::UnexpectedEof {
-            RecordError::Magic {
-                path: path.to_owned(),
-            }
-        } else {
-            RecordError::Read {
-                path: path.to_owned(),
-                source: source.into(),
-            }
-        });
-    }
-    if &pre[..8] != MAGIC {
+        })?;
+    if bytes.len() < 12 || &bytes[..8] != MAGIC {
         return Err(RecordError::Magic {
             path: path.to_owned(),
         });
     }
-    let version = u32::from_le_bytes([pre[8], pre[9], pre[10], pre[11]]);
+    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
     if version != VERSION {
         return Err(RecordError::Version {
             path: path.to_owned(),
             found: version,
         });
     }
+    // An LZ4 frame with a content checksum ends with the end mark (four
+    // zero bytes) and the checksum's four.
+    let ends_whole = bytes.len() >= 20 && bytes[bytes.len() - 8..bytes.len() - 4] == [0; 4];
+    let file = &bytes[12..];
     let mut lz = lz4_flex::frame::FrameDecoder::new(file);
     let damaged = |index: u64, what: String| RecordError::Damaged {
         path: path.to_owned(),
@@ -796,7 +787,11 @@ pub fn read(path: &Path) -> Result<(Header, Vec<ReadEntry>), RecordError> {
                 // The frame's end and its content checksum come after.
                 let mut rest = [0u8; 1];
                 return match read_full(&mut lz, &mut rest) {
-                    Ok(0) => Ok((header, entries)),
+                    Ok(0) if ends_whole => Ok((header, entries)),
+                    Ok(0) => Err(RecordError::Truncated {
+                        path: path.to_owned(),
+                        entries: index + 1,
+                    }),
                     Ok(_) => Err(damaged(index + 1, "bytes after the end".into())),
                     Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
                         Err(RecordError::Truncated {
@@ -858,6 +853,84 @@ mod tests {
             crate::supervisor::context::error_chain(&back),
             crate::supervisor::context::error_chain(&e)
         );
+    }
+
+    /// A small record: the header, one call, the end.
+    fn small_record() -> Vec<u8> {
+        let header = Header {
+            version: VERSION,
+            mission: SourceFile {
+                name: "m.toml".into(),
+                text: "name = \"m\"".into(),
+            },
+            carrier: None,
+            seed: 3,
+            camera: CameraInfo::new(Intrinsics::from_fov(4, 3, 1.0, 0.8), (0.25, 9.0), 0),
+            named_rad: vec![("rest".into(), Some([0.5; 6]))],
+            telemetry: None,
+        };
+        let call = Entry::Call(CallRecord {
+            device: DeviceName::Camera,
+            t_start_ns: 1,
+            t_end_ns: 2,
+            call: Call::Capture,
+            reply: Reply::Frame {
+                stamp_ns: -5,
+                sequence: 7,
+                points: 2,
+                frames_dropped: 0,
+            },
+            progress: vec![],
+        });
+        let blob = points_to_blob(&[Point3::new(1.0, 2.0, 3.0), Point3::new(f32::NAN, 0.0, 1.0)]);
+        let mut out = Vec::new();
+        write_preamble(&mut out).unwrap();
+        let mut lz = encoder(out);
+        write_entry(&mut lz, &Entry::Header(header), &[]).unwrap();
+        write_entry(&mut lz, &call, &blob).unwrap();
+        write_entry(
+            &mut lz,
+            &Entry::End {
+                entries: 2,
+                cut: false,
+            },
+            &[],
+        )
+        .unwrap();
+        lz.finish().unwrap()
+    }
+
+    #[test]
+    fn a_record_reads_back_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(REPLAY_FILE);
+        std::fs::write(&path, small_record()).unwrap();
+        let (header, entries) = read(&path).unwrap();
+        assert_eq!(header.seed, 3);
+        assert_eq!(entries.len(), 1);
+        assert!(matches!(&entries[0].entry, Entry::Call(c) if c.t_start_ns == 1));
+        assert_eq!(points_from_blob(&entries[0].blob, 2).unwrap()[0].y, 2.0);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(200))]
+        /// A flipped byte or a cut anywhere: an error naming the file,
+        /// never a panic, never a record read as if whole.
+        #[test]
+        fn damage_anywhere_is_an_error_naming_the_file(at in 0usize..10_000, flip in 1u8..=255, cut in proptest::bool::ANY) {
+            let good = small_record();
+            let at = at % good.len();
+            let bad = if cut { good[..at].to_vec() } else {
+                let mut b = good.clone();
+                b[at] ^= flip;
+                b
+            };
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join(REPLAY_FILE);
+            std::fs::write(&path, &bad).unwrap();
+            let e = read(&path).unwrap_err();
+            proptest::prop_assert!(e.to_string().contains(&path.display().to_string()), "{}", e);
+        }
     }
 
     #[test]
