@@ -108,6 +108,23 @@ impl Script {
     /// its progress reported on the way; never returns for a call the
     /// run's caller dropped (the caller drops it again).
     async fn serve(&mut self, call: Call, progress: Option<&Progress>) -> Result<(Reply, Vec<u8>)> {
+        // The grip watch polls while a motion runs and loses its race when
+        // the motion ends: how many polls came before the end is a matter
+        // of timers due at one instant. Polls that found the grip holding
+        // (they decided nothing) may be one more or one fewer in replay:
+        // a recorded one the replay skipped is passed over, and a poll
+        // past the recorded ones waits (the motion's end drops it).
+        if call == Call::GripStatus && self.calls.front().is_none_or(|(r, _)| r.call != call) {
+            std::future::pending::<()>().await;
+        }
+        while call != Call::GripStatus
+            && self
+                .calls
+                .front()
+                .is_some_and(|(r, _)| r.call == Call::GripStatus && holding(&r.reply))
+        {
+            self.calls.pop_front();
+        }
         let (record, blob) = match self.calls.front() {
             Some((r, _)) if r.call == call => match self.calls.pop_front() {
                 Some(next) => next,
@@ -172,6 +189,16 @@ impl Script {
             (Reply::Unit, _) => Ok(()),
             (r, _) => Err(self.wrong(&call, &r)),
         }
+    }
+}
+
+/// Whether a recorded grip status found the grip holding (or the poll
+/// was dropped: it found nothing).
+fn holding(reply: &Reply) -> bool {
+    match reply {
+        Reply::Grip { status, .. } => status == "holding",
+        Reply::Dropped => true,
+        _ => false,
     }
 }
 
