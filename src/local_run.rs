@@ -10,6 +10,7 @@ use tokio::sync::{mpsc, watch};
 
 use crate::config::{Carrier, Mission};
 use crate::devices::{self, StartError};
+use crate::replay::{ReplayRecorder, RunSource};
 use crate::ros2::Ros2Link;
 use crate::run_folder::{self, Record, RunFolder, RunFolderError};
 use crate::supervisor::context::{Ctx, Status};
@@ -47,12 +48,16 @@ pub async fn run_local(
         out,
         seed,
         Record::File,
+        None,
         started_with,
     )
     .await
 }
 
-/// [`run_local`], recorded as `record` says (`run.mcap`, live, or not).
+/// [`run_local`], recorded as `record` says (`run.mcap`, live, or not),
+/// and, given the files it was started from, with its replay record
+/// (`replay.mlr`: what every device answered, for `mavlaunch replay`).
+#[allow(clippy::too_many_arguments)]
 pub async fn run_local_with(
     carrier: Carrier,
     mission: Mission,
@@ -60,6 +65,7 @@ pub async fn run_local_with(
     out: &Path,
     seed: u64,
     record: Record,
+    source: Option<RunSource>,
     started_with: impl FnOnce(watch::Receiver<Status>, AbortLine),
 ) -> Result<Outcome, LocalRunError> {
     // On the ROS 2 graph before the devices start, so that subscribers
@@ -85,9 +91,26 @@ pub async fn run_local_with(
     }
     let folder = RunFolder::create_tapped(out, record, ros2.as_ref().map(Ros2Link::tap))?;
     let recorder = folder.recorder()?;
+    // The devices are wrapped on the run clock's zero.
+    let (replay, devices) = match source {
+        None => (
+            Err("no replay record: the run's files were not given".to_owned()),
+            started.devices,
+        ),
+        Some(source) => {
+            match ReplayRecorder::start(folder.dir(), folder.start(), source, seed, started.devices)
+            {
+                Ok((r, d)) => (Ok(r), d),
+                Err((e, d)) => {
+                    tracing::error!("the replay record: {e}");
+                    (Err(e.to_string()), d)
+                }
+            }
+        }
+    };
     let (_control_tx, control_rx) = mpsc::unbounded_channel();
     let (ctx, status) = Ctx::new(
-        started.devices,
+        devices,
         Arc::new(carrier),
         Arc::new(mission),
         recorder,
@@ -112,6 +135,14 @@ pub async fn run_local_with(
         ctx.recorder.events(),
         ctx.recorder.write_error(),
     );
+    let mut summary = summary;
+    if let Some(o) = summary.as_object_mut() {
+        let replay = match replay {
+            Ok(r) => r.finish(),
+            Err(e) => serde_json::json!({ "file": null, "error": e }),
+        };
+        o.insert("replay".into(), replay);
+    }
     folder.finish(summary)?;
     started.simulators.shutdown().await;
     #[cfg(feature = "ros2")]

@@ -12,6 +12,7 @@ use clap::Args;
 use mavlaunch::config::{self, Carrier, Mission};
 use mavlaunch::local_run::run_local_with;
 use mavlaunch::recording::Live;
+use mavlaunch::replay::RunSource;
 use mavlaunch::run_folder::Record;
 use mavlaunch::supervisor::Outcome;
 
@@ -36,7 +37,8 @@ pub struct RunArgs {
     /// live_hosts` allows another; read-only.
     #[arg(long, value_name = "ADDR")]
     pub live: Option<std::net::SocketAddr>,
-    /// Leaves out the recording (`run.mcap`), to measure what it costs.
+    /// Leaves out the recordings (`run.mcap` and the replay record
+    /// `replay.mlr`), to measure what they cost.
     #[arg(long, conflicts_with = "live")]
     pub no_recording: bool,
 }
@@ -89,6 +91,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| default_run_dir(&mission));
 
+    // The files as they were read, for the replay record.
+    let source = match RunSource::read(&args.mission, args.carrier.as_deref()) {
+        Ok(_) if args.no_recording => None,
+        Ok(s) => Some(s),
+        Err(e) => {
+            eprintln!("{e}");
+            return Ok(ExitCode::from(BAD_INPUT));
+        }
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -130,6 +141,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             &out,
             seed,
             record,
+            source,
             |status, line| {
                 display = Some(tokio::spawn(show_progress(status)));
                 ctrl_c = Some(tokio::spawn(async move {

@@ -23,6 +23,7 @@ mod planning;
 mod readme;
 mod recording;
 mod repeat;
+mod replay;
 mod robotiq;
 #[cfg(feature = "ros2")]
 mod ros2;
