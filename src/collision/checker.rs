@@ -7,6 +7,10 @@ use mavlaunch_hal::kinematics::{ArmKinematics, Joints};
 
 use super::env::Environment;
 use super::geometry::{BaseBox, Body, Part, self_collision_pairs};
+use super::lanes::{Centers, Kernel};
+
+#[cfg(test)]
+mod reference;
 
 /// Most spheres a robot model may have (they live on the stack per check).
 pub const MAX_SPHERES: usize = 160;
@@ -62,9 +66,15 @@ pub struct CollisionChecker {
     /// Per sphere, per joint: a bound on the distance from the joint's axis
     /// to the sphere's centre, whatever the configuration.
     sphere_levers_m: Vec<[f64; 6]>,
-    /// Per sphere, per joint at or above the sphere's frame: a bound on the
-    /// distance from the joint's axis to the sphere's centre.
-    axis_offsets_m: Vec<[f64; 6]>,
+    /// Per sphere: its radius (m), in lanes for the batch code.
+    radius_m: [f64; MAX_SPHERES],
+    /// Per body pair: where its sphere pairs start in `pair_levers`
+    /// (row-major, the first body's spheres by the second's).
+    pair_base: Vec<usize>,
+    /// Per sphere pair of every body pair: its growth's levers.
+    pair_levers: Vec<PairLever>,
+    /// The build of the batch code this CPU runs (same answers for all).
+    kernel: Kernel,
 }
 
 impl CollisionChecker {
@@ -99,8 +109,31 @@ impl CollisionChecker {
             .map(|&(lo, hi)| bounding_sphere(&spheres[lo..hi]))
             .collect();
         let carrier_hull = hull(&world_from_base, &carrier);
-        let sphere_levers_m = spheres.iter().map(|s| center_levers(&kin, s)).collect();
-        let axis_offsets_m = spheres.iter().map(|s| axis_offsets(&kin, s)).collect();
+        let sphere_levers_m: Vec<[f64; 6]> =
+            spheres.iter().map(|s| center_levers(&kin, s)).collect();
+        let axis_offsets_m: Vec<[f64; 6]> = spheres.iter().map(|s| axis_offsets(&kin, s)).collect();
+        let pairs = self_collision_pairs(bodies);
+        let mut pair_base = Vec::with_capacity(pairs.len());
+        let mut pair_levers = Vec::new();
+        for &(a, b) in &pairs {
+            pair_base.push(pair_levers.len());
+            let ((a0, a1), (b0, b1)) = (body_ranges[a], body_ranges[b]);
+            for i in a0..a1 {
+                for j in b0..b1 {
+                    pair_levers.push(PairLever::new(
+                        &spheres,
+                        &sphere_levers_m,
+                        &axis_offsets_m,
+                        i,
+                        j,
+                    ));
+                }
+            }
+        }
+        let mut radius_m = [0.0; MAX_SPHERES];
+        for (r, s) in radius_m.iter_mut().zip(&spheres) {
+            *r = s.radius_m;
+        }
         Ok(Self {
             kin,
             world_from_arm: world_from_base * base_from_arm,
@@ -110,14 +143,29 @@ impl CollisionChecker {
             spheres,
             body_ranges,
             body_bounds,
-            pairs: self_collision_pairs(bodies),
+            pairs,
             carrier,
             carrier_hull,
             env,
             lever_arms_m,
             sphere_levers_m,
-            axis_offsets_m,
+            radius_m,
+            pair_base,
+            pair_levers,
+            kernel: Kernel::detect(),
         })
+    }
+
+    /// The same checker running the baseline build of the batch code (for
+    /// tests and benchmarks: the answers are the same).
+    pub fn with_scalar_kernel(mut self) -> Self {
+        self.kernel = Kernel::scalar();
+        self
+    }
+
+    /// Whether the wide (AVX2) build of the batch code runs.
+    pub fn wide_kernel(&self) -> bool {
+        self.kernel.is_wide()
     }
 
     pub fn kinematics(&self) -> &ArmKinematics {
@@ -178,9 +226,18 @@ impl CollisionChecker {
         }
     }
 
-    /// Checks `q` with every sphere `k` grown by `grow_m[k]` (when given):
-    /// `Free` when the grown spheres are free, `Collides` when the spheres
-    /// themselves collide, `Near` when only the grown ones do.
+    /// Checks `q` with every sphere `k` grown by `growth.sphere_m[k]` (when
+    /// given): `Free` when the grown spheres are free, `Collides` when the
+    /// spheres themselves collide, `Near` when only the grown ones do.
+    ///
+    /// Which of the three is an order-free fact, so the work is ordered
+    /// cheapest first: the distance field's quick accept over every sphere
+    /// at once ([`Kernel::accepts`]), the real spheres' exact tests, the
+    /// carrier, the self-collision pairs, and only then, when nothing has
+    /// shown the configuration near yet, the grown spheres' exact tests
+    /// (large spheres, many cells). Without growth, the first collision
+    /// reported is the one the sequential check finds: environment in
+    /// sphere order, then carrier, then pairs.
     fn check_grown(&self, q: &Joints, growth: Option<&Growth>) -> Verdict {
         let limits = &self.kin.limits;
         for (j, v) in q.iter().enumerate() {
@@ -188,8 +245,7 @@ impl CollisionChecker {
                 return Verdict::Collides(Collision::Limits { joint: j });
             }
         }
-        let grow = |i: usize| growth.map_or(0.0, |g| g.sphere_m[i]);
-        let mut near = false;
+        let n = self.spheres.len();
         let frames = self.kin.link_frames(q);
         // Rotation matrices: a point transform is then 9 multiply-adds.
         let world_frames = frames.map(|f| {
@@ -199,69 +255,94 @@ impl CollisionChecker {
                 w.translation.vector,
             )
         });
-        let mut centers = [Point3::origin(); MAX_SPHERES];
-        for (i, s) in self.spheres.iter().enumerate() {
+        let mut centers = Centers::default();
+        for (k, s) in self.spheres.iter().enumerate() {
             let (r, t) = &world_frames[s.frame];
-            let c = Point3::from(r * s.center.coords + t);
-            let g = grow(i);
-            // Grown first while nothing is near yet; once something is
-            // (or the sphere does not move), only a real collision matters.
-            if near || g == 0.0 || self.env.sphere_collides(&c, s.radius_m + g) {
-                if self.env.sphere_collides(&c, s.radius_m) {
-                    return Verdict::Collides(Collision::Environment {
-                        part: self.parts[s.body],
-                    });
-                }
-                near |= g > 0.0;
-            }
-            centers[i] = c;
+            let c = r * s.center.coords + t;
+            centers.x_m[k] = c.x;
+            centers.y_m[k] = c.y;
+            centers.z_m[k] = c.z;
         }
-        for (i, s) in self.spheres.iter().enumerate() {
+        let center = |k: usize| Point3::new(centers.x_m[k], centers.y_m[k], centers.z_m[k]);
+        let grow = |k: usize| growth.map_or(0.0, |g| g.sphere_m[k]);
+        let tested = growth.map_or(&self.radius_m, |g| &g.radius_m);
+        let mut accept = [false; MAX_SPHERES];
+        self.kernel
+            .accepts(&self.env, &centers, tested, n, &mut accept);
+        // Spheres whose grown test is still open (their real one is free).
+        let mut open = [0u8; MAX_SPHERES];
+        let mut opened = 0usize;
+        for k in (0..n).filter(|&k| !accept[k]) {
+            let c = center(k);
+            if self.env.sphere_collides(&c, self.spheres[k].radius_m) {
+                return Verdict::Collides(Collision::Environment {
+                    part: self.parts[self.spheres[k].body],
+                });
+            }
+            if growth.is_some() {
+                // k < MAX_SPHERES <= 256.
+                open[opened] = k as u8;
+                opened += 1;
+            }
+        }
+        let mut near = false;
+        let (hull_center, hull_radius) = self.carrier_hull;
+        for (k, s) in self.spheres.iter().enumerate() {
             // The arm's base housing and first link stand on the carrier.
             if matches!(self.parts[s.body], Part::Link(0) | Part::Link(1)) {
                 continue;
             }
-            let radius = s.radius_m + if near { 0.0 } else { grow(i) };
-            // One bounding sphere around the whole carrier body first.
-            let (hull_center, hull_radius) = self.carrier_hull;
-            let reach = hull_radius + radius;
-            if (centers[i] - hull_center).norm_squared() > reach * reach {
+            let c = center(k);
+            // One bounding sphere around the whole carrier body first (the
+            // grown sphere's reach covers the real one's).
+            let reach = hull_radius + tested[k];
+            if (c - hull_center).norm_squared() > reach * reach {
                 continue;
             }
-            let in_base = self.world_from_base.inverse_transform_point(&centers[i]);
+            let in_base = self.world_from_base.inverse_transform_point(&c);
             let touches = |r: f64| {
                 self.carrier
                     .iter()
                     .any(|b| point_box_distance_sq(&in_base, b) <= r * r)
             };
-            if touches(radius) {
-                if radius == s.radius_m || touches(s.radius_m) {
-                    return Verdict::Collides(Collision::Carrier {
-                        part: self.parts[s.body],
-                    });
-                }
-                near = true;
+            let real_reach = hull_radius + s.radius_m;
+            if (c - hull_center).norm_squared() <= real_reach * real_reach && touches(s.radius_m) {
+                return Verdict::Collides(Collision::Carrier {
+                    part: self.parts[s.body],
+                });
             }
+            near |= growth.is_some() && !near && touches(tested[k]);
         }
-        // Each body's bounding sphere, world frame: pairs whose bounds are
-        // apart cannot touch.
+        // Each body's bounding sphere, world frame, grown by its fastest
+        // sphere's growth: pairs whose bounds are apart cannot touch.
         let mut bounds = [(Point3::origin(), 0.0); MAX_SPHERES];
-        for (b, (center, radius)) in self.body_bounds.iter().enumerate() {
+        for (b, (c, radius)) in self.body_bounds.iter().enumerate() {
             let (lo, hi) = self.body_ranges[b];
             let frame = self.spheres.get(lo).map_or(0, |s| s.frame);
             let (r, t) = &world_frames[frame];
             let most = (lo..hi).map(grow).fold(0.0, f64::max);
-            bounds[b] = (Point3::from(r * center.coords + t), *radius + most);
+            bounds[b] = (Point3::from(r * c.coords + t), *radius + most);
         }
-        for &(a, b) in &self.pairs {
+        for (p, &(a, b)) in self.pairs.iter().enumerate() {
             let reach = bounds[a].1 + bounds[b].1;
             if (bounds[a].0 - bounds[b].0).norm_squared() > reach * reach {
                 continue;
             }
             let (ra, rb) = (self.body_ranges[a], self.body_ranges[b]);
+            let width = rb.1 - rb.0;
             for i in ra.0..ra.1 {
+                let ci = center(i);
+                // Sphere i against b's bounding sphere first. That bound
+                // holds b's spheres grown by their largest growth, and no
+                // pair's growth exceeds its faster sphere's, so a sphere
+                // culled here neither touches nor nears any sphere of b.
+                let cull = bounds[b].1 + self.spheres[i].radius_m + grow(i) + CULL_MARGIN_M;
+                if (ci - bounds[b].0).norm_squared() > cull * cull {
+                    continue;
+                }
+                let row = self.pair_base[p] + (i - ra.0) * width;
                 for j in rb.0..rb.1 {
-                    let d2 = (centers[i] - centers[j]).norm_squared();
+                    let d2 = (ci - center(j)).norm_squared();
                     let r = self.spheres[i].radius_m + self.spheres[j].radius_m;
                     if d2 <= r * r {
                         return Verdict::Collides(Collision::SelfCollision {
@@ -269,12 +350,24 @@ impl CollisionChecker {
                             b: self.parts[b],
                         });
                     }
-                    if let Some(g) = growth {
-                        let grown = r + self.pair_growth(i, j, g);
-                        near |= d2 <= grown * grown;
+                    if let Some(g) = growth
+                        && !near
+                    {
+                        // No pair grows by more than its faster sphere.
+                        let most = r + grow(i).max(grow(j));
+                        if d2 <= most * most {
+                            let grown = r + self.pair_levers[row + j - rb.0].growth(g);
+                            near |= d2 <= grown * grown;
+                        }
                     }
                 }
             }
+        }
+        if !near {
+            near = open[..opened].iter().any(|&k| {
+                let k = usize::from(k);
+                self.env.sphere_collides(&center(k), tested[k])
+            });
         }
         if near { Verdict::Near } else { Verdict::Free }
     }
@@ -289,19 +382,14 @@ impl CollisionChecker {
     /// in between count, each by the lesser of its lever on the upper
     /// sphere and the lower sphere's distance from its axis (a rotation
     /// about an axis through one centre keeps the other's distance).
+    #[cfg(test)]
     fn pair_growth(&self, i: usize, j: usize, g: &Growth) -> f64 {
-        let (lo, hi) = if self.spheres[i].frame <= self.spheres[j].frame {
-            (i, j)
-        } else {
-            (j, i)
-        };
-        let (f_lo, f_hi) = (self.spheres[lo].frame, self.spheres[hi].frame);
-        let rate: f64 = (f_lo..f_hi)
-            .map(|joint| {
-                g.dq[joint] * self.sphere_levers_m[hi][joint].min(self.axis_offsets_m[lo][joint])
-            })
-            .sum();
-        rate * g.half + GROWTH_FLOOR_M
+        let axis_offsets_m: Vec<[f64; 6]> = self
+            .spheres
+            .iter()
+            .map(|s| axis_offsets(&self.kin, s))
+            .collect();
+        PairLever::new(&self.spheres, &self.sphere_levers_m, &axis_offsets_m, i, j).growth(g)
     }
 
     /// How far (m) each sphere's centre may move per unit of the straight
@@ -332,7 +420,17 @@ impl CollisionChecker {
     /// [`MIN_GROWTH_M`] of an obstacle, or that needs more than
     /// [`MAX_MOTION_CHECKS`] configurations, counts as blocked.
     pub fn motion_free(&self, a: &Joints, b: &Joints) -> bool {
-        if !self.config_free(b) {
+        self.motion_free_by(a, b, |q, g| self.check_grown(q, g))
+    }
+
+    /// [`Self::motion_free`] with the configuration check given.
+    fn motion_free_by(
+        &self,
+        a: &Joints,
+        b: &Joints,
+        check: impl Fn(&Joints, Option<&Growth>) -> Verdict,
+    ) -> bool {
+        if !matches!(check(b, None), Verdict::Free | Verdict::Near) {
             return false;
         }
         let rates = self.travel_rates(a, b);
@@ -346,6 +444,7 @@ impl CollisionChecker {
         let at = |t: f64| -> Joints { std::array::from_fn(|j| a[j] + (b[j] - a[j]) * t) };
         let mut growth = Growth {
             sphere_m: [0.0; MAX_SPHERES],
+            radius_m: [0.0; MAX_SPHERES],
             dq: std::array::from_fn(|j| (b[j] - a[j]).abs()),
             half: 0.5,
         };
@@ -355,8 +454,10 @@ impl CollisionChecker {
         while !level.is_empty() {
             // Rounding of the midpoint's joints and of the FK is far below
             // this floor on the growth.
-            for (g, r) in growth.sphere_m.iter_mut().zip(&rates) {
-                *g = r * growth.half + GROWTH_FLOOR_M;
+            for (k, s) in self.spheres.iter().enumerate() {
+                let g = rates[k] * growth.half + GROWTH_FLOOR_M;
+                growth.sphere_m[k] = g;
+                growth.radius_m[k] = s.radius_m + g;
             }
             let split = top * growth.half >= MIN_GROWTH_M;
             for &(t0, t1) in &level {
@@ -365,7 +466,7 @@ impl CollisionChecker {
                     return false;
                 }
                 let tm = 0.5 * (t0 + t1);
-                match self.check_grown(&at(tm), Some(&growth)) {
+                match check(&at(tm), Some(&growth)) {
                     Verdict::Free => {}
                     Verdict::Collides(_) => return false,
                     Verdict::Near if !split => return false,
@@ -384,17 +485,67 @@ impl CollisionChecker {
 }
 
 /// The growth of one level of a motion check.
+#[derive(Debug, Clone)]
 struct Growth {
     /// Per sphere: how far its centre may be from where it is at the
     /// interval's midpoint.
     sphere_m: [f64; MAX_SPHERES],
+    /// Per sphere: its radius plus that growth (m).
+    radius_m: [f64; MAX_SPHERES],
     /// Per joint: the motion's whole travel, |b - a|.
     dq: [f64; 6],
     /// Half the interval's length, in units of the whole motion.
     half: f64,
 }
 
+/// The levers of one self-collision sphere pair's growth: only the joints
+/// between the two spheres' frames change their distance, each by the
+/// lesser of its lever on the upper sphere and the lower sphere's distance
+/// from its axis (a rotation about an axis through one centre keeps the
+/// other's distance).
+#[derive(Debug, Clone, Copy)]
+struct PairLever {
+    /// The joints `from..to` between the two frames.
+    from: usize,
+    to: usize,
+    lever_m: [f64; 6],
+}
+
+impl PairLever {
+    fn new(
+        spheres: &[FlatSphere],
+        sphere_levers_m: &[[f64; 6]],
+        axis_offsets_m: &[[f64; 6]],
+        i: usize,
+        j: usize,
+    ) -> Self {
+        let (lo, hi) = if spheres[i].frame <= spheres[j].frame {
+            (i, j)
+        } else {
+            (j, i)
+        };
+        Self {
+            from: spheres[lo].frame,
+            to: spheres[hi].frame,
+            lever_m: std::array::from_fn(|joint| {
+                sphere_levers_m[hi][joint].min(axis_offsets_m[lo][joint])
+            }),
+        }
+    }
+
+    /// How much the pair's distance may change within `g.half` of the
+    /// midpoint.
+    #[inline]
+    fn growth(&self, g: &Growth) -> f64 {
+        let rate: f64 = (self.from..self.to)
+            .map(|joint| g.dq[joint] * self.lever_m[joint])
+            .sum();
+        rate * g.half + GROWTH_FLOOR_M
+    }
+}
+
 /// What a configuration check with grown spheres found.
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum Verdict {
     Free,
     /// Only the grown spheres collide.
@@ -415,6 +566,11 @@ pub const MAX_MOTION_CHECKS: usize = 1 << 13;
 /// Added to every sphere's growth in a motion check: covers the rounding
 /// of interpolated joints and of the forward kinematics (about 1e-15 m).
 const GROWTH_FLOOR_M: f64 = 1e-9;
+
+/// Slack (m) of the per-sphere cull of self-collision pairs, far above the
+/// rounding of the transformed centres (about 1e-15 m), so that the cull
+/// never skips a pair the exact test would count.
+const CULL_MARGIN_M: f64 = 1e-6;
 
 /// A sphere containing every given sphere (centred on their mean).
 fn bounding_sphere(spheres: &[FlatSphere]) -> (Point3<f64>, f64) {
@@ -593,6 +749,83 @@ mod tests {
         }
     }
 
+    /// The checker at the lab mock-up's site, the MAV in the closed gripper
+    /// (the benchmark's setup: 6 328 obstacle voxels around the arm).
+    fn lab_checker() -> CollisionChecker {
+        let mission = crate::config::load_mission("missions/lab-mockup.toml").unwrap();
+        let scene = crate::config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
+        crate::planning::site_setup(
+            &Carrier::builtin(),
+            &mission,
+            &scene,
+            crate::site::Tool::ClosedWithMav,
+        )
+        .unwrap()
+        .checker
+    }
+
+    /// The batch check, on both builds of its kernel, gives the sequential
+    /// check's verdict on seeded configurations (within and beyond the
+    /// limits) with and without growth, the same first collision without
+    /// growth, and the same answer on seeded motions: every decision of the
+    /// planner is the one the sequential check made.
+    #[test]
+    fn the_fast_check_agrees_with_the_sequential_one_on_both_kernels() {
+        use rand_chacha::ChaCha8Rng;
+        use rand_core::{Rng, SeedableRng};
+        let wide = lab_checker();
+        let scalar = wide.clone().with_scalar_kernel();
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let mut unit = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let limits = wide.kin.limits;
+        let mut seen = [0usize; 3];
+        let kind = |v: &Verdict| match v {
+            Verdict::Free => 0,
+            Verdict::Near => 1,
+            Verdict::Collides(_) => 2,
+        };
+        for round in 0..1500 {
+            let a: Joints = std::array::from_fn(|j| {
+                let (lo, hi) = (limits.min_rad[j], limits.max_rad[j]);
+                // A few beyond the limits.
+                lo + (unit() * 1.02 - 0.01) * (hi - lo)
+            });
+            let step = [0.6, 0.1, 0.01][round % 3];
+            let b: Joints = std::array::from_fn(|j| a[j] + (unit() - 0.5) * 2.0 * step);
+            let want = wide.reference_check_grown(&a, None);
+            for c in [&wide, &scalar] {
+                assert_eq!(c.check_grown(&a, None), want, "round {round}: {a:?}");
+            }
+            seen[kind(&want)] += 1;
+            let rates = wide.travel_rates(&a, &b);
+            for half in [0.5, 0.125, 1.0 / 64.0, 1.0 / 4096.0] {
+                let mut g = Growth {
+                    sphere_m: [0.0; MAX_SPHERES],
+                    radius_m: [0.0; MAX_SPHERES],
+                    dq: std::array::from_fn(|j| (b[j] - a[j]).abs()),
+                    half,
+                };
+                for (k, s) in wide.spheres.iter().enumerate() {
+                    g.sphere_m[k] = rates[k] * half + GROWTH_FLOOR_M;
+                    g.radius_m[k] = s.radius_m + g.sphere_m[k];
+                }
+                let want = kind(&wide.reference_check_grown(&a, Some(&g)));
+                seen[want] += 1;
+                for c in [&wide, &scalar] {
+                    assert_eq!(kind(&c.check_grown(&a, Some(&g))), want, "round {round}");
+                }
+            }
+            if round % 3 == 0 {
+                let want = wide.motion_free_by(&a, &b, |q, g| wide.reference_check_grown(q, g));
+                for c in [&wide, &scalar] {
+                    assert_eq!(c.motion_free(&a, &b), want, "round {round}");
+                }
+            }
+        }
+        // Every verdict occurs often, or the comparison means little.
+        assert!(seen.iter().all(|&n| n > 150), "{seen:?}");
+    }
+
     /// The travel bounds hold: over seeded straight motions, no sphere
     /// centre moves farther than its rate allows, and no pair's distance
     /// changes by more than its pair rate (the bounds a motion check rests
@@ -611,6 +844,7 @@ mod tests {
             let rates = c.travel_rates(&a, &b);
             let g = Growth {
                 sphere_m: [0.0; MAX_SPHERES],
+                radius_m: [0.0; MAX_SPHERES],
                 dq: std::array::from_fn(|j| (b[j] - a[j]).abs()),
                 half: 1.0,
             };

@@ -188,8 +188,18 @@ impl Environment {
         pass(&mut d, ny, nx, starts_y);
         let starts_z: Vec<usize> = (0..nx * ny).collect();
         pass(&mut d, nz, nx * ny, starts_z);
+        // Rounded down to f32, so the quick accept never rests on a
+        // distance larger than the true one.
         d.iter()
-            .map(|&sq| (sq.sqrt() * self.voxel_m).min(f64::from(f32::MAX)) as f32)
+            .map(|&sq| {
+                let metres = (sq.sqrt() * self.voxel_m).min(f64::from(f32::MAX));
+                let single = metres as f32;
+                if f64::from(single) > metres {
+                    single.next_down()
+                } else {
+                    single
+                }
+            })
             .collect()
     }
 
@@ -197,13 +207,35 @@ impl Environment {
     /// the grid. Exact against the voxel cubes.
     #[inline]
     pub fn sphere_collides(&self, center: &Point3<f64>, radius_m: f64) -> bool {
+        // Outside (or reaching outside) the grid counts as a collision: the
+        // planning region must contain everything the robot may sweep.
+        let Some(at) = self.locate(center, radius_m) else {
+            return true;
+        };
+        if self.clear_at(&at, radius_m) {
+            return false;
+        }
+        self.exact(&at, radius_m)
+    }
+
+    /// Whether the distance field alone shows the sphere inside the grid
+    /// and clear of every obstacle (the quick accept of
+    /// [`Self::sphere_collides`]).
+    #[cfg(test)]
+    pub(super) fn quick_accept(&self, center: &Point3<f64>, radius_m: f64) -> bool {
+        self.locate(center, radius_m)
+            .is_some_and(|at| self.clear_at(&at, radius_m))
+    }
+
+    /// The sphere's centre in cells, or `None` when the sphere reaches
+    /// outside the grid (or its centre is not finite).
+    #[inline(always)]
+    fn locate(&self, center: &Point3<f64>, radius_m: f64) -> Option<Located> {
         let v = self.voxel_m;
         let rel = center - self.origin;
         let (fx, fy, fz) = (rel.x / v, rel.y / v, rel.z / v);
         let [nx, ny, nz] = self.dims;
         let r_cells = radius_m / v;
-        // Outside (or reaching outside) the grid counts as a collision: the
-        // planning region must contain everything the robot may sweep.
         if fx - r_cells < 0.0
             || fy - r_cells < 0.0
             || fz - r_cells < 0.0
@@ -212,16 +244,36 @@ impl Environment {
             || fz + r_cells >= nz as f64
             || !(fx.is_finite() && fy.is_finite() && fz.is_finite())
         {
-            return true;
+            return None;
         }
+        Some(Located {
+            rel,
+            cells: [fx, fy, fz],
+            r_cells,
+        })
+    }
+
+    /// Quick accept: the cell centre q is within sqrt(3)/2 voxel of the
+    /// sphere's centre, and every obstacle cube lies at least
+    /// d(q) - sqrt(3)/2 voxel from q (d rounded down when stored).
+    #[inline(always)]
+    fn clear_at(&self, at: &Located, radius_m: f64) -> bool {
+        let [fx, fy, fz] = at.cells;
         let (cx, cy, cz) = (fx as usize, fy as usize, fz as usize);
-        // Quick accept: the cell centre q is within sqrt(3)/2 voxel of the
-        // sphere's centre, and every obstacle cube lies at least
-        // d(q) - sqrt(3)/2 voxel from q.
         let d = f64::from(self.distance[self.index(cx, cy, cz)]);
-        if d - 3f64.sqrt() * v > radius_m {
-            return false;
-        }
+        d - 3f64.sqrt() * self.voxel_m > radius_m
+    }
+
+    /// The exact test of a located sphere against the obstacle cubes.
+    fn exact(&self, at: &Located, radius_m: f64) -> bool {
+        let v = self.voxel_m;
+        let [nx, ny, nz] = self.dims;
+        let Located {
+            rel,
+            cells: [fx, fy, fz],
+            r_cells,
+        } = *at;
+        let cx = fx as usize;
         // Exact: every cell the sphere's bounding box reaches.
         let x0 = (fx - r_cells).floor() as usize;
         let y0 = (fy - r_cells).floor() as usize;
@@ -238,18 +290,198 @@ impl Environment {
                 if dyz > r2 {
                     continue;
                 }
-                for x in x0..=x1 {
-                    if self.is_obstacle_cell(x, y, z) {
-                        let dx = axis_gap(rel.x, x, v);
-                        if dx * dx + dyz <= r2 {
-                            return true;
-                        }
-                    }
+                let row = RowScan {
+                    row: self.index(0, y, z),
+                    x0,
+                    x1,
+                    cx,
+                    rel_x: rel.x,
+                    dyz,
+                    r2,
+                };
+                if self.row_touches(&row) {
+                    return true;
                 }
             }
         }
         false
     }
+
+    /// Whether an obstacle cell of one row (x0..=x1) passes the exact test
+    /// `dx² + dyz <= r²`. The same test as cell by cell, visiting only the
+    /// obstacle cells (64 cells per word of the bitset) and only the nearest
+    /// ones: beyond the centre's cell the gap `dx` grows with x, and below
+    /// it the gap grows as x falls (the rounded cell bounds are monotone in
+    /// x), so once a cell on one side fails, every farther one does.
+    fn row_touches(&self, s: &RowScan) -> bool {
+        let v = self.voxel_m;
+        let touches = |x: usize| {
+            let dx = axis_gap(s.rel_x, x, v);
+            dx * dx + s.dyz <= s.r2
+        };
+        let mut from = s.cx.max(s.x0);
+        while let Some(x) = self.next_obstacle(s.row, from, s.x1) {
+            if touches(x) {
+                return true;
+            }
+            if x > s.cx {
+                break;
+            }
+            from = x + 1;
+        }
+        // Below the centre's cell only the nearest obstacle can touch.
+        if s.cx > s.x0
+            && let Some(x) = self.prev_obstacle(s.row, s.x0, (s.cx - 1).min(s.x1))
+        {
+            return touches(x);
+        }
+        false
+    }
+
+    /// The lowest obstacle cell x in `from..=to` of the row starting at bit
+    /// `row`.
+    fn next_obstacle(&self, row: usize, from: usize, to: usize) -> Option<usize> {
+        if from > to {
+            return None;
+        }
+        let (mut bit, last) = (row + from, row + to);
+        loop {
+            let w = bit >> 6;
+            let word = self.obstacle.get(w)? & (!0u64 << (bit & 63));
+            if word != 0 {
+                let hit = (w << 6) + word.trailing_zeros() as usize;
+                return (hit <= last).then(|| hit - row);
+            }
+            bit = (w + 1) << 6;
+            if bit > last {
+                return None;
+            }
+        }
+    }
+
+    /// The highest obstacle cell x in `from..=to` of the row starting at bit
+    /// `row`.
+    fn prev_obstacle(&self, row: usize, from: usize, to: usize) -> Option<usize> {
+        if from > to {
+            return None;
+        }
+        let (first, mut bit) = (row + from, row + to);
+        loop {
+            let w = bit >> 6;
+            let word = self.obstacle.get(w)? & (!0u64 >> (63 - (bit & 63)));
+            if word != 0 {
+                let hit = (w << 6) + 63 - word.leading_zeros() as usize;
+                return (hit >= first).then(|| hit - row);
+            }
+            if (w << 6) <= first {
+                return None;
+            }
+            bit = (w << 6) - 1;
+        }
+    }
+}
+
+/// A sphere's centre in the grid's cells.
+#[derive(Debug, Clone, Copy)]
+struct Located {
+    /// The centre relative to the grid's origin (m).
+    rel: Vector3<f64>,
+    /// The centre in cells (fractional).
+    cells: [f64; 3],
+    /// The radius in cells.
+    r_cells: f64,
+}
+
+/// What the quick accept reads: the grid's placement and its distance
+/// field.
+pub(super) struct FieldView<'a> {
+    origin: Point3<f64>,
+    voxel_m: f64,
+    dims: [usize; 3],
+    distance: &'a [f32],
+}
+
+impl Environment {
+    pub(super) fn field(&self) -> FieldView<'_> {
+        FieldView {
+            origin: self.origin,
+            voxel_m: self.voxel_m,
+            dims: self.dims,
+            distance: &self.distance,
+        }
+    }
+}
+
+impl<'a> FieldView<'a> {
+    /// The grid's lower corner (world frame), voxel edge (m), dimensions
+    /// and distance field.
+    #[cfg(target_arch = "x86_64")]
+    pub(super) fn parts(&self) -> (Point3<f64>, f64, [usize; 3], &'a [f32]) {
+        (self.origin, self.voxel_m, self.dims, self.distance)
+    }
+
+    /// [`Environment::quick_accept`] of `L` spheres, written lane by lane
+    /// without branches so that a wide build can run the lanes together:
+    /// the same operations in the same order, so the same answers. The
+    /// bounds are tested as `>=`/`<` comparisons that fail on NaN, where the
+    /// scalar test rejects NaN separately; an unlocated lane reads nothing.
+    #[inline(always)]
+    pub(super) fn accept_lanes<const L: usize>(
+        &self,
+        x_m: &[f64; L],
+        y_m: &[f64; L],
+        z_m: &[f64; L],
+        radius_m: &[f64; L],
+    ) -> [bool; L] {
+        let v = self.voxel_m;
+        let [nx, ny, nz] = self.dims;
+        let (nxf, nyf, nzf) = (nx as f64, ny as f64, nz as f64);
+        let mut inside = [false; L];
+        let mut index = [0usize; L];
+        for l in 0..L {
+            let (fx, fy, fz) = (
+                (x_m[l] - self.origin.x) / v,
+                (y_m[l] - self.origin.y) / v,
+                (z_m[l] - self.origin.z) / v,
+            );
+            let r_cells = radius_m[l] / v;
+            inside[l] = (fx - r_cells >= 0.0)
+                & (fy - r_cells >= 0.0)
+                & (fz - r_cells >= 0.0)
+                & (fx + r_cells < nxf)
+                & (fy + r_cells < nyf)
+                & (fz + r_cells < nzf);
+            let (cx, cy, cz) = (fx as usize, fy as usize, fz as usize);
+            index[l] = cz
+                .wrapping_mul(ny)
+                .wrapping_add(cy)
+                .wrapping_mul(nx)
+                .wrapping_add(cx);
+        }
+        let reach = 3f64.sqrt() * v;
+        std::array::from_fn(|l| {
+            inside[l]
+                && self
+                    .distance
+                    .get(index[l])
+                    .is_some_and(|&d| f64::from(d) - reach > radius_m[l])
+        })
+    }
+}
+
+/// One row of cells (fixed y and z) in an exact sphere test.
+struct RowScan {
+    /// Bit index of the row's cell x = 0.
+    row: usize,
+    x0: usize,
+    x1: usize,
+    /// The cell holding the sphere's centre.
+    cx: usize,
+    /// The centre's x relative to the grid's origin (m).
+    rel_x: f64,
+    /// The squared gap (m²) along y and z to this row's cells.
+    dyz: f64,
+    r2: f64,
 }
 
 impl Environment {

@@ -8,6 +8,7 @@ mod checker;
 mod contacts;
 mod env;
 mod geometry;
+mod lanes;
 #[cfg(test)]
 mod oracle_tests;
 
@@ -19,3 +20,4 @@ pub use geometry::{
     BaseBox, Body, GripperState, Part, RobotGeometry, Sphere, ToolSetup, dock_plate, robot_bodies,
     self_collision_pairs, spheres_covering_box,
 };
+pub use lanes::Kernel;
