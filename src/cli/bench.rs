@@ -81,6 +81,24 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
+/// CPU time (s) the calling thread has used: on a machine shared with
+/// other work, what a query cost regardless of the time it waited for a
+/// core.
+fn thread_cpu_s() -> f64 {
+    let mut now = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    #[allow(unsafe_code)]
+    // SAFETY: clock_gettime writes one timespec into `now`, a valid,
+    // exclusively borrowed local.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut now) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    now.tv_sec as f64 + now.tv_nsec as f64 * 1e-9
+}
+
 fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {
     let carrier = match &args.carrier {
         Some(p) => config::load_carrier(p).map_err(|e| anyhow!("{e}"))?,
@@ -114,6 +132,7 @@ fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {
     std::hint::black_box(free);
 
     let mut times_ms = Vec::new();
+    let mut cpu_times_ms = Vec::new();
     let mut per_query = Vec::new();
     let mut failures = Vec::new();
     let mut invalid = 0usize;
@@ -132,9 +151,10 @@ fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {
             max_acceleration_rad_s2: carrier.arm.max_acceleration_rad_s2,
             ..PlannerParams::default()
         };
-        let t = Instant::now();
+        let (t, cpu) = (Instant::now(), thread_cpu_s());
         let result = plan(checker, &q.start, &q.goals, &params, None);
         let ms = t.elapsed().as_secs_f64() * 1e3;
+        let cpu_ms = (thread_cpu_s() - cpu) * 1e3;
         match result {
             Ok(p) => {
                 digest.update(&[1]);
@@ -144,7 +164,10 @@ fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {
                     }
                 }
                 times_ms.push(ms);
-                per_query.push(serde_json::json!({"id": i, "solved": true, "total_ms": ms}));
+                cpu_times_ms.push(cpu_ms);
+                per_query.push(
+                    serde_json::json!({"id": i, "solved": true, "total_ms": ms, "cpu_ms": cpu_ms}),
+                );
                 lengths.push(path_length(&p.waypoints));
                 let ok =
                     p.trajectory
@@ -191,6 +214,8 @@ fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {
     let median = percentile(&sorted, 0.5);
     let p95 = percentile(&sorted, 0.95);
     let mean = sorted.iter().sum::<f64>() / sorted.len().max(1) as f64;
+    cpu_times_ms.sort_by(f64::total_cmp);
+    let median_cpu = percentile(&cpu_times_ms, 0.5);
     let failure_kinds: Vec<String> = failures
         .iter()
         .map(|(i, e)| format!("query {i}: {e}"))
@@ -201,6 +226,8 @@ fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {
         "invalid_trajectories": invalid,
         "plans_crc32": format!("{:08x}", digest.finalize()),
         "median_ms": median,
+        "median_cpu_ms": median_cpu,
+        "wide_kernel": checker.wide_kernel(),
         "p95_ms": p95,
         "mean_ms": mean,
         "max_ms": sorted.last().copied().unwrap_or(f64::NAN),
@@ -221,6 +248,14 @@ fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {
             invalid
         )?;
         outln!("plan + shortcut:    median {median:.3} ms, p95 {p95:.3} ms, mean {mean:.3} ms")?;
+        outln!(
+            "  thread CPU time:  median {median_cpu:.3} ms (batch kernel: {})",
+            if checker.wide_kernel() {
+                "AVX2"
+            } else {
+                "scalar"
+            }
+        )?;
         outln!("config check:       {check_us:.2} us")?;
         outln!(
             "plans digest:       {}",
