@@ -80,10 +80,18 @@ bin="$(cd "$(dirname "$bin")" && pwd)/$(basename "$bin")"
 
 ns="mavlaunch-ros2-$$"
 pids=()
+# SIGTERM first; an rclpy executor can outlive it (its worker threads keep
+# the interpreter), so after 5 s SIGKILL: a step never hangs CI.
+end_pid() {
+  kill "$1" 2>/dev/null || true
+  for _ in $(seq 50); do kill -0 "$1" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$1" 2>/dev/null || true
+  wait "$1" 2>/dev/null || true
+}
 cleanup() {
-  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; wait "$p" 2>/dev/null || true; done
+  for p in "${pids[@]}"; do end_pid "$p"; done
   # Anything still running in the namespace was started here.
-  ip netns pids "$ns" 2>/dev/null | xargs -r kill 2>/dev/null || true
+  ip netns pids "$ns" 2>/dev/null | xargs -r kill -KILL 2>/dev/null || true
   ip netns del "$ns" 2>/dev/null || true
 }
 trap cleanup EXIT
@@ -99,8 +107,7 @@ spawn_in_ns() { # log command...
   pids+=($!)
 }
 stop_last() {
-  local p="${pids[-1]}"
-  kill "$p" 2>/dev/null || true; wait "$p" 2>/dev/null || true
+  end_pid "${pids[-1]}"
   unset 'pids[-1]'
   # Nothing of it may answer the next step's peer.
   if [ -n "$(ip netns pids "$ns" 2>/dev/null)" ]; then
