@@ -608,6 +608,19 @@ fn killed_anywhere_it_restarts_holding() {
             .rev()
             .find(|r| r["kind"] == "custody")
             .map_or(json!("docked"), |r| r["to"].clone());
+        // A gripper command sent and never answered (killed while the
+        // fingers moved): the recovery says custody unknown, whatever
+        // custody the journal kept last.
+        let gripper_cut_off = records
+            .iter()
+            .rev()
+            .find(|r| r["kind"] == "command" && r["device"] == "gripper")
+            .is_some_and(|r| r["result"] == "sent");
+        let recovered_custody = if gripper_cut_off {
+            json!("unknown")
+        } else {
+            last_custody
+        };
         // What the journal kept is what the daemon last showed, or (killed
         // just after a change) the one change after it.
         let changes: Vec<&Value> = records.iter().filter(|r| r["kind"] == "custody").collect();
@@ -645,7 +658,7 @@ fn killed_anywhere_it_restarts_holding() {
         }
         let s = status(&d);
         assert_eq!(s["phase"], "holding", "killed at {t:.1} s ({before}): {s}");
-        assert_eq!(s["custody"], last_custody, "killed at {t:.1} s: {s}");
+        assert_eq!(s["custody"], recovered_custody, "killed at {t:.1} s: {s}");
         // Nothing moves without an operator.
         let refused = start(&d);
         assert_eq!(refused["error"]["code"], "holding", "{refused}");
