@@ -19,7 +19,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use mavlaunch_hal::kinematics::Joints;
 
 use crate::collision::CollisionChecker;
-use crate::planning::{PlanError, PlannerParams, rrt_connect};
+use crate::planning::{PlanError, PlannerParams, max_abs, rrt_connect};
 
 /// Two configurations this close (largest joint difference, rad) are
 /// tried for a straight motion between them. A lattice step of the launch
@@ -165,10 +165,6 @@ fn plan_components(
         out[c] = reached;
     }
     Ok(out)
-}
-
-fn max_abs(a: &Joints, b: &Joints) -> f64 {
-    (0..6).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
 }
 
 /// Union–find with path halving.

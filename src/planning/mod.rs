@@ -22,6 +22,7 @@ use crate::collision::CollisionChecker;
 
 pub use bench::{Query, SetupError, SiteSetup, peer_problem, queries, site_setup};
 pub use escape::{EscapeError, plan_from_contact};
+pub(crate) use rrt::max_abs;
 pub use rrt::{PlanError, RrtParams, rrt_connect};
 pub use shortcut::{path_length, shortcut};
 pub use timing::{TimedTrajectory, TimingError, time_parameterize};

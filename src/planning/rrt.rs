@@ -110,7 +110,8 @@ impl Tree {
     }
 }
 
-fn max_abs(a: &Joints, b: &Joints) -> f64 {
+/// The largest joint difference (rad): the planner's step norm.
+pub(crate) fn max_abs(a: &Joints, b: &Joints) -> f64 {
     (0..6).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
 }
 
