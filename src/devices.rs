@@ -188,7 +188,7 @@ async fn base_device(
 /// file's domain, or, with `in_process_sim`, against the simulated Nav2
 /// started here over the simulated base, on loopback only, under a
 /// namespace of its own (so that runs side by side on one machine never
-/// answer each other's goals). It waits for the first pose.
+/// answer each other's goals). It waits for the first pose and odometry.
 #[cfg(feature = "ros2")]
 async fn nav2_base(
     carrier: &Carrier,
@@ -210,6 +210,7 @@ async fn nav2_base(
         );
         config.action = format!("{namespace}{}", absolute(&config.action));
         config.pose_topic = format!("{namespace}{}", absolute(&config.pose_topic));
+        config.odom_topic = format!("{namespace}{}", absolute(&config.odom_topic));
         config.loopback_only = true;
         let simulator = Nav2Sim::spawn(
             sim,
@@ -218,6 +219,7 @@ async fn nav2_base(
                 action: config.action.clone(),
                 frame_id: config.frame_id.clone(),
                 pose_topic: config.pose_topic.clone(),
+                odom_topic: config.odom_topic.clone(),
                 loopback_only: true,
                 ..Nav2SimConfig::default()
             },
@@ -237,13 +239,14 @@ async fn nav2_base(
         what: "the Nav2 base",
         source,
     })?;
-    driver
-        .wait_for_pose(wait)
-        .await
-        .map_err(|source| StartError::Connect {
-            what: "the Nav2 base",
-            source,
-        })?;
+    let ready = async {
+        driver.wait_for_pose(wait).await?;
+        driver.wait_for_odometry(wait).await
+    };
+    ready.await.map_err(|source| StartError::Connect {
+        what: "the Nav2 base",
+        source,
+    })?;
     Ok(Box::new(driver))
 }
 

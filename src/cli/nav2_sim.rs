@@ -4,12 +4,16 @@
 //! It serves `nav2_msgs/action/NavigateToPose` (`--action`,
 //! `/navigate_to_pose`) and publishes the localisation estimate as
 //! `geometry_msgs/PoseWithCovarianceStamped` (`--pose-topic`,
-//! `/amcl_pose`, 10 Hz) in `--frame-id` (`map`) on ROS domain
+//! `/amcl_pose`, 10 Hz) in `--frame-id` (`map`) and the odometry as
+//! `nav_msgs/Odometry` (`--odom-topic`, `/odom`, 10 Hz, frame `odom`,
+//! child `base_link`, the twist from the base's motion) on ROS domain
 //! `--domain-id` (0), backed by the simulated carrier's base: the carrier
 //! file's base (`--carrier`) in a scene (`--scene`, an empty yard by
 //! default), starting at `--start-x`/`--start-y`. Goals whose footprint
 //! is in an obstacle or outside the scene end `ABORTED`. The base stops
-//! `--arrival-error-m` off each goal (a seeded direction, `--seed`).
+//! `--arrival-error-m` off each goal (a seeded direction, `--seed`). A
+//! goal sent while another executes preempts it, as Nav2's does: the
+//! older ends `ABORTED` with an empty result.
 //! Faults: `--refuse-goals`, `--abort-after-secs` with
 //! `--abort-error-code` and `--abort-error-msg`. `--localhost-only` keeps
 //! DDS on 127.0.0.1. It runs until Ctrl-C; `MAVLAUNCH_LOG=debug` shows
@@ -32,6 +36,8 @@ pub struct Nav2SimArgs {
     pub action: String,
     #[arg(long, default_value = "/amcl_pose")]
     pub pose_topic: String,
+    #[arg(long, default_value = "/odom")]
+    pub odom_topic: String,
     #[arg(long, default_value = "map")]
     pub frame_id: String,
     /// The carrier file whose simulated base drives (`[sim] base`).
@@ -110,6 +116,7 @@ pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
     for (flag, name) in [
         ("--action", &args.action),
         ("--pose-topic", &args.pose_topic),
+        ("--odom-topic", &args.odom_topic),
     ] {
         check_ros_name(name)
             .map_err(|why| anyhow::anyhow!("{flag}: {name:?} is not a ROS 2 name: it {why}"))?;
@@ -145,6 +152,7 @@ pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
             action: args.action.clone(),
             frame_id: args.frame_id.clone(),
             pose_topic: args.pose_topic.clone(),
+            odom_topic: args.odom_topic.clone(),
             loopback_only: args.localhost_only,
             faults: Nav2SimFaults {
                 abort_after,
@@ -156,10 +164,11 @@ pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
         };
         let server = Nav2Sim::spawn(sim.base, config).context("cannot start the simulated Nav2")?;
         eprintln!(
-            "nav2-sim: {} (nav2_msgs/action/NavigateToPose) and {} in frame {:?} on ROS domain {}{}; Ctrl-C stops",
+            "nav2-sim: {} (nav2_msgs/action/NavigateToPose), {} in frame {:?} and {} on ROS domain {}{}; Ctrl-C stops",
             args.action,
             args.pose_topic,
             args.frame_id,
+            args.odom_topic,
             args.domain_id,
             if args.localhost_only {
                 ", loopback only"

@@ -12,8 +12,9 @@
 //!   others rejected, cancels honoured.
 //! - `nav2-client`: our Nav2 base driver (`[base] backend = "nav2"`)
 //!   against a NavigateToPose server at `--action` with its pose on
-//!   `/amcl_pose`: the first pose, a goal reached (the pose within 1 cm of
-//!   it), a goal dropped after its first feedback and the stop that
+//!   `/amcl_pose` and its odometry on `/odom`: the first pose, a goal
+//!   reached (the pose within 1 cm of it) and the odometry still after
+//!   it, a goal dropped after its first feedback and the stop that
 //!   confirms its cancel, a goal the server refuses (`Rejected`).
 
 use std::process::ExitCode;
@@ -138,6 +139,9 @@ async fn nav2_client(args: &Ros2PeerCheckArgs) -> anyhow::Result<Vec<String>> {
         .wait_for_pose(timeout)
         .await
         .context("the first pose")?;
+    base.wait_for_odometry(timeout)
+        .await
+        .context("the first odometry")?;
     report.push(format!(
         "the first pose on /amcl_pose at ({:.2}, {:.2})",
         first.translation.x, first.translation.y
@@ -153,6 +157,19 @@ async fn nav2_client(args: &Ros2PeerCheckArgs) -> anyhow::Result<Vec<String>> {
     report.push(format!(
         "a goal accepted, followed and reached ({off_m:.3} m off)"
     ));
+    // The server's nav_msgs/Odometry, decoded: still once the goal ended.
+    let deadline = tokio::time::Instant::now() + timeout;
+    loop {
+        match base.is_moving().await {
+            Ok(false) => break,
+            Ok(true) if tokio::time::Instant::now() < deadline => {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            Ok(true) => anyhow::bail!("the odometry still shows motion after the goal"),
+            Err(e) => return Err(e).context("is_moving from the server's /odom"),
+        }
+    }
+    report.push("the odometry on /odom decoded, and still after the goal".into());
 
     let goal = pose_from_xyz_rpy([-2.0, 1.0, 0.0], 0.0, 0.0, 0.0);
     let (progress, mut rx) = Progress::channel();

@@ -1,6 +1,7 @@
 //! The carrier file's `[base]` keys of the Nav2 backend
 //! (`backend = "nav2"`): the ROS domain, the `NavigateToPose` action's
-//! name, the goals' frame, the pose topic and how patient to be, or that
+//! name, the goals' frame, the pose and odometry topics, when the base
+//! counts as moving, and how patient to be, or that
 //! `run` and the daemon start the simulated Nav2 in-process on loopback
 //! (`in_process_sim`). Every key is optional.
 
@@ -15,6 +16,10 @@ use super::validate::Checker;
 
 /// Longest timeout a file may give, in seconds.
 const MAX_TIMEOUT_SECS: f64 = 600.0;
+/// The largest odometry noise a base may be still within: linear (m/s)
+/// and angular (°/s).
+const MAX_STILL_M_S: f64 = 0.5;
+const MAX_STILL_DEG_S: f64 = 30.0;
 
 /// The validated Nav2 settings.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -39,6 +44,10 @@ pub(super) struct RawBase {
     action: Option<String>,
     frame_id: Option<String>,
     pose_topic: Option<String>,
+    odom_topic: Option<String>,
+    odom_max_age_secs: Option<f64>,
+    moving_above_m_s: Option<f64>,
+    moving_above_deg_s: Option<f64>,
     server_timeout_secs: Option<f64>,
     feedback_timeout_secs: Option<f64>,
     pose_max_age_secs: Option<f64>,
@@ -54,6 +63,10 @@ impl RawBase {
             (self.action.is_some(), "action"),
             (self.frame_id.is_some(), "frame_id"),
             (self.pose_topic.is_some(), "pose_topic"),
+            (self.odom_topic.is_some(), "odom_topic"),
+            (self.odom_max_age_secs.is_some(), "odom_max_age_secs"),
+            (self.moving_above_m_s.is_some(), "moving_above_m_s"),
+            (self.moving_above_deg_s.is_some(), "moving_above_deg_s"),
             (self.server_timeout_secs.is_some(), "server_timeout_secs"),
             (
                 self.feedback_timeout_secs.is_some(),
@@ -125,6 +138,20 @@ pub(super) fn nav2(
             action: ros_name(ck, &at.key("action"), raw.action, &dd.action),
             frame_id,
             pose_topic: ros_name(ck, &at.key("pose_topic"), raw.pose_topic, &dd.pose_topic),
+            odom_topic: ros_name(ck, &at.key("odom_topic"), raw.odom_topic, &dd.odom_topic),
+            odom_max_age: duration(
+                ck,
+                &at.key("odom_max_age_secs"),
+                raw.odom_max_age_secs,
+                dd.odom_max_age,
+            ),
+            moving_above_m_s: raw.moving_above_m_s.map_or(dd.moving_above_m_s, |v| {
+                ck.between(&at.key("moving_above_m_s"), v, 0.0, MAX_STILL_M_S)
+            }),
+            moving_above_rad_s: raw.moving_above_deg_s.map_or(dd.moving_above_rad_s, |v| {
+                ck.between(&at.key("moving_above_deg_s"), v, 0.0, MAX_STILL_DEG_S)
+                    .to_radians()
+            }),
             server_timeout: duration(
                 ck,
                 &at.key("server_timeout_secs"),
@@ -172,7 +199,7 @@ mod tests {
     #[test]
     fn the_nav2_keys_validate_with_located_errors() {
         let c = carrier(
-            "[base]\nbackend = \"nav2\"\ndomain_id = 42\naction = \"/robot1/navigate_to_pose\"\npose_topic = \"/robot1/amcl_pose\"\nfeedback_timeout_secs = 3\n",
+            "[base]\nbackend = \"nav2\"\ndomain_id = 42\naction = \"/robot1/navigate_to_pose\"\npose_topic = \"/robot1/amcl_pose\"\nfeedback_timeout_secs = 3\nodom_topic = \"/robot1/odom\"\nmoving_above_deg_s = 1.0\n",
         )
         .expect("valid");
         assert_eq!(c.base.backend, BaseBackend::Nav2);
@@ -182,10 +209,13 @@ mod tests {
         assert_eq!(d.pose_topic, "/robot1/amcl_pose");
         assert_eq!(d.frame_id, "map");
         assert_eq!(d.feedback_timeout, Duration::from_secs(3));
+        assert_eq!(d.odom_topic, "/robot1/odom");
+        assert!((d.moving_above_rad_s - 1f64.to_radians()).abs() < 1e-15);
+        assert_eq!(d.moving_above_m_s, 0.005);
         assert!(!c.base.nav2.in_process_sim);
 
         let e = carrier(
-            "[base]\nbackend = \"nav2\"\ndomain_id = 233\naction = \"navigate to pose\"\nframe_id = \"/map\"\npose_max_age_secs = 0\n",
+            "[base]\nbackend = \"nav2\"\ndomain_id = 233\naction = \"navigate to pose\"\nframe_id = \"/map\"\npose_max_age_secs = 0\nmoving_above_m_s = -0.1\n",
         )
         .expect_err("bad");
         assert!(
@@ -201,6 +231,10 @@ mod tests {
             "{e}"
         );
         assert!(e.contains("base.pose_max_age_secs:"), "{e}");
+        assert!(
+            e.contains("c.toml:7:20: base.moving_above_m_s: must be between 0 and 0.5, got -0.1"),
+            "{e}"
+        );
         let e = carrier("[base]\ndomain_id = 3\n").expect_err("sim");
         assert!(
             e.contains("c.toml:2:13: base.domain_id: is for the nav2 backend"),

@@ -24,6 +24,16 @@ pub struct Nav2Config {
     pub feedback_timeout: Duration,
     /// A pose older than this is stale: an error, never a guess.
     pub pose_max_age: Duration,
+    /// The base's odometry (`nav_msgs/Odometry`): its twist tells whether
+    /// the base moves while no goal of ours is active.
+    pub odom_topic: String,
+    /// Odometry older than this is stale: `is_moving` is then an error.
+    pub odom_max_age: Duration,
+    /// A twist whose linear speed exceeds this (m/s), or whose angular
+    /// speed exceeds `moving_above_rad_s`, is a moving base; below both,
+    /// the base is still (odometry is noisy at rest).
+    pub moving_above_m_s: f64,
+    pub moving_above_rad_s: f64,
     /// The action server acknowledges a cancel within this.
     pub cancel_timeout: Duration,
     /// Use only the loopback interface: discovery by unicast to
@@ -41,6 +51,10 @@ impl Default for Nav2Config {
             server_timeout: Duration::from_secs(10),
             feedback_timeout: Duration::from_secs(5),
             pose_max_age: Duration::from_secs(2),
+            odom_topic: "/odom".into(),
+            odom_max_age: Duration::from_secs(1),
+            moving_above_m_s: 0.005,
+            moving_above_rad_s: 0.01,
             cancel_timeout: Duration::from_secs(2),
             loopback_only: false,
         }

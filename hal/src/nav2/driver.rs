@@ -2,6 +2,7 @@
 //! goal, `pose` the localisation estimate's topic.
 
 use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
 
 use async_trait::async_trait;
 use futures::StreamExt;
@@ -18,21 +19,154 @@ use crate::{Device, Error, Pose, Result};
 
 use super::config::Nav2Config;
 use super::msgs::{
-    Header, NavigateToPoseFeedback, NavigateToPoseGoal, NavigateToPoseResult, PoseStamped,
-    PoseWithCovarianceStamped, RosPose, Time,
+    Header, NavigateToPoseFeedback, NavigateToPoseGoal, NavigateToPoseResult, Odometry,
+    PoseStamped, PoseWithCovarianceStamped, RosPose, Time, error_code,
 };
 use super::node::{RosNode, sensor_qos, services_qos, start_node, status_qos};
 
 type NavClient = ActionClient<NavigateToPoseGoal, NavigateToPoseResult, NavigateToPoseFeedback>;
 
-/// The latest localisation estimate and what went wrong reading it.
-#[derive(Debug, Clone, Default)]
-pub(crate) struct PoseState {
-    /// The pose and when it arrived (tokio time).
-    pub latest: Option<(Pose, Instant)>,
-    /// Samples that did not decode or held no pose, and the last reason.
+/// The latest sample of a topic (decoded) and what went wrong reading it.
+#[derive(Debug, Clone)]
+pub(crate) struct Latest<T> {
+    /// The value and when it arrived (tokio time).
+    pub latest: Option<(T, Instant)>,
+    /// Samples that did not decode or held no value, and the last reason.
     pub bad_samples: u64,
     pub last_bad: Option<String>,
+}
+
+impl<T> Default for Latest<T> {
+    fn default() -> Self {
+        Self {
+            latest: None,
+            bad_samples: 0,
+            last_bad: None,
+        }
+    }
+}
+
+impl<T: Copy> Latest<T> {
+    /// The value if it is at most `max_age` old; else why not, for `op`
+    /// (`what`: "pose on /amcl_pose").
+    fn fresh(&self, op: &str, what: &str, max_age: Duration) -> Result<T> {
+        let bad = match (&self.last_bad, self.bad_samples) {
+            (Some(why), n) => format!("; {n} bad sample(s) ignored, the last {why}"),
+            _ => String::new(),
+        };
+        match self.latest {
+            Some((value, at)) if at.elapsed() <= max_age => Ok(value),
+            Some((_, at)) => Err(Error::timeout(
+                Device::Base,
+                format!(
+                    "{op}: the {what} is stale: {:.1} s old, the limit is {:.1} s{bad}",
+                    at.elapsed().as_secs_f64(),
+                    max_age.as_secs_f64()
+                ),
+            )),
+            None => Err(Error::timeout(
+                Device::Base,
+                format!("{op}: no {what} yet{bad}"),
+            )),
+        }
+    }
+}
+
+/// The base's speeds from an odometry twist.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Speeds {
+    pub linear_m_s: f64,
+    pub angular_rad_s: f64,
+}
+
+/// A subscription to `topic` whose latest sample, decoded by `decode`,
+/// goes into a watch once spawned.
+struct Listener<M: ros2_client::Message, T, F> {
+    topic: String,
+    subscription: ros2_client::Subscription<M>,
+    decode: F,
+    _value: std::marker::PhantomData<fn() -> T>,
+}
+
+/// Subscribes to `topic` (of ROS type `type_name`).
+fn listen<M, T, F>(
+    ros: &mut RosNode,
+    topic: &str,
+    type_name: MessageTypeName,
+    decode: F,
+) -> Result<Listener<M, T, F>>
+where
+    M: ros2_client::Message + Send + Sync + 'static,
+    T: Send + Sync + 'static,
+    F: Fn(M) -> std::result::Result<T, String> + Send + 'static,
+{
+    let name = Name::parse(topic)
+        .map_err(|e| Error::rejected(Device::Base, format!("connect: topic {topic:?}: {e:?}")))?;
+    let ros_topic = ros
+        .node
+        .create_topic(&name, type_name, &sensor_qos())
+        .map_err(|e| Error::disconnected(Device::Base, format!("connect: topic {topic}: {e:?}")))?;
+    let subscription = ros
+        .node
+        .create_subscription::<M>(&ros_topic, Some(sensor_qos()))
+        .map_err(|e| {
+            Error::disconnected(
+                Device::Base,
+                format!("connect: the subscription to {topic}: {e:?}"),
+            )
+        })?;
+    Ok(Listener {
+        topic: topic.to_owned(),
+        subscription,
+        decode,
+        _value: std::marker::PhantomData,
+    })
+}
+
+impl<M, T, F> Listener<M, T, F>
+where
+    M: ros2_client::Message + Send + Sync + 'static,
+    T: Send + Sync + 'static,
+    F: Fn(M) -> std::result::Result<T, String> + Send + 'static,
+{
+    /// Reads the topic into the watch returned until the task is
+    /// aborted; the task holds the node.
+    fn spawn(
+        self,
+        node: Arc<RosNode>,
+    ) -> (watch::Receiver<Latest<T>>, tokio::task::JoinHandle<()>) {
+        let Self {
+            topic,
+            subscription,
+            decode,
+            ..
+        } = self;
+        let (tx, rx) = watch::channel(Latest::default());
+        let task = tokio::spawn(async move {
+            // Locals drop in reverse: the subscription before the node.
+            let _node = node;
+            let subscription = subscription;
+            let stream = subscription.async_stream();
+            futures::pin_mut!(stream);
+            while let Some(sample) = stream.next().await {
+                let outcome = match sample {
+                    Ok((msg, _info)) => decode(msg),
+                    Err(e) => Err(format!("a sample that does not decode: {e:?}")),
+                };
+                match outcome {
+                    Ok(value) => tx.send_modify(|s| s.latest = Some((value, Instant::now()))),
+                    Err(why) => {
+                        tracing::debug!("nav2 base: ignored on {topic}: {why}");
+                        tx.send_modify(|s| {
+                            s.bad_samples += 1;
+                            s.last_bad = Some(why);
+                        });
+                    }
+                }
+            }
+        });
+        (rx, task)
+    }
 }
 
 struct Shared {
@@ -53,36 +187,41 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 ///   feedback (progress is 1 − `distance_remaining` ÷ the first feedback's
 ///   distance) and returns the first localisation estimate after
 ///   `SUCCEEDED`. A refused goal is `Rejected`; `ABORTED` is `Fault` with
-///   Nav2's `error_code` and `error_msg`; a goal cancelled by someone
-///   else is `Cancelled`; no feedback for `feedback_timeout` is `Timeout`.
+///   Nav2's `error_code` and `error_msg` (a goal that another goal
+///   preempted ends `ABORTED` with neither, and says so); a goal
+///   cancelled by someone else is `Cancelled`; no feedback for
+///   `feedback_timeout` is `Timeout`.
 /// - `stop` cancels every goal we sent that has not ended and waits for
 ///   each cancel's acknowledgement; with none active it does nothing.
 /// - `pose` is the latest estimate on `pose_topic`, or an error when it
 ///   is older than `pose_max_age` (or there is none).
-/// - `is_moving` is true while a goal of ours is active.
-///
-/// Leaves out: odometry (a base still coasting after its goal ended
-/// reads as not moving) and Nav2's preemption of a goal by another.
+/// - `is_moving` is true while a goal of ours is active or the twist on
+///   `odom_topic` exceeds `moving_above_m_s` or `moving_above_rad_s`
+///   (a base coasting, or driven by another client); with no goal of
+///   ours and odometry older than `odom_max_age` it is an error.
 pub struct Nav2Base {
     config: Nav2Config,
     shared: Arc<Shared>,
-    pose: watch::Receiver<PoseState>,
-    pose_task: tokio::task::JoinHandle<()>,
-    /// Last, and shared with the pose task: the node (and its DDS
+    pose: watch::Receiver<Latest<Pose>>,
+    odom: watch::Receiver<Latest<Speeds>>,
+    tasks: [tokio::task::JoinHandle<()>; 2],
+    /// Last, and shared with the topic tasks: the node (and its DDS
     /// participant) outlives every entity made on it.
     ros: Arc<RosNode>,
 }
 
 impl Drop for Nav2Base {
     fn drop(&mut self) {
-        self.pose_task.abort();
+        for task in &self.tasks {
+            task.abort();
+        }
     }
 }
 
 impl Nav2Base {
     /// Starts a node on the configured domain, creates the action client
-    /// and subscribes to the pose. Finding the action server waits for
-    /// the first `navigate`.
+    /// and subscribes to the pose and the odometry. Finding the action
+    /// server waits for the first `navigate`.
     pub fn connect(config: Nav2Config) -> Result<Self> {
         let mut ros = start_node(config.domain_id, config.loopback_only, "/mavlaunch", "base")
             .map_err(|e| Error::rejected(Device::Base, "connect").with_cause(e))?;
@@ -110,97 +249,61 @@ impl Nav2Base {
             .map_err(|e| {
                 Error::disconnected(Device::Base, format!("connect: the action client: {e:?}"))
             })?;
-        let pose_name = Name::parse(&config.pose_topic).map_err(|e| {
-            Error::rejected(
-                Device::Base,
-                format!("connect: pose topic {:?}: {e:?}", config.pose_topic),
-            )
-        })?;
-        let topic = ros
-            .node
-            .create_topic(
-                &pose_name,
-                MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
-                &sensor_qos(),
-            )
-            .map_err(|e| {
-                Error::disconnected(Device::Base, format!("connect: the pose topic: {e:?}"))
-            })?;
-        let subscription = ros
-            .node
-            .create_subscription::<PoseWithCovarianceStamped>(&topic, Some(sensor_qos()))
-            .map_err(|e| {
-                Error::disconnected(
-                    Device::Base,
-                    format!("connect: the pose subscription: {e:?}"),
-                )
-            })?;
-        let (pose_tx, pose_rx) = watch::channel(PoseState::default());
         let frame = config.frame_id.clone();
-        let ros = Arc::new(ros);
-        let node = ros.clone();
-        let pose_task = tokio::spawn(async move {
-            // Locals drop in reverse: the subscription before the node.
-            let _node = node;
-            let subscription = subscription;
-            let stream = subscription.async_stream();
-            futures::pin_mut!(stream);
-            while let Some(sample) = stream.next().await {
-                let outcome = match sample {
-                    Ok((msg, _info)) if msg.header.frame_id != frame => Err(format!(
+        let pose_listener = listen(
+            &mut ros,
+            &config.pose_topic,
+            MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
+            move |msg: PoseWithCovarianceStamped| {
+                if msg.header.frame_id != frame {
+                    return Err(format!(
                         "a pose in frame {:?}, not {frame:?}",
                         msg.header.frame_id
-                    )),
-                    Ok((msg, _info)) => msg.pose.pose.to_pose().map_err(|e| e.to_string()),
-                    Err(e) => Err(format!("a sample that does not decode: {e:?}")),
-                };
-                match outcome {
-                    Ok(pose) => pose_tx.send_modify(|s| s.latest = Some((pose, Instant::now()))),
-                    Err(why) => {
-                        tracing::debug!("nav2 base: ignored {why}");
-                        pose_tx.send_modify(|s| {
-                            s.bad_samples += 1;
-                            s.last_bad = Some(why);
-                        });
-                    }
+                    ));
                 }
-            }
-        });
+                msg.pose.pose.to_pose().map_err(|e| e.to_string())
+            },
+        )?;
+        let odom_listener = listen(
+            &mut ros,
+            &config.odom_topic,
+            MessageTypeName::new("nav_msgs", "Odometry"),
+            |msg: Odometry| {
+                let t = msg.twist.twist;
+                let speeds = Speeds {
+                    linear_m_s: t.linear.norm(),
+                    angular_rad_s: t.angular.norm(),
+                };
+                if speeds.linear_m_s.is_finite() && speeds.angular_rad_s.is_finite() {
+                    Ok(speeds)
+                } else {
+                    Err("a twist that is not finite".to_owned())
+                }
+            },
+        )?;
+        let ros = Arc::new(ros);
+        let (pose, pose_task) = pose_listener.spawn(ros.clone());
+        let (odom, odom_task) = odom_listener.spawn(ros.clone());
         Ok(Self {
             config,
             shared: Arc::new(Shared {
                 client,
                 goals: Mutex::new(Vec::new()),
             }),
-            pose: pose_rx,
-            pose_task,
+            pose,
+            odom,
+            tasks: [pose_task, odom_task],
             ros,
         })
     }
 
     /// The pose on the topic if it is fresh.
     fn fresh_pose(&self, op: &str) -> Result<Pose> {
-        let state = self.pose.borrow();
-        let bad = match (&state.last_bad, state.bad_samples) {
-            (Some(why), n) => format!("; {n} bad sample(s) ignored, the last {why}"),
-            _ => String::new(),
-        };
-        match state.latest {
-            Some((pose, at)) if at.elapsed() <= self.config.pose_max_age => Ok(pose),
-            Some((_, at)) => Err(Error::timeout(
-                Device::Base,
-                format!(
-                    "{op}: the pose on {} is stale: {:.1} s old, the limit is {:.1} s{bad}",
-                    self.config.pose_topic,
-                    at.elapsed().as_secs_f64(),
-                    self.config.pose_max_age.as_secs_f64()
-                ),
-            )),
-            None => Err(Error::timeout(
-                Device::Base,
-                format!("{op}: no pose on {} yet{bad}", self.config.pose_topic),
-            )),
-        }
+        self.pose.borrow().fresh(
+            op,
+            &format!("pose on {}", self.config.pose_topic),
+            self.config.pose_max_age,
+        )
     }
 
     /// Waits until the action server's goal, result and cancel services
@@ -241,6 +344,26 @@ impl Nav2Base {
                 .fresh_pose(&format!("connect: within {:.1} s", within.as_secs_f64()))
                 .err()
                 .unwrap_or_else(|| Error::timeout(Device::Base, "connect: no pose"))),
+        }
+    }
+
+    /// Waits up to `within` for the first odometry: without it, whether
+    /// the base moves is not known.
+    pub async fn wait_for_odometry(&self, within: std::time::Duration) -> Result<()> {
+        let mut odom = self.odom.clone();
+        let first = tokio::time::timeout(within, odom.wait_for(|s| s.latest.is_some())).await;
+        match first {
+            Ok(Ok(_)) => Ok(()),
+            _ => Err(self
+                .odom
+                .borrow()
+                .fresh(
+                    &format!("connect: within {:.1} s", within.as_secs_f64()),
+                    &format!("odometry on {}", self.config.odom_topic),
+                    self.config.odom_max_age,
+                )
+                .err()
+                .unwrap_or_else(|| Error::timeout(Device::Base, "connect: no odometry"))),
         }
     }
 
@@ -427,6 +550,17 @@ impl MobileBase for Nav2Base {
                     _ => self.fresh_pose("navigate: succeeded, but the pose reached"),
                 }
             }
+            // Nav2's action server ends a goal that a newer goal
+            // preempted `ABORTED` with an empty result.
+            GoalStatusEnum::Aborted
+                if outcome.error_code == error_code::NONE && outcome.error_msg.is_empty() =>
+            {
+                Err(Error::fault(
+                    Device::Base,
+                    "navigate: Nav2 aborted the goal with no error code: another goal sent to \
+                     the navigator preempted it (or the navigator was deactivated)",
+                ))
+            }
             GoalStatusEnum::Aborted => Err(Error::fault(
                 Device::Base,
                 format!(
@@ -509,6 +643,15 @@ impl MobileBase for Nav2Base {
     }
 
     async fn is_moving(&mut self) -> Result<bool> {
-        Ok(self.active_goals() > 0)
+        if self.active_goals() > 0 {
+            return Ok(true);
+        }
+        let speeds = self.odom.borrow().fresh(
+            "is_moving",
+            &format!("odometry on {}", self.config.odom_topic),
+            self.config.odom_max_age,
+        )?;
+        Ok(speeds.linear_m_s > self.config.moving_above_m_s
+            || speeds.angular_rad_s > self.config.moving_above_rad_s)
     }
 }

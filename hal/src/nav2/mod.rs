@@ -28,6 +28,8 @@ mod tests;
 #[cfg(feature = "ros2")]
 pub use driver::Nav2Base;
 #[cfg(feature = "ros2")]
-pub use node::{NodeError, RosNode, sensor_qos, services_qos, start_node, status_qos};
+pub use node::{
+    NodeError, RosNode, sensor_qos, services_qos, start_node, status_qos, topic_default_qos,
+};
 #[cfg(feature = "ros2")]
 pub use sim::{Nav2Sim, Nav2SimConfig, Nav2SimError, Nav2SimFaults};

@@ -1,8 +1,9 @@
 //! The ROS 2 messages the Nav2 base speaks, laid out field for field as
 //! their `.msg` and `.action` files give them, so that serde's CDR
 //! encoding is their wire form:
-//! `geometry_msgs/PoseStamped`, `geometry_msgs/PoseWithCovarianceStamped`
-//! and `nav2_msgs/action/NavigateToPose` as ROS 2 Jazzy defines it.
+//! `geometry_msgs/PoseStamped`, `geometry_msgs/PoseWithCovarianceStamped`,
+//! `nav_msgs/Odometry` and `nav2_msgs/action/NavigateToPose` as ROS 2
+//! Jazzy defines them.
 //!
 //! Which distributions this serves: the goal and feedback have this
 //! layout from Humble on; the result has `error_code` from Iron and
@@ -178,6 +179,52 @@ pub struct PoseWithCovarianceStamped {
 
 impl Message for PoseWithCovarianceStamped {}
 impl Message for PoseStamped {}
+
+/// `geometry_msgs/Vector3`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl Vector3 {
+    /// The Euclidean norm; NaN if a component is not finite.
+    pub fn norm(&self) -> f64 {
+        if self.x.is_finite() && self.y.is_finite() && self.z.is_finite() {
+            (self.x * self.x + self.y * self.y + self.z * self.z).sqrt()
+        } else {
+            f64::NAN
+        }
+    }
+}
+
+/// `geometry_msgs/Twist`: linear (m/s) and angular (rad/s) velocity.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Twist {
+    pub linear: Vector3,
+    pub angular: Vector3,
+}
+
+/// `geometry_msgs/TwistWithCovariance`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TwistWithCovariance {
+    pub twist: Twist,
+    /// The `float64[36]`, as six rows (see [`PoseWithCovariance`]).
+    pub covariance: [[f64; 6]; 6],
+}
+
+/// `nav_msgs/Odometry`: the base's pose in `header.frame_id` (`odom`) and
+/// its twist in `child_frame_id` (`base_link`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Odometry {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub pose: PoseWithCovariance,
+    pub twist: TwistWithCovariance,
+}
+
+impl Message for Odometry {}
 
 /// `nav2_msgs/action/NavigateToPose`'s goal.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]

@@ -72,15 +72,22 @@ pub fn start_node(
     Ok(RosNode { node })
 }
 
-/// ROS 2's default profile for services (and actions' services):
-/// reliable, volatile, the last 10.
-pub fn services_qos() -> QosProfile {
+/// ROS 2's default profile for topics (rclpy's and rclcpp's
+/// `create_publisher(…, 10)`): reliable, volatile, the last 10. A
+/// publisher with it serves reliable and best-effort subscribers alike.
+pub fn topic_default_qos() -> QosProfile {
     QosProfile::subscription_default()
         .reliability(Reliability::Reliable {
             when_full: WhenFull::Wait(Duration::from_millis(100)),
         })
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 10 })
+}
+
+/// ROS 2's default profile for services (and actions' services): the
+/// topics' default.
+pub fn services_qos() -> QosProfile {
+    topic_default_qos()
 }
 
 /// An action's status topic: reliable, transient-local, the last 1.
@@ -90,7 +97,9 @@ pub fn status_qos() -> QosProfile {
         .history(History::KeepLast { depth: 1 })
 }
 
-/// A sensor-style stream: best effort, the last 5.
+/// A sensor-style stream: best effort, the last 5. A subscriber with it
+/// hears best-effort and reliable publishers alike (AMCL's pose is
+/// reliable and transient-local).
 pub fn sensor_qos() -> QosProfile {
     QosProfile::subscription_default().history(History::KeepLast { depth: 5 })
 }

@@ -1,6 +1,11 @@
-//! A simulated Nav2: the `NavigateToPose` action server and the pose
-//! topic over ROS 2, backed by the simulated base, as `mavlaunch
-//! nav2-sim` serves it and `run` starts it in-process on loopback.
+//! A simulated Nav2: the `NavigateToPose` action server, the pose topic
+//! and the odometry over ROS 2, backed by the simulated base, as
+//! `mavlaunch nav2-sim` serves it and `run` starts it in-process on
+//! loopback.
+//!
+//! As Nav2's own action server does, a new goal while one executes is
+//! accepted and preempts it: the older goal ends `ABORTED` with an empty
+//! result and the base drives on to the new one.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -17,10 +22,11 @@ use crate::sim::SimBase;
 use crate::{Pose, Result};
 
 use super::msgs::{
-    Header, NavigateToPoseFeedback, NavigateToPoseGoal, NavigateToPoseResult, PoseStamped,
-    PoseWithCovariance, PoseWithCovarianceStamped, RosDuration, RosPose, Time, error_code,
+    Header, NavigateToPoseFeedback, NavigateToPoseGoal, NavigateToPoseResult, Odometry,
+    PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, RosDuration, RosPose, Time, Twist,
+    TwistWithCovariance, Vector3, error_code,
 };
-use super::node::{NodeError, RosNode, sensor_qos, services_qos, start_node, status_qos};
+use super::node::{NodeError, RosNode, services_qos, start_node, status_qos, topic_default_qos};
 
 type NavServer =
     AsyncActionServer<NavigateToPoseGoal, NavigateToPoseResult, NavigateToPoseFeedback>;
@@ -44,7 +50,11 @@ pub struct Nav2SimConfig {
     pub action: String,
     pub frame_id: String,
     pub pose_topic: String,
-    /// How often the pose and each goal's feedback are published.
+    /// `nav_msgs/Odometry`: frame `odom` (here the same as the map
+    /// frame), child `base_link`, the twist from the base's motion.
+    pub odom_topic: String,
+    /// How often the pose, the odometry and each goal's feedback are
+    /// published.
     pub publish_period: Duration,
     pub loopback_only: bool,
     pub faults: Nav2SimFaults,
@@ -57,6 +67,7 @@ impl Default for Nav2SimConfig {
             action: "/navigate_to_pose".into(),
             frame_id: "map".into(),
             pose_topic: "/amcl_pose".into(),
+            odom_topic: "/odom".into(),
             publish_period: Duration::from_millis(100),
             loopback_only: false,
             faults: Nav2SimFaults::default(),
@@ -115,20 +126,37 @@ impl Nav2Sim {
             .create_topic(
                 &name("the pose topic", &config.pose_topic)?,
                 MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
-                &sensor_qos(),
+                &topic_default_qos(),
             )
             .map_err(create("the pose topic"))?;
         let pose_publisher = ros
             .node
-            .create_publisher::<PoseWithCovarianceStamped>(&topic, Some(sensor_qos()))
+            .create_publisher::<PoseWithCovarianceStamped>(&topic, Some(topic_default_qos()))
             .map_err(create("the pose publisher"))?;
+        let topic = ros
+            .node
+            .create_topic(
+                &name("the odometry topic", &config.odom_topic)?,
+                MessageTypeName::new("nav_msgs", "Odometry"),
+                &topic_default_qos(),
+            )
+            .map_err(create("the odometry topic"))?;
+        let odom_publisher = ros
+            .node
+            .create_publisher::<Odometry>(&topic, Some(topic_default_qos()))
+            .map_err(create("the odometry publisher"))?;
+        // The topics are published reliable (ROS 2's default), so that
+        // best-effort and reliable subscribers alike hear them.
         let server = Arc::new(AsyncActionServer::new(server));
         let read_pose = Arc::new(base.pose_reader());
         let base = Arc::new(Mutex::new(base));
         let task = tokio::spawn(serve(
             Arc::new(ros),
             server,
-            pose_publisher,
+            Publishers {
+                pose: pose_publisher,
+                odom: odom_publisher,
+            },
             base,
             read_pose,
             config,
@@ -163,10 +191,43 @@ fn stamped(pose: &Pose, frame: &str) -> PoseStamped {
     }
 }
 
+struct Publishers {
+    pose: ros2_client::Publisher<PoseWithCovarianceStamped>,
+    odom: ros2_client::Publisher<Odometry>,
+}
+
+/// What tells an executing goal to end.
+#[derive(Default)]
+struct GoalControl {
+    /// A client's cancel: stop the base, end `CANCELED`.
+    cancel: Notify,
+    /// A newer goal: leave the base to it, end `ABORTED` (empty result).
+    preempt: Notify,
+}
+
+/// The base's twist in its own frame between two poses `dt_s` apart.
+fn twist_between(before: &Pose, after: &Pose, dt_s: f64) -> Twist {
+    if dt_s <= 0.0 {
+        return Twist::default();
+    }
+    let world_velocity = (after.translation.vector - before.translation.vector) / dt_s;
+    let linear = after.rotation.inverse() * world_velocity;
+    let angular = (before.rotation.inverse() * after.rotation).scaled_axis() / dt_s;
+    let v = |v: nalgebra::Vector3<f64>| Vector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    };
+    Twist {
+        linear: v(linear),
+        angular: v(angular),
+    }
+}
+
 async fn serve(
     ros: Arc<RosNode>,
     server: Arc<NavServer>,
-    pose_publisher: ros2_client::Publisher<PoseWithCovarianceStamped>,
+    publishers: Publishers,
     base: Arc<Mutex<SimBase>>,
     read_pose: ReadPose,
     config: Nav2SimConfig,
@@ -175,11 +236,14 @@ async fn serve(
     // set), then the entities, then the node they were made on.
     let ros = ros;
     let server = server;
-    let pose_publisher = pose_publisher;
+    let publishers = publishers;
     let mut goals = tokio::task::JoinSet::new();
     let config = Arc::new(config);
-    // The goals executing, each with what tells it to cancel.
-    let mut executing: Vec<(GoalId, Arc<Notify>)> = Vec::new();
+    // The goals executing (a preempted one until its task ends), each
+    // with what tells it to end.
+    let mut executing: Vec<(GoalId, Arc<GoalControl>)> = Vec::new();
+    // The pose at the last tick, for the odometry's twist.
+    let mut last_tick: Option<(Pose, Instant)> = None;
     let (ended_tx, mut ended_rx) = mpsc::unbounded_channel::<GoalId>();
     let mut tick = tokio::time::interval(config.publish_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -197,8 +261,6 @@ async fn serve(
                     Some(format!("goal in frame {:?}, not {:?}", goal.pose.header.frame_id, config.frame_id))
                 } else if let Err(e) = goal.pose.pose.to_pose() {
                     Some(format!("the goal's pose: {e}"))
-                } else if !executing.is_empty() {
-                    Some("a goal is already executing".to_owned())
                 } else {
                     None
                 };
@@ -218,8 +280,12 @@ async fn serve(
                     Ok(h) => h,
                     Err(e) => { tracing::warn!("nav2-sim: starting a goal: {e:?}"); continue; }
                 };
-                let cancel = Arc::new(Notify::new());
-                executing.push((goal_id, cancel.clone()));
+                // Nav2's way: the newer goal preempts the ones executing.
+                for (_, older) in &executing {
+                    older.preempt.notify_one();
+                }
+                let control = Arc::new(GoalControl::default());
+                executing.push((goal_id, control.clone()));
                 goals.spawn(run_goal(GoalRun {
                     _ros: ros.clone(),
                     server: server.clone(),
@@ -228,7 +294,7 @@ async fn serve(
                     base: base.clone(),
                     read_pose: read_pose.clone(),
                     config: config.clone(),
-                    cancel,
+                    control,
                     ended: ended_tx.clone(),
                 }));
             }
@@ -244,9 +310,9 @@ async fn serve(
                 if let Err(e) = server.respond_to_cancel_requests(&request, cancelling.iter().copied()).await {
                     tracing::warn!("nav2-sim: answering a cancel: {e:?}");
                 }
-                for (g, notify) in &executing {
+                for (g, control) in &executing {
                     if cancelling.contains(g) {
-                        notify.notify_one();
+                        control.cancel.notify_one();
                     }
                 }
             }
@@ -255,17 +321,33 @@ async fn serve(
             }
             Some(_) = goals.join_next(), if !goals.is_empty() => {}
             _ = tick.tick() => {
-                let (pose, _) = read_pose();
+                let (pose, moving) = read_pose();
+                let now = Instant::now();
+                let twist = match last_tick {
+                    Some((before, at)) if moving => twist_between(&before, &pose, (now - at).as_secs_f64()),
+                    _ => Twist::default(),
+                };
+                last_tick = Some((pose, now));
                 let mut covariance = [[0.0; 6]; 6];
                 for (i, row) in covariance.iter_mut().enumerate() {
                     row[i] = 1e-4;
                 }
+                let stamp = Time::now();
                 let msg = PoseWithCovarianceStamped {
-                    header: Header { stamp: Time::now(), frame_id: config.frame_id.clone() },
+                    header: Header { stamp, frame_id: config.frame_id.clone() },
                     pose: PoseWithCovariance { pose: RosPose::from_pose(&pose), covariance },
                 };
-                if let Err(e) = pose_publisher.publish(msg) {
+                if let Err(e) = publishers.pose.publish(msg) {
                     tracing::debug!("nav2-sim: publishing the pose: {e:?}");
+                }
+                let odom = Odometry {
+                    header: Header { stamp, frame_id: "odom".into() },
+                    child_frame_id: "base_link".into(),
+                    pose: PoseWithCovariance { pose: RosPose::from_pose(&pose), covariance },
+                    twist: TwistWithCovariance { twist, covariance },
+                };
+                if let Err(e) = publishers.odom.publish(odom) {
+                    tracing::debug!("nav2-sim: publishing the odometry: {e:?}");
                 }
             }
         }
@@ -281,7 +363,7 @@ struct GoalRun {
     base: Arc<Mutex<SimBase>>,
     read_pose: ReadPose,
     config: Arc<Nav2SimConfig>,
-    cancel: Arc<Notify>,
+    control: Arc<GoalControl>,
     ended: mpsc::UnboundedSender<GoalId>,
 }
 
@@ -291,6 +373,7 @@ enum End {
     Failed(String),
     Aborted,
     Cancelled,
+    Preempted,
 }
 
 async fn run_goal(run: GoalRun) {
@@ -302,7 +385,7 @@ async fn run_goal(run: GoalRun) {
         base,
         read_pose,
         config,
-        cancel,
+        control,
         ended,
     } = run;
     let goal_id = handle.goal_id();
@@ -323,7 +406,8 @@ async fn run_goal(run: GoalRun) {
                     Ok(_) => End::Reached,
                     Err(e) => End::Failed(e.message().to_owned()),
                 },
-                () = cancel.notified() => break End::Cancelled,
+                () = control.cancel.notified() => break End::Cancelled,
+                () = control.preempt.notified() => break End::Preempted,
                 () = sleep_until_opt(abort_at) => break End::Aborted,
                 _ = tick.tick() => {
                     let (pose, _) = read_pose();
@@ -342,7 +426,8 @@ async fn run_goal(run: GoalRun) {
             }
         }
     };
-    if !matches!(end, End::Reached)
+    // A preempted goal leaves the base to the newer goal.
+    if !matches!(end, End::Reached | End::Preempted)
         && let Err(e) = base.stop().await
     {
         tracing::warn!("nav2-sim: stopping the base: {e}");
@@ -351,6 +436,7 @@ async fn run_goal(run: GoalRun) {
     let (status, result) = match end {
         End::Reached => (GoalEndStatus::Succeeded, NavigateToPoseResult::default()),
         End::Cancelled => (GoalEndStatus::Canceled, NavigateToPoseResult::default()),
+        End::Preempted => (GoalEndStatus::Aborted, NavigateToPoseResult::default()),
         End::Failed(why) => (
             GoalEndStatus::Aborted,
             NavigateToPoseResult {

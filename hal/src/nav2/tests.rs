@@ -146,6 +146,65 @@ fn the_pose_with_covariance_has_36_doubles_on_the_wire() {
     );
 }
 
+/// `nav_msgs/Odometry` as ROS 2 Jazzy's rclpy serialises it
+/// (`rclpy.serialization.serialize_message`, nav_msgs 5.3.6): stamp (1, 2),
+/// frame `odom`, child `base_link`, position (1.5, −2, 0), identity
+/// orientation, pose covariance[0] 0.25, twist linear.x 0.5, angular.z
+/// −0.25, twist covariance[35] 0.125. The first 4 bytes are the CDR
+/// encapsulation (little-endian); the padding bytes are as one run of
+/// rclpy left them (not zeroed: they differ from run to run), which a
+/// reader must ignore.
+fn rclpy_odometry() -> Vec<u8> {
+    let mut bytes = hex(
+        "000100000100000002000000050000006f646f6d007f00000a000000626173655f6c696e6b00000060b63715",
+    );
+    for v in [1.5, -2.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.25] {
+        bytes.extend(f64le(v));
+    }
+    bytes.extend([0; 35 * 8]); // the rest of the pose covariance
+    for v in [0.5, 0.0, 0.0, 0.0, 0.0, -0.25] {
+        bytes.extend(f64le(v));
+    }
+    bytes.extend([0; 35 * 8]);
+    bytes.extend(f64le(0.125));
+    bytes
+}
+
+fn hex(text: &str) -> Vec<u8> {
+    (0..text.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&text[i..i + 2], 16).expect("hex"))
+        .collect()
+}
+
+#[test]
+fn the_odometry_matches_jazzys_cdr_layout() {
+    let rclpy = rclpy_odometry();
+    assert_eq!(rclpy.len(), 724, "rclpy's serialised length");
+    let body = &rclpy[4..];
+    let (odom, used) =
+        cdr_encoding::from_bytes::<Odometry, LittleEndian>(body).expect("rclpy's bytes decode");
+    assert_eq!(used, body.len());
+    assert_eq!(odom.header.stamp, Time { sec: 1, nanosec: 2 });
+    assert_eq!(odom.header.frame_id, "odom");
+    assert_eq!(odom.child_frame_id, "base_link");
+    assert_eq!(odom.pose.pose, identity_at(1.5, -2.0));
+    assert_eq!(odom.pose.covariance[0][0], 0.25);
+    assert_eq!(odom.twist.twist.linear.x, 0.5);
+    assert_eq!(odom.twist.twist.angular.z, -0.25);
+    assert_eq!(odom.twist.covariance[5][5], 0.125);
+    // Ours are the same bytes, with the padding zeroed: after "odom\0"
+    // (3 bytes, to align the next length) and after "base_link\0" (6
+    // bytes, to align the doubles).
+    let mut expected = body.to_vec();
+    for i in (17..20).chain(34..40) {
+        expected[i] = 0;
+    }
+    assert_eq!(encode(&odom), expected);
+    // A truncated sample is an error, not a panic.
+    assert!(cdr_encoding::from_bytes::<Odometry, LittleEndian>(&body[..300]).is_err());
+}
+
 #[test]
 fn a_pose_that_is_not_one_is_refused() {
     let mut p = identity_at(f64::NAN, 0.0);
@@ -193,6 +252,22 @@ fn carrier(arrival_error_m: f64) -> SimCarrier {
     SimCarrier::new(config).expect("valid")
 }
 
+/// Waits (up to 3 s) for `is_moving` to read false: once our goal has
+/// ended, the odometry's next samples tell.
+async fn until_still(base: &mut Nav2Base) {
+    base.wait_for_odometry(Duration::from_secs(10))
+        .await
+        .expect("odometry");
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
+    while base.is_moving().await.expect("is_moving") {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "still moving 3 s on"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 fn goal(x: f64, y: f64) -> Pose {
     crate::pose_from_xyz_rpy([x, y, 0.0], 0.0, 0.0, 0.3)
 }
@@ -214,7 +289,7 @@ async fn a_goal_is_reached_through_the_action_and_the_pose_is_the_estimate() {
     assert!((reached.translation.vector - truth.translation.vector).norm() < 1e-6);
     let off = (reached.translation.vector.xy() - goal(1.0, 0.5).translation.vector.xy()).norm();
     assert!((off - 0.05).abs() < 1e-3, "{off}");
-    assert!(!base.is_moving().await.expect("is_moving"));
+    until_still(&mut base).await;
     let pose = base.pose().await.expect("a fresh pose");
     assert!((pose.translation.vector - truth.translation.vector).norm() < 1e-6);
     base.stop().await.expect("stop with nothing to stop");
@@ -242,7 +317,7 @@ async fn dropping_navigate_cancels_the_goal_and_stop_confirms_it() {
     );
     base.stop().await.expect("the cancel is acknowledged");
     base.stop().await.expect("stop is idempotent");
-    assert!(!base.is_moving().await.expect("is_moving"));
+    until_still(&mut base).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     let at = world.world().world_from_base().translation.vector.x;
     assert!(at > -3.0, "the base stopped short of the goal at x = {at}");
@@ -272,7 +347,7 @@ async fn an_aborted_goal_is_a_fault_with_nav2s_code_and_message() {
         e.to_string(),
         "base: fault: navigate: Nav2 aborted the goal: error 9000: controller: failed to make progress"
     );
-    assert!(!base.is_moving().await.expect("is_moving"));
+    until_still(&mut base).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -341,6 +416,14 @@ async fn no_pose_and_malformed_poses_are_errors_that_say_so() {
     let e = base.pose().await.expect_err("no pose yet");
     assert_eq!(e.kind(), ErrorKind::Timeout);
     assert!(e.to_string().contains("no pose on /amcl_pose yet"), "{e}");
+    // No goal of ours and no odometry: whether it moves is not known.
+    let e = base.is_moving().await.expect_err("no odometry yet");
+    assert_eq!(e.kind(), ErrorKind::Timeout);
+    assert!(
+        e.to_string()
+            .contains("is_moving: no odometry on /odom yet"),
+        "{e}"
+    );
 
     // A publisher whose samples are too short for the type they claim.
     #[derive(Debug, Serialize, Deserialize)]
@@ -373,6 +456,36 @@ async fn no_pose_and_malformed_poses_are_errors_that_say_so() {
         assert!(
             tokio::time::Instant::now() < deadline,
             "never heard the bad samples: {e}"
+        );
+    }
+
+    // Odometry whose twist is not a number is no odometry.
+    let topic = ros
+        .node
+        .create_topic(
+            &Name::parse("/odom").expect("name"),
+            MessageTypeName::new("nav_msgs", "Odometry"),
+            &sensor_qos(),
+        )
+        .expect("topic");
+    let publisher = ros
+        .node
+        .create_publisher::<Odometry>(&topic, Some(sensor_qos()))
+        .expect("publisher");
+    let (mut odom, _) =
+        cdr_encoding::from_bytes::<Odometry, LittleEndian>(&rclpy_odometry()[4..]).expect("odom");
+    odom.twist.twist.linear.y = f64::NAN;
+    loop {
+        publisher.publish(odom.clone()).expect("publish");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let e = base.is_moving().await.expect_err("still no odometry");
+        if e.to_string().contains("bad sample") {
+            assert!(e.to_string().contains("a twist that is not finite"), "{e}");
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "never heard the bad odometry: {e}"
         );
     }
 }
@@ -484,6 +597,70 @@ async fn a_goal_reply_for_a_goal_we_did_not_send_is_ignored_and_ends_in_a_timeou
     );
     // Its cancel is sent, and the goal stays listed for `stop` to confirm.
     assert_eq!(base.active_goals(), 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_base_that_another_client_drives_reads_as_moving_from_its_odometry() {
+    let sim = carrier(0.0);
+    let _nav2 = Nav2Sim::spawn(sim.base, sim_config(120)).expect("sim starts");
+    let mut other = Nav2Base::connect(driver_config(120)).expect("the other client");
+    let mut base = Nav2Base::connect(driver_config(120)).expect("driver starts");
+    other
+        .wait_for_pose(Duration::from_secs(10))
+        .await
+        .expect("a pose");
+    base.wait_for_odometry(Duration::from_secs(10))
+        .await
+        .expect("odometry");
+    until_still(&mut base).await;
+    let (progress, mut watch) = Progress::channel();
+    let drive = tokio::spawn(async move {
+        let r = other.navigate(&goal(-3.0, 0.0), &progress).await;
+        (other, r)
+    });
+    watch.wait_for(|p| *p > 0.1).await.expect("progress");
+    assert_eq!(base.active_goals(), 0, "no goal of ours");
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
+    while !base.is_moving().await.expect("fresh odometry") {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the odometry never showed the drive"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let (_other, reached) = drive.await.expect("the drive's task");
+    reached.expect("the other client's goal reached");
+    until_still(&mut base).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_newer_goal_preempts_ours_as_nav2_does_and_we_say_so() {
+    let sim = carrier(0.0);
+    let world = sim.handles();
+    let _nav2 = Nav2Sim::spawn(sim.base, sim_config(121)).expect("sim starts");
+    let mut ours = Nav2Base::connect(driver_config(121)).expect("driver starts");
+    let mut theirs = Nav2Base::connect(driver_config(121)).expect("another client");
+    let (progress, mut watch) = Progress::channel();
+    let drive = tokio::spawn(async move {
+        let r = ours.navigate(&goal(-4.0, 0.0), &progress).await;
+        (ours, r)
+    });
+    watch.wait_for(|p| *p > 0.1).await.expect("progress");
+    // Another client's goal is accepted, not refused: the base turns to it.
+    let reached = theirs
+        .navigate(&goal(1.0, 1.0), &Progress::none())
+        .await
+        .expect("the newer goal is reached");
+    assert!(
+        (reached.translation.vector.xy() - goal(1.0, 1.0).translation.vector.xy()).norm() < 1e-3
+    );
+    let (ours, r) = drive.await.expect("our drive's task");
+    let e = r.expect_err("preempted");
+    assert_eq!(e.kind(), ErrorKind::Fault);
+    assert!(e.to_string().contains("preempted"), "{e}");
+    assert_eq!(ours.active_goals(), 0);
+    let at = world.world().world_from_base().translation.vector;
+    assert!((at.xy() - goal(1.0, 1.0).translation.vector.xy()).norm() < 1e-3);
 }
 
 #[test]
