@@ -50,6 +50,14 @@ def wait(node, future, timeout, what):
     return future.result()
 
 
+def wait_for_feedback(node, feedbacks, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not feedbacks:
+        if time.monotonic() >= deadline:
+            raise SystemExit(f"FAIL: no feedback for {what}")
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
 def goal(x, y, frame="map"):
     g = NavigateToPose.Goal()
     g.pose.header.frame_id = frame
@@ -101,11 +109,7 @@ def client(timeout):
                                            feedback_callback=lambda f: feedbacks.append(f.feedback)),
                   timeout, "the answer to a second goal")
     check(handle.accepted, "a second goal accepted")
-    deadline = time.monotonic() + timeout
-    while not feedbacks:
-        if time.monotonic() >= deadline:
-            raise SystemExit("FAIL: no feedback for the second goal")
-        rclpy.spin_once(node, timeout_sec=0.05)
+    wait_for_feedback(node, feedbacks, timeout, "the second goal")
     cancel = wait(node, handle.cancel_goal_async(), timeout, "the cancel's answer")
     check(len(cancel.goals_canceling) == 1, "the cancel acknowledged for our goal")
     result = wait(node, handle.get_result_async(), timeout, "the cancelled goal's result")
@@ -116,11 +120,7 @@ def client(timeout):
                                           feedback_callback=lambda f: feedbacks.append(f.feedback)),
                  timeout, "the answer to a goal to preempt")
     check(older.accepted, "a goal to preempt accepted")
-    deadline = time.monotonic() + timeout
-    while not feedbacks:
-        if time.monotonic() >= deadline:
-            raise SystemExit("FAIL: no feedback for the goal to preempt")
-        rclpy.spin_once(node, timeout_sec=0.05)
+    wait_for_feedback(node, feedbacks, timeout, "the goal to preempt")
     newer = wait(node, ac.send_goal_async(goal(0.5, 0.5)), timeout, "the answer to the newer goal")
     check(newer.accepted, "a newer goal accepted while one executes (Nav2 preempts, never refuses)")
     result = wait(node, older.get_result_async(), timeout, "the preempted goal's result")

@@ -121,32 +121,42 @@ impl Nav2Sim {
                 qos,
             )
             .map_err(create("the action server"))?;
-        let topic = ros
-            .node
-            .create_topic(
-                &name("the pose topic", &config.pose_topic)?,
-                MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
-                &topic_default_qos(),
-            )
-            .map_err(create("the pose topic"))?;
-        let pose_publisher = ros
-            .node
-            .create_publisher::<PoseWithCovarianceStamped>(&topic, Some(topic_default_qos()))
-            .map_err(create("the pose publisher"))?;
-        let topic = ros
-            .node
-            .create_topic(
-                &name("the odometry topic", &config.odom_topic)?,
-                MessageTypeName::new("nav_msgs", "Odometry"),
-                &topic_default_qos(),
-            )
-            .map_err(create("the odometry topic"))?;
-        let odom_publisher = ros
-            .node
-            .create_publisher::<Odometry>(&topic, Some(topic_default_qos()))
-            .map_err(create("the odometry publisher"))?;
         // The topics are published reliable (ROS 2's default), so that
         // best-effort and reliable subscribers alike hear them.
+        fn publisher<M: ros2_client::Message>(
+            ros: &mut RosNode,
+            what: &'static str,
+            topic: &str,
+            type_name: MessageTypeName,
+        ) -> Result<ros2_client::Publisher<M>, Nav2SimError> {
+            let failed = |e: ros2_client::CreateError| Nav2SimError::Create {
+                what,
+                message: format!("{topic}: {e:?}"),
+            };
+            let name = Name::parse(topic).map_err(|e| Nav2SimError::Create {
+                what,
+                message: format!("{topic:?}: {e:?}"),
+            })?;
+            let topic = ros
+                .node
+                .create_topic(&name, type_name, &topic_default_qos())
+                .map_err(failed)?;
+            ros.node
+                .create_publisher::<M>(&topic, Some(topic_default_qos()))
+                .map_err(failed)
+        }
+        let pose_publisher = publisher::<PoseWithCovarianceStamped>(
+            &mut ros,
+            "the pose publisher",
+            &config.pose_topic,
+            MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
+        )?;
+        let odom_publisher = publisher::<Odometry>(
+            &mut ros,
+            "the odometry publisher",
+            &config.odom_topic,
+            MessageTypeName::new("nav_msgs", "Odometry"),
+        )?;
         let server = Arc::new(AsyncActionServer::new(server));
         let read_pose = Arc::new(base.pose_reader());
         let base = Arc::new(Mutex::new(base));
