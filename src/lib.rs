@@ -15,6 +15,7 @@
 
 pub mod collision;
 pub mod config;
+pub mod cpu_time;
 pub mod daemon;
 pub mod devices;
 pub mod input;

@@ -85,18 +85,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// other work, what a query cost regardless of the time it waited for a
 /// core.
 fn thread_cpu_s() -> f64 {
-    let mut now = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    #[allow(unsafe_code)]
-    // SAFETY: clock_gettime writes one timespec into `now`, a valid,
-    // exclusively borrowed local.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut now) };
-    if rc != 0 {
-        return f64::NAN;
-    }
-    now.tv_sec as f64 + now.tv_nsec as f64 * 1e-9
+    mavlaunch::cpu_time::thread_cpu_s().unwrap_or(f64::NAN)
 }
 
 fn planning(args: &PlanningArgs) -> anyhow::Result<ExitCode> {

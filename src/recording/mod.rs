@@ -42,11 +42,6 @@ pub use messages::{
     LINK_FRAMES, TOPICS,
 };
 
-/// CPU time the calling thread has used (Linux), seconds.
-pub fn thread_cpu_s() -> Option<f64> {
-    writer::cpu_s("/proc/thread-self/stat")
-}
-
 /// The recording in the run folder.
 pub const MCAP_FILE: &str = "run.mcap";
 

@@ -189,7 +189,7 @@ pub fn run(
         tracing::error!("closing the recording: {e}");
         report.error.get_or_insert(e.to_string());
     }
-    report.thread_cpu_s = cpu_s("/proc/thread-self/stat");
+    report.thread_cpu_s = crate::cpu_time::thread_cpu_s();
     report.process_cpu_s = cpu_s("/proc/self/stat");
     report
 }

@@ -863,6 +863,6 @@ fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> W
             report.error = Some(e);
         }
     }
-    report.thread_cpu_s = crate::recording::thread_cpu_s();
+    report.thread_cpu_s = crate::cpu_time::thread_cpu_s();
     report
 }

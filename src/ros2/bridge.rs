@@ -116,7 +116,7 @@ impl Ros2Link {
             .spawn(move || {
                 crate::supervisor::runtime::lower_current_thread_priority();
                 run(&n, &rx, &s, &c);
-                let cpu_s = crate::recording::writer::cpu_s("/proc/thread-self/stat");
+                let cpu_s = crate::cpu_time::thread_cpu_s();
                 c.thread_cpu_us
                     .store(cpu_s.map_or(0, |s| (s * 1e6) as u64), Ordering::Relaxed);
             })
