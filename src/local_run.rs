@@ -15,6 +15,7 @@ use crate::ros2::Ros2Link;
 use crate::run_folder::{self, Record, RunFolder, RunFolderError};
 use crate::supervisor::context::{Ctx, Status};
 use crate::supervisor::events::EventKind;
+use crate::supervisor::poll_time::PollTimed;
 use crate::supervisor::{AbortLine, Outcome, run_mission};
 
 /// Why a run could not be made (a mission that aborts is an outcome, not
@@ -122,7 +123,15 @@ pub async fn run_local_with(
         .with_products(folder.sink())
         .with_tape(folder.tape());
     started_with(status, abort_line);
-    let outcome = run_mission(&mut ctx, aborts).await;
+    // The supervisor loop's own time: its polls, not the computations it
+    // hands to blocking threads nor the tasks and threads it feeds.
+    let (outcome, supervisor) = PollTimed::new(run_mission(&mut ctx, aborts)).await;
+    tracing::info!(
+        poll_cpu_s = supervisor.poll_cpu_s.map(|s| format!("{s:.4}")),
+        poll_wall_s = format!("{:.4}", supervisor.poll_wall_s),
+        polls = supervisor.polls,
+        "the supervisor loop's polls"
+    );
     ctx.record(EventKind::Note {
         message: "run ended".into(),
         data: serde_json::json!({ "exit_code": outcome.exit_code }),
@@ -142,6 +151,7 @@ pub async fn run_local_with(
             Err(e) => serde_json::json!({ "file": null, "error": e }),
         };
         o.insert("replay".into(), replay);
+        o.insert("supervisor".into(), serde_json::json!(supervisor));
     }
     folder.finish(summary)?;
     started.simulators.shutdown().await;

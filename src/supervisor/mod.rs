@@ -13,6 +13,7 @@ pub use graph::{StateId, mermaid};
 pub mod context;
 pub mod events;
 pub mod motion;
+pub mod poll_time;
 pub mod products;
 pub mod retract;
 pub mod runner;

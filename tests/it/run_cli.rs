@@ -63,6 +63,13 @@ fn the_lab_mission_completes_and_leaves_its_run_folder() {
     );
     assert!(summary["dip_m"]["predicted"].as_f64().unwrap() > 0.0);
     assert!(summary["dip_m"]["observed"].as_f64().is_some());
+    // The supervisor loop's own time: polled many times, some CPU in them,
+    // never more CPU than the wall time the polls took.
+    let supervisor = &summary["supervisor"];
+    assert!(supervisor["polls"].as_u64().unwrap() > 10, "{supervisor}");
+    let cpu_s = supervisor["poll_cpu_s"].as_f64().unwrap();
+    let wall_s = supervisor["poll_wall_s"].as_f64().unwrap();
+    assert!(cpu_s > 0.0 && cpu_s <= wall_s * 1.01 + 1e-3, "{supervisor}");
     assert_eq!(summary["durations_s"].as_array().unwrap().len(), 9);
     assert!(summary["video"]["frames"].as_u64().unwrap() > 0);
     // The H.264 stream starts with a start code.
