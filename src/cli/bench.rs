@@ -30,6 +30,9 @@ enum BenchCommand {
     Planning(PlanningArgs),
     /// Read a recording's depth frames and turn them into points, per frame.
     Bag(super::bench_bag::BagBenchArgs),
+    /// What the ROS 2 tap adds to the supervisor's work, per sample, with
+    /// a run folder's events.
+    Tap(super::bench_tap::TapBenchArgs),
 }
 
 #[derive(Debug, Args)]
@@ -70,6 +73,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         BenchCommand::Planning(b) => planning(b),
         BenchCommand::Bag(b) => super::bench_bag::run(b),
+        BenchCommand::Tap(b) => super::bench_tap::run(b),
     }
 }
 

@@ -4,6 +4,7 @@
 pub mod bag_peer;
 pub mod bench;
 pub mod bench_bag;
+pub mod bench_tap;
 pub mod check;
 pub mod client;
 pub mod daemon;
