@@ -15,7 +15,7 @@ use crate::ros2::Ros2Link;
 use crate::run_folder::{self, Record, RunFolder, RunFolderError};
 use crate::supervisor::context::{Ctx, Status};
 use crate::supervisor::events::EventKind;
-use crate::supervisor::poll_time::PollTimed;
+use crate::supervisor::poll_time::{PollTime, PollTimed};
 use crate::supervisor::{AbortLine, Outcome, run_mission};
 
 /// Why a run could not be made (a mission that aborts is an outcome, not
@@ -91,7 +91,6 @@ pub async fn run_local_with(
         }));
     }
     let folder = RunFolder::create_tapped(out, record, ros2.as_ref().map(Ros2Link::tap))?;
-    let recorder = folder.recorder()?;
     // The devices are wrapped on the run clock's zero.
     let (replay, devices) = match source {
         None => (
@@ -109,6 +108,70 @@ pub async fn run_local_with(
             }
         }
     };
+    let ran = run_in_folder(devices, carrier, mission, &folder, seed, aborts, |status| {
+        started_with(status, abort_line);
+    })
+    .await?;
+    let mut summary = ran.summary(seed);
+    if let Some(o) = summary.as_object_mut() {
+        let replay = match replay {
+            Ok(r) => r.finish(),
+            Err(e) => serde_json::json!({ "file": null, "error": e }),
+        };
+        o.insert("replay".into(), replay);
+    }
+    folder.finish(summary)?;
+    started.simulators.shutdown().await;
+    #[cfg(feature = "ros2")]
+    if let Some(link) = ros2 {
+        link.finish().await;
+    }
+    Ok(ran.outcome)
+}
+
+/// A mission run to its end in a run folder.
+pub(crate) struct Ran {
+    /// The supervisor's context: its recorder holds the run's events.
+    pub ctx: Ctx,
+    pub outcome: Outcome,
+    /// The supervisor loop's own time.
+    pub supervisor: PollTime,
+}
+
+impl Ran {
+    /// The run's `summary.json`, with the supervisor loop's time.
+    pub(crate) fn summary(&self, seed: u64) -> serde_json::Value {
+        let mut summary = run_folder::summary(
+            &self.ctx.mission.name,
+            &self.ctx.carrier.name,
+            seed,
+            &self.outcome,
+            self.ctx.recorder.events(),
+            self.ctx.recorder.write_error(),
+        );
+        if let Some(o) = summary.as_object_mut() {
+            o.insert("supervisor".into(), serde_json::json!(self.supervisor));
+        }
+        summary
+    }
+}
+
+/// Runs the supervisor over `devices` into `folder` to its end, its gates
+/// confirming themselves, as `run` and `replay` do: `started_with` gets
+/// its status once it exists; the run's closing note is recorded.
+///
+/// # Errors
+/// The folder's event log cannot be made.
+pub(crate) async fn run_in_folder(
+    devices: mavlaunch_hal::device::Devices,
+    carrier: Carrier,
+    mission: Mission,
+    folder: &RunFolder,
+    seed: u64,
+    aborts: mpsc::UnboundedReceiver<String>,
+    started_with: impl FnOnce(watch::Receiver<Status>),
+) -> Result<Ran, RunFolderError> {
+    let recorder = folder.recorder()?;
     let (_control_tx, control_rx) = mpsc::unbounded_channel();
     let (ctx, status) = Ctx::new(
         devices,
@@ -122,7 +185,7 @@ pub async fn run_local_with(
         .confirming_itself()
         .with_products(folder.sink())
         .with_tape(folder.tape());
-    started_with(status, abort_line);
+    started_with(status);
     // The supervisor loop's own time: its polls, not the computations it
     // hands to blocking threads nor the tasks and threads it feeds.
     let (outcome, supervisor) = PollTimed::new(run_mission(&mut ctx, aborts)).await;
@@ -136,30 +199,11 @@ pub async fn run_local_with(
         message: "run ended".into(),
         data: serde_json::json!({ "exit_code": outcome.exit_code }),
     });
-    let summary = run_folder::summary(
-        &ctx.mission.name,
-        &ctx.carrier.name,
-        seed,
-        &outcome,
-        ctx.recorder.events(),
-        ctx.recorder.write_error(),
-    );
-    let mut summary = summary;
-    if let Some(o) = summary.as_object_mut() {
-        let replay = match replay {
-            Ok(r) => r.finish(),
-            Err(e) => serde_json::json!({ "file": null, "error": e }),
-        };
-        o.insert("replay".into(), replay);
-        o.insert("supervisor".into(), serde_json::json!(supervisor));
-    }
-    folder.finish(summary)?;
-    started.simulators.shutdown().await;
-    #[cfg(feature = "ros2")]
-    if let Some(link) = ros2 {
-        link.finish().await;
-    }
-    Ok(outcome)
+    Ok(Ran {
+        ctx,
+        outcome,
+        supervisor,
+    })
 }
 
 /// `<namespace>/abort`.

@@ -237,16 +237,9 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
 mod tests {
     use std::time::Duration;
 
-    use crate::config::{self, ArmBackend};
+    use crate::config::ArmBackend;
 
-    fn carrier(text: &str) -> Result<config::Carrier, String> {
-        config::carrier_from_str(text, "c.toml", config::Format::Toml).map_err(|e| {
-            e.iter()
-                .map(ToString::to_string)
-                .collect::<Vec<_>>()
-                .join("\n")
-        })
-    }
+    use crate::config::tests::carrier;
 
     #[test]
     fn the_ur_keys_validate_with_located_errors() {

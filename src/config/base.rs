@@ -185,16 +185,9 @@ pub(super) fn nav2(
 mod tests {
     use std::time::Duration;
 
-    use crate::config::{self, BaseBackend};
+    use crate::config::BaseBackend;
 
-    fn carrier(text: &str) -> Result<config::Carrier, String> {
-        config::carrier_from_str(text, "c.toml", config::Format::Toml).map_err(|e| {
-            e.iter()
-                .map(ToString::to_string)
-                .collect::<Vec<_>>()
-                .join("\n")
-        })
-    }
+    use crate::config::tests::carrier;
 
     #[test]
     fn the_nav2_keys_validate_with_located_errors() {

@@ -252,16 +252,9 @@ fn raw_missing(raw: &Option<String>) -> bool {
 
 #[cfg(test)]
 mod tests {
-    use crate::config::{self, GripperBackend};
+    use crate::config::GripperBackend;
 
-    fn carrier(text: &str) -> Result<config::Carrier, String> {
-        config::carrier_from_str(text, "c.toml", config::Format::Toml).map_err(|e| {
-            e.iter()
-                .map(ToString::to_string)
-                .collect::<Vec<_>>()
-                .join("\n")
-        })
-    }
+    use crate::config::tests::carrier;
 
     #[test]
     fn the_robotiq_keys_validate_with_located_errors() {

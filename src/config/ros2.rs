@@ -88,16 +88,8 @@ pub(super) fn ros2(ck: &mut Checker, at: &ConfigPath, raw: RawRos2) -> Ros2Setti
 
 #[cfg(test)]
 mod tests {
-    use crate::config;
 
-    fn carrier(text: &str) -> Result<config::Carrier, String> {
-        config::carrier_from_str(text, "c.toml", config::Format::Toml).map_err(|e| {
-            e.iter()
-                .map(ToString::to_string)
-                .collect::<Vec<_>>()
-                .join("\n")
-        })
-    }
+    use crate::config::tests::carrier;
 
     #[test]
     fn the_ros2_table_validates_with_located_errors() {

@@ -12,6 +12,12 @@ fn write_temp(suffix: &str, text: &str) -> tempfile::NamedTempFile {
     file
 }
 
+/// A carrier file's text as `c.toml`: the carrier, or its errors one a
+/// line (for the table modules' tests).
+pub(crate) fn carrier(text: &str) -> Result<Carrier, String> {
+    carrier_from_str(text, "c.toml", Format::Toml).map_err(|e| lines(&e).join("\n"))
+}
+
 fn lines(errors: &ConfigErrors) -> Vec<String> {
     errors.iter().map(ToString::to_string).collect()
 }

@@ -3,18 +3,16 @@
 //! over the replay devices, and its events set against the run's.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use serde_json::Value;
-use tokio::sync::mpsc;
 
 use super::record::{self, Clock, Header, REPLAY_FILE, ReadEntry, RecordError, SourceFile};
 use super::serve::{self, Pace, Shared};
 use crate::config::{self, Carrier, Format, Mission};
-use crate::run_folder::{self, EVENTS_FILE, Record, RunFolder, RunFolderError};
-use crate::supervisor::context::Ctx;
-use crate::supervisor::events::{Event, EventKind};
-use crate::supervisor::{AbortLine, Outcome, run_mission};
+use crate::local_run::run_in_folder;
+use crate::run_folder::{EVENTS_FILE, Record, RunFolder, RunFolderError};
+use crate::supervisor::events::Event;
+use crate::supervisor::{AbortLine, Outcome};
 
 /// The most of `events.jsonl` replay reads.
 const MAX_EVENTS_BYTES: u64 = 256 << 20;
@@ -322,41 +320,18 @@ pub async fn replay(
     let shared = Shared::new(pace);
     let devices = serve::devices(&loaded.header, loaded.entries, &shared);
     let seed = loaded.header.seed;
-    let recorder = folder.recorder()?;
-    let (_control_tx, control_rx) = mpsc::unbounded_channel();
-    let (ctx, _status) = Ctx::new(
-        devices,
-        Arc::new(carrier),
-        Arc::new(mission),
-        recorder,
-        control_rx,
-        seed,
-    );
-    let mut ctx = ctx
-        .confirming_itself()
-        .with_products(folder.sink())
-        .with_tape(folder.tape());
     let (_line, aborts) = AbortLine::channel(Vec::new());
-    let outcome = run_mission(&mut ctx, aborts).await;
-    ctx.record(EventKind::Note {
-        message: "run ended".into(),
-        data: serde_json::json!({ "exit_code": outcome.exit_code }),
-    });
-    let got: Vec<Value> = ctx
+    let ran = run_in_folder(devices, carrier, mission, &folder, seed, aborts, |_| {}).await?;
+    let got: Vec<Value> = ran
+        .ctx
         .recorder
         .events()
         .iter()
         .map(|e| serde_json::to_value(e).unwrap_or(Value::Null))
         .collect();
-    let summary = run_folder::summary(
-        &ctx.mission.name,
-        &ctx.carrier.name,
-        seed,
-        &outcome,
-        ctx.recorder.events(),
-        ctx.recorder.write_error(),
-    );
-    drop(ctx);
+    let summary = ran.summary(seed);
+    let outcome = ran.outcome;
+    drop(ran.ctx);
     folder.finish(summary)?;
     let launch_got = match (outcome.launch_xyz_m, outcome.launch_yaw_rad) {
         (Some(xyz_m), Some(yaw)) => Some(Launch {

@@ -12,6 +12,7 @@ mod fuzz;
 mod hostile;
 mod journal;
 mod kin;
+mod lab_on;
 mod launch;
 mod launch_cli;
 mod map;

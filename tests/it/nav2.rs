@@ -5,15 +5,12 @@
 //! and text. DDS runs on its own threads and real time, so these run on
 //! real time (a paused clock would race ahead of the network).
 
-use std::sync::Arc;
-
 use mavlaunch::config::{self, BaseBackend, Carrier};
-use mavlaunch::devices::{self, CarrierDevices};
-use mavlaunch::supervisor::context::{Ctx, Status};
-use mavlaunch::supervisor::events::Recorder;
-use mavlaunch::supervisor::{Custody, Outcome, StateId, run_mission};
+use mavlaunch::supervisor::{Custody, Outcome, StateId};
+use mavlaunch_hal::Device;
 use mavlaunch_hal::sim::{CommandRecord, FaultEffect, FaultSpec};
-use mavlaunch_hal::{Device, Pose};
+
+use crate::lab_on::{AbortIn, lab_mission};
 
 fn nav2_carrier() -> Carrier {
     let mut carrier = Carrier::builtin();
@@ -28,55 +25,18 @@ struct Run {
     base_moving: bool,
 }
 
+/// The lab mission through Nav2; an abort in `abort_in` once the base is
+/// under way.
 async fn run(carrier: Carrier, abort_in: Option<StateId>) -> Run {
-    let mission = config::load_mission("missions/lab-mockup.toml").unwrap();
-    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
-    let CarrierDevices {
-        devices,
-        sim,
-        simulators,
-    } = devices::start(&carrier, scene, Pose::identity(), 7)
-        .await
-        .unwrap();
-    assert!(
-        simulators.servers.iter().any(|s| s.what == "Nav2"),
-        "the simulated Nav2 runs in-process"
-    );
-    let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();
-    let (abort_tx, abort_rx) = tokio::sync::mpsc::unbounded_channel();
-    let (ctx, status) = Ctx::new(
-        devices,
-        Arc::new(carrier),
-        Arc::new(mission),
-        Recorder::in_memory(),
-        control_rx,
-        7,
-    );
-    let mut ctx = ctx.confirming_itself();
-    let world = sim.world();
-    let aborter = abort_in.map(|state| {
-        let mut status = status.clone();
-        let world = world.clone();
-        tokio::spawn(async move {
-            if status.wait_for(|s: &Status| s.state == state).await.is_ok() {
-                // Once the base is under way.
-                while !world.base_moving() {
-                    tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-                }
-                let _ = abort_tx.send(format!("test abort in {state}"));
-            }
-            let _ = status.wait_for(|s| s.state.is_terminal()).await;
-        })
+    let abort = abort_in.map(|state| AbortIn {
+        state,
+        when: |world| world.base_moving(),
     });
-    let outcome = run_mission(&mut ctx, abort_rx).await;
-    if let Some(a) = aborter {
-        a.abort();
-    }
+    let ran = lab_mission(carrier, "Nav2", abort).await;
     tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    let base_moving = world.base_moving();
-    let log = sim.log().snapshot();
-    drop(ctx);
-    simulators.shutdown().await;
+    let base_moving = ran.sim.world().base_moving();
+    let log = ran.sim.log().snapshot();
+    let outcome = ran.finish().await;
     Run {
         outcome,
         log,

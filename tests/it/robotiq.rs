@@ -4,53 +4,26 @@
 //! mission completes, and the release opens the protocol's fingers at the
 //! release delay after the takeoff.
 
-use std::sync::Arc;
 use std::time::Duration;
 
 use mavlaunch::config::{self, Carrier, GripperBackend};
-use mavlaunch::devices::{self, CarrierDevices};
-use mavlaunch::supervisor::context::Ctx;
-use mavlaunch::supervisor::events::Recorder;
-use mavlaunch::supervisor::{Custody, StateId, run_mission};
-use mavlaunch_hal::{Device, Pose};
+use mavlaunch::supervisor::{Custody, StateId};
+use mavlaunch_hal::Device;
+
+use crate::lab_on::lab_mission;
 
 async fn mission_through(backend: GripperBackend) {
     let mut carrier = Carrier::builtin();
     carrier.gripper.backend = backend;
     carrier.gripper.robotiq.in_process_sim = true;
-    let mission = config::load_mission("missions/lab-mockup.toml").unwrap();
-    let delay_s = mission
+    let delay_s = config::load_mission("missions/lab-mockup.toml")
+        .unwrap()
         .release
         .delay_secs
         .unwrap_or(carrier.mav.thrust_delay_s);
-    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
-    let CarrierDevices {
-        devices,
-        sim,
-        simulators,
-    } = devices::start(&carrier, scene, Pose::identity(), 7)
-        .await
-        .unwrap();
-    assert!(
-        simulators
-            .servers
-            .iter()
-            .any(|s| s.what == "Robotiq gripper"),
-        "the Robotiq simulator runs in-process"
-    );
-    let tello = simulators.tello.as_ref().expect("the Tello simulator");
-    let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();
-    let (_abort_tx, abort_rx) = tokio::sync::mpsc::unbounded_channel();
-    let (ctx, _status) = Ctx::new(
-        devices,
-        Arc::new(carrier),
-        Arc::new(mission),
-        Recorder::in_memory(),
-        control_rx,
-        7,
-    );
-    let mut ctx = ctx.confirming_itself();
-    let outcome = run_mission(&mut ctx, abort_rx).await;
+    let ran = lab_mission(carrier, "Robotiq gripper", None).await;
+    let (outcome, sim) = (&ran.outcome, &ran.sim);
+    let tello = ran.simulators.tello.as_ref().expect("the Tello simulator");
     assert_eq!(
         outcome.state,
         StateId::Done,
@@ -83,7 +56,7 @@ async fn mission_through(backend: GripperBackend) {
         after >= delay_s - 0.005 && after <= delay_s + 0.1,
         "{backend}: the fingers opened {after:.3} s after the takeoff, the delay is {delay_s} s"
     );
-    simulators.shutdown().await;
+    ran.finish().await;
 }
 
 #[tokio::test(start_paused = true)]

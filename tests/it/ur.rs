@@ -4,16 +4,13 @@
 //! completes with every motion streamed through RTDE into our program,
 //! and an abort in ExecuteLaunch stops the arm with the program's `stopj`.
 
-use std::sync::Arc;
-
 use mavlaunch::config::{self, ArmBackend, Carrier};
-use mavlaunch::devices::{self, CarrierDevices};
 use mavlaunch::launch::REST_JOINTS;
-use mavlaunch::supervisor::context::{Ctx, Status};
-use mavlaunch::supervisor::events::Recorder;
-use mavlaunch::supervisor::{Custody, Outcome, StateId, run_mission};
+use mavlaunch::supervisor::{Custody, Outcome, StateId};
+use mavlaunch_hal::Device;
 use mavlaunch_hal::sim::CommandRecord;
-use mavlaunch_hal::{Device, Pose};
+
+use crate::lab_on::{AbortIn, lab_mission};
 
 fn ur_carrier() -> Carrier {
     let mut carrier = Carrier::builtin();
@@ -26,46 +23,10 @@ async fn run(
     carrier: Carrier,
     abort_in: Option<StateId>,
 ) -> (Outcome, Vec<CommandRecord>, [f64; 6]) {
-    let mission = config::load_mission("missions/lab-mockup.toml").unwrap();
-    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
-    let CarrierDevices {
-        devices,
-        sim,
-        simulators,
-    } = devices::start(&carrier, scene, Pose::identity(), 7)
-        .await
-        .unwrap();
-    assert!(
-        simulators.servers.iter().any(|s| s.what == "UR controller"),
-        "the UR controller simulator runs in-process"
-    );
-    let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();
-    let (abort_tx, abort_rx) = tokio::sync::mpsc::unbounded_channel();
-    let (ctx, status) = Ctx::new(
-        devices,
-        Arc::new(carrier),
-        Arc::new(mission),
-        Recorder::in_memory(),
-        control_rx,
-        7,
-    );
-    let mut ctx = ctx.confirming_itself();
-    let aborter = abort_in.map(|state| {
-        let mut status = status.clone();
-        tokio::spawn(async move {
-            if status.wait_for(|s: &Status| s.state == state).await.is_ok() {
-                let _ = abort_tx.send(format!("test abort in {state}"));
-            }
-            let _ = status.wait_for(|s| s.state.is_terminal()).await;
-        })
-    });
-    let outcome = run_mission(&mut ctx, abort_rx).await;
-    if let Some(a) = aborter {
-        a.abort();
-    }
-    let joints = sim.world().joints_rad();
-    let log = sim.log().snapshot();
-    simulators.shutdown().await;
+    let ran = lab_mission(carrier, "UR controller", abort_in.map(AbortIn::entering)).await;
+    let joints = ran.sim.world().joints_rad();
+    let log = ran.sim.log().snapshot();
+    let outcome = ran.finish().await;
     (outcome, log, joints)
 }
 
