@@ -17,6 +17,7 @@ use crate::journal::{self, Durability, Journal};
 use crate::run_folder::{self, RunFolder};
 use crate::supervisor::context::{Control, Ctx, Heartbeat, Status};
 use crate::supervisor::events::{Event, EventKind, EventSink};
+use crate::supervisor::poll_time::{PollTime, PollTimed};
 use crate::supervisor::{AbortLine, Custody, Outcome, run_mission};
 
 /// The mission name of the run that records an operator's way out of a
@@ -302,9 +303,17 @@ pub struct StartRequest {
 
 /// A running mission: its task and its run.
 pub struct Running {
-    pub task: tokio::task::JoinHandle<(Ctx, Outcome)>,
+    pub task: tokio::task::JoinHandle<Ended>,
     pub run_id: String,
     pub folder: RunFolder,
+}
+
+/// A mission's end: the context (the devices, the events), the outcome
+/// and the supervisor loop's own time.
+pub struct Ended {
+    pub ctx: Ctx,
+    pub outcome: Outcome,
+    pub supervisor: PollTime,
 }
 
 /// What the core needs to run missions.
@@ -392,8 +401,12 @@ impl Core {
             run_dir: folder.dir().to_owned(),
         });
         let task = tokio::spawn(async move {
-            let outcome = run_mission(&mut ctx, abort_rx).await;
-            (ctx, outcome)
+            let (outcome, supervisor) = PollTimed::new(run_mission(&mut ctx, abort_rx)).await;
+            Ended {
+                ctx,
+                outcome,
+                supervisor,
+            }
         });
         Ok(Running {
             task,
@@ -449,7 +462,13 @@ impl Core {
 
     /// Takes the devices back after a mission: the run's end journaled,
     /// its folder's summary written, the phase settled.
-    pub fn finish(&mut self, running: Running, ctx: Ctx, outcome: &Outcome) {
+    pub fn finish(&mut self, running: Running, ended: Ended) {
+        let Ended {
+            ctx,
+            outcome,
+            supervisor,
+        } = ended;
+        let outcome = &outcome;
         let journal = lock(&self.shared.current).take();
         if let Some(j) = &journal
             && let Err(e) = append(
@@ -467,7 +486,7 @@ impl Core {
         {
             tracing::error!("journaling the run's end: {e}");
         }
-        let summary = run_folder::summary(
+        let mut summary = run_folder::summary(
             &ctx.mission.name,
             &ctx.carrier.name,
             ctx.seed,
@@ -475,6 +494,9 @@ impl Core {
             ctx.recorder.events(),
             ctx.recorder.write_error(),
         );
+        if let Some(o) = summary.as_object_mut() {
+            o.insert("supervisor".into(), json!(supervisor));
+        }
         let run_dir = running.folder.dir().to_owned();
         if let Err(e) = running.folder.finish(summary) {
             tracing::error!("the run folder of {}: {e}", running.run_id);

@@ -139,9 +139,15 @@ pub async fn run(
             done = wait_running(&mut running), if running.is_some() => {
                 if let Some(r) = running.take() {
                     match done {
-                        Ok((ctx, outcome)) => {
-                            core.finish(r, ctx, &outcome);
-                            tracing::info!("mission ended in {} (exit {}), MAV {}", outcome.state, outcome.exit_code, outcome.custody);
+                        Ok(ended) => {
+                            let (state, exit_code, custody) = (ended.outcome.state, ended.outcome.exit_code, ended.outcome.custody);
+                            tracing::info!(
+                                poll_cpu_s = ended.supervisor.poll_cpu_s.map(|s| format!("{s:.4}")),
+                                polls = ended.supervisor.polls,
+                                "the supervisor loop's polls"
+                            );
+                            core.finish(r, ended);
+                            tracing::info!("mission ended in {state} (exit {exit_code}), MAV {custody}");
                         }
                         Err(e) => {
                             // The mission task panicked: the devices are gone with it.
@@ -262,7 +268,7 @@ async fn wait_loading(loading: &mut Option<Loading>) -> Result<Mission, Protocol
 /// The running mission's end (never, when none runs).
 async fn wait_running(
     running: &mut Option<Running>,
-) -> Result<(crate::supervisor::context::Ctx, crate::supervisor::Outcome), tokio::task::JoinError> {
+) -> Result<super::core::Ended, tokio::task::JoinError> {
     match running {
         Some(r) => (&mut r.task).await,
         None => std::future::pending().await,

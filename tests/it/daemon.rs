@@ -298,6 +298,20 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
         .take(2)
         .collect();
     assert_eq!(kinds, ["hold_released", "run_end"]);
+    // The run's summary has the supervisor loop's own time, as `run`'s does.
+    let run = std::fs::read_dir(d.state.join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.join("summary.json").is_file())
+        .expect("a run folder with its summary");
+    let summary: Value =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    let supervisor = &summary["supervisor"];
+    assert!(supervisor["polls"].as_u64().unwrap() > 10, "{supervisor}");
+    assert!(
+        supervisor["poll_cpu_s"].as_f64().unwrap() > 0.0,
+        "{supervisor}"
+    );
 }
 
 #[test]
