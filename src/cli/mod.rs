@@ -19,5 +19,6 @@ pub mod replay;
 pub mod robotiq_sim;
 pub mod ros2_peer_check;
 pub mod run;
+pub mod sim_args;
 pub mod tello_sim;
 pub mod ur_sim;

@@ -67,21 +67,6 @@ pub struct Nav2SimArgs {
     pub seed: u64,
 }
 
-/// An empty yard.
-#[cfg(feature = "ros2")]
-fn yard() -> mavlaunch_hal::Scene {
-    use mavlaunch_hal::Scene;
-    use nalgebra::Point3;
-
-    Scene {
-        name: "nav2-sim".into(),
-        bounds_min_m: Point3::new(-10.0, -10.0, -0.1),
-        bounds_max_m: Point3::new(10.0, 10.0, 3.0),
-        floor_z_m: Some(0.0),
-        boxes: Vec::new(),
-    }
-}
-
 /// Runs the simulator until Ctrl-C.
 ///
 /// # Errors
@@ -89,24 +74,16 @@ fn yard() -> mavlaunch_hal::Scene {
 /// that cannot start.
 #[cfg(feature = "ros2")]
 pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
-    use std::time::Duration;
-
     use anyhow::Context;
-    use mavlaunch::config::{self, Carrier};
+
     use mavlaunch_hal::Pose;
     use mavlaunch_hal::nav2::{
         MAX_DOMAIN_ID, Nav2Sim, Nav2SimConfig, Nav2SimFaults, check_frame_id, check_ros_name,
     };
     use mavlaunch_hal::sim::SimCarrier;
 
-    let carrier = match &args.carrier {
-        Some(path) => config::load_carrier(path).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => Carrier::builtin(),
-    };
-    let scene = match &args.scene {
-        Some(path) => config::load_scene(path).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => yard(),
-    };
+    let carrier = super::sim_args::carrier(args.carrier.as_deref())?;
+    let scene = super::sim_args::scene(args.scene.as_deref(), "nav2-sim", 10.0)?;
     if args.domain_id > MAX_DOMAIN_ID {
         anyhow::bail!(
             "--domain-id: {} is out of range: 0 to {MAX_DOMAIN_ID}",
@@ -125,10 +102,7 @@ pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
         .map_err(|why| anyhow::anyhow!("--frame-id: {:?} {why}", args.frame_id))?;
     let abort_after = args
         .abort_after_secs
-        .map(|s| {
-            Duration::try_from_secs_f64(s)
-                .with_context(|| format!("--abort-after-secs: {s} is not a duration in seconds"))
-        })
+        .map(|s| super::sim_args::seconds("--abort-after-secs", s))
         .transpose()?;
     let mut carrier = carrier;
     if let Some(e) = args.arrival_error_m {

@@ -22,13 +22,12 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Args;
+use mavlaunch_hal::Pose;
 use mavlaunch_hal::robotiq::registers::obj;
 use mavlaunch_hal::robotiq::{RobotiqModel, RobotiqSim, RobotiqSimConfig, Scale, WireFaults};
 use mavlaunch_hal::sim::SimCarrier;
-use mavlaunch_hal::{Pose, Scene};
-use nalgebra::Point3;
 
-use mavlaunch::config::{self, Carrier};
+use super::sim_args;
 
 #[derive(Debug, Args)]
 pub struct RobotiqSimArgs {
@@ -83,37 +82,18 @@ fn percent(text: &str) -> Result<f64, String> {
     }
 }
 
-fn seconds(what: &str, s: f64) -> anyhow::Result<Duration> {
-    Duration::try_from_secs_f64(s)
-        .with_context(|| format!("{what}: {s} is not a duration in seconds"))
-}
-
-/// An empty yard: the gripper needs no scene, only the carrier.
-fn scene() -> Scene {
-    Scene {
-        name: "robotiq-sim".into(),
-        bounds_min_m: Point3::new(-5.0, -5.0, -0.1),
-        bounds_max_m: Point3::new(5.0, 5.0, 3.0),
-        floor_z_m: Some(0.0),
-        boxes: Vec::new(),
-    }
-}
-
 /// Runs the simulator until Ctrl-C.
 ///
 /// # Errors
 /// A bad carrier file, an address that cannot be bound, a serial device
 /// that cannot be opened.
 pub fn run(args: &RobotiqSimArgs) -> anyhow::Result<ExitCode> {
-    let carrier = match &args.carrier {
-        Some(path) => config::load_carrier(path).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => Carrier::builtin(),
-    };
+    let carrier = sim_args::carrier(args.carrier.as_deref())?;
     let slow_reply = Duration::from_millis(args.slow_reply_ms);
-    let fault_after = seconds("--fault-after-secs", args.fault_after_secs)?;
+    let fault_after = sim_args::seconds("--fault-after-secs", args.fault_after_secs)?;
     let slip_after = args
         .slip_after_secs
-        .map(|s| seconds("--slip-after-secs", s))
+        .map(|s| sim_args::seconds("--slip-after-secs", s))
         .transpose()?;
     let socket = match (args.socket, &args.rtu_tcp, &args.serial) {
         (None, None, None) => Some(SocketAddr::from(([127, 0, 0, 1], 63352))),
@@ -131,7 +111,13 @@ pub fn run(args: &RobotiqSimArgs) -> anyhow::Result<ExitCode> {
         .build()
         .context("cannot start the async runtime")?;
     runtime.block_on(async {
-        let sim = mavlaunch::devices::sim_config(&carrier, scene(), Pose::identity(), args.seed);
+        let sim = mavlaunch::devices::sim_config(
+            &carrier,
+            // The gripper needs no scene, only the carrier.
+            sim_args::scene(None, "robotiq-sim", 5.0)?,
+            Pose::identity(),
+            args.seed,
+        );
         let sim =
             SimCarrier::new(sim).map_err(|e| anyhow::anyhow!("the simulated carrier: {e}"))?;
         let world = sim.world();

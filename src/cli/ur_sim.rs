@@ -21,16 +21,14 @@
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::Context;
 use clap::Args;
+use mavlaunch_hal::Pose;
 use mavlaunch_hal::sim::SimCarrier;
 use mavlaunch_hal::ur::{UrFaults, UrModel, UrSim, UrSimConfig};
-use mavlaunch_hal::{Pose, Scene};
-use nalgebra::Point3;
 
-use mavlaunch::config::{self, Carrier};
+use super::sim_args;
 
 #[derive(Debug, Args)]
 pub struct UrSimArgs {
@@ -83,36 +81,14 @@ pub struct UrSimArgs {
     pub seed: u64,
 }
 
-fn seconds(what: &str, s: f64) -> anyhow::Result<Duration> {
-    Duration::try_from_secs_f64(s)
-        .with_context(|| format!("{what}: {s} is not a duration in seconds"))
-}
-
-/// An empty yard.
-fn yard() -> Scene {
-    Scene {
-        name: "ur-sim".into(),
-        bounds_min_m: Point3::new(-5.0, -5.0, -0.1),
-        bounds_max_m: Point3::new(5.0, 5.0, 3.0),
-        floor_z_m: Some(0.0),
-        boxes: Vec::new(),
-    }
-}
-
 /// Runs the simulator until Ctrl-C.
 ///
 /// # Errors
 /// A bad carrier or scene file, a bad fault value, a port that cannot be
 /// bound.
 pub fn run(args: &UrSimArgs) -> anyhow::Result<ExitCode> {
-    let carrier = match &args.carrier {
-        Some(path) => config::load_carrier(path).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => Carrier::builtin(),
-    };
-    let scene = match &args.scene {
-        Some(path) => config::load_scene(path).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => yard(),
-    };
+    let carrier = sim_args::carrier(args.carrier.as_deref())?;
+    let scene = sim_args::scene(args.scene.as_deref(), "ur-sim", 5.0)?;
     if !(0.0..=100.0).contains(&args.jitter_pct) {
         anyhow::bail!(
             "--jitter-pct: {} is not a percentage in [0, 100]",
@@ -124,25 +100,25 @@ pub fn run(args: &UrSimArgs) -> anyhow::Result<ExitCode> {
         fieldbus_registers: args.fieldbus_registers,
         protective_stop_after: args
             .protective_stop_after_secs
-            .map(|s| seconds("--protective-stop-after-secs", s))
+            .map(|s| sim_args::seconds("--protective-stop-after-secs", s))
             .transpose()?,
         protective_stop_at_distance_rad: args.protective_stop_at_distance_deg.map(f64::to_radians),
         protective_stop_at_uptime: args
             .protective_stop_at_uptime_secs
-            .map(|s| seconds("--protective-stop-at-uptime-secs", s))
+            .map(|s| sim_args::seconds("--protective-stop-at-uptime-secs", s))
             .transpose()?,
         emergency_stop_after: args
             .emergency_stop_after_secs
-            .map(|s| seconds("--emergency-stop-after-secs", s))
+            .map(|s| sim_args::seconds("--emergency-stop-after-secs", s))
             .transpose()?,
         drop_rtde_after: args
             .drop_rtde_after_secs
-            .map(|s| seconds("--drop-rtde-after-secs", s))
+            .map(|s| sim_args::seconds("--drop-rtde-after-secs", s))
             .transpose()?,
         jitter_pct: args.jitter_pct,
-        jitter_max: seconds("--jitter-max-ms", args.jitter_max_ms / 1000.0)?,
+        jitter_max: sim_args::seconds("--jitter-max-ms", args.jitter_max_ms / 1000.0)?,
     };
-    let hold = seconds(
+    let hold = sim_args::seconds(
         "--protective-stop-hold-secs",
         args.protective_stop_hold_secs,
     )?;
