@@ -11,8 +11,6 @@ use anyhow::Context as _;
 use clap::Args;
 use serde_json::Value;
 
-use mavlaunch::config::Carrier;
-use mavlaunch::recording::Live;
 use mavlaunch::replay::{self, ReplayOptions, Replayed, SourceFile};
 use mavlaunch::run_folder::Record;
 
@@ -82,10 +80,13 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         record: Record::Off,
     };
     // Bad configuration is said before anything starts.
-    if let Err(e) = replay::configuration(&loaded.header, &options) {
-        eprintln!("{e}");
-        return Ok(ExitCode::from(BAD_INPUT));
-    }
+    let live_hosts = match replay::configuration(&loaded.header, &options) {
+        Ok((carrier, _)) => carrier.daemon.live_hosts,
+        Err(e) => {
+            eprintln!("{e}");
+            return Ok(ExitCode::from(BAD_INPUT));
+        }
+    };
     // The live server runs on a runtime of its own, on real time; the
     // replay on a paused one.
     let live_runtime = tokio::runtime::Builder::new_multi_thread()
@@ -95,26 +96,10 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         .context("starting the live view's runtime")?;
     let live = match args.live {
         None => None,
-        Some(addr) => {
-            let live_hosts = match replay::configuration(&loaded.header, &options) {
-                Ok((carrier, _)) => carrier.daemon.live_hosts,
-                Err(_) => Carrier::builtin().daemon.live_hosts,
-            };
-            match live_runtime.block_on(Live::start(addr, &live_hosts)) {
-                Ok(live) => {
-                    eprintln!(
-                        "live view: ws://{}:{} (Foxglove WebSocket, read-only)",
-                        addr.ip(),
-                        live.port()
-                    );
-                    Some(live)
-                }
-                Err(e) => {
-                    eprintln!("{e}");
-                    return Ok(ExitCode::from(BAD_INPUT));
-                }
-            }
-        }
+        Some(addr) => match super::run::start_live(&live_runtime, addr, &live_hosts) {
+            Some(live) => Some(live),
+            None => return Ok(ExitCode::from(BAD_INPUT)),
+        },
     };
     if let Some(live) = &live {
         options.record = Record::Live(live.context());

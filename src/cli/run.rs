@@ -106,23 +106,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         .context("starting the runtime")?;
     let seed = args.seed;
     let live = match args.live {
-        Some(addr) => {
-            let live_hosts = carrier.daemon.live_hosts.clone();
-            match runtime.block_on(Live::start(addr, &live_hosts)) {
-                Ok(live) => {
-                    eprintln!(
-                        "live view: ws://{}:{} (Foxglove WebSocket, read-only)",
-                        addr.ip(),
-                        live.port()
-                    );
-                    Some(live)
-                }
-                Err(e) => {
-                    eprintln!("{e}");
-                    return Ok(ExitCode::from(BAD_INPUT));
-                }
-            }
-        }
+        Some(addr) => match start_live(&runtime, addr, &carrier.daemon.live_hosts) {
+            Some(live) => Some(live),
+            None => return Ok(ExitCode::from(BAD_INPUT)),
+        },
         None => None,
     };
     let record = match (&live, args.no_recording) {
@@ -263,4 +250,28 @@ fn print_outcome(outcome: &Outcome, out: &Path) -> std::io::Result<()> {
         outln!("the carrier must wait for a person: {hold}")?;
     }
     outln!("run folder: {}", out.display())
+}
+
+/// Starts the live view (Foxglove WebSocket, read-only) at `addr` on
+/// `runtime` and says where it is; `None` (the reason printed) if the
+/// address is not allowed or cannot be bound.
+pub(super) fn start_live(
+    runtime: &tokio::runtime::Runtime,
+    addr: std::net::SocketAddr,
+    live_hosts: &[std::net::IpAddr],
+) -> Option<Live> {
+    match runtime.block_on(Live::start(addr, live_hosts)) {
+        Ok(live) => {
+            eprintln!(
+                "live view: ws://{}:{} (Foxglove WebSocket, read-only)",
+                addr.ip(),
+                live.port()
+            );
+            Some(live)
+        }
+        Err(e) => {
+            eprintln!("{e}");
+            None
+        }
+    }
 }

@@ -703,28 +703,7 @@ pub fn read(path: &Path) -> Result<(Header, Vec<ReadEntry>), RecordError> {
     let mut total: u64 = 0;
     for index in 0u64.. {
         let mut head = [0u8; 8];
-        match read_full(&mut lz, &mut head) {
-            Ok(0) => {
-                return Err(RecordError::Truncated {
-                    path: path.to_owned(),
-                    entries: index,
-                });
-            }
-            Ok(8) => {}
-            Ok(_) => {
-                return Err(RecordError::Truncated {
-                    path: path.to_owned(),
-                    entries: index,
-                });
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                return Err(RecordError::Truncated {
-                    path: path.to_owned(),
-                    entries: index,
-                });
-            }
-            Err(e) => return Err(damaged(index, format!("decompressing: {e}"))),
-        }
+        read_part(&mut lz, &mut head, path, index)?;
         let len = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
         let crc = u32::from_le_bytes([head[4], head[5], head[6], head[7]]);
         if !(4..=MAX_ENTRY_BYTES).contains(&len) {
@@ -735,22 +714,7 @@ pub fn read(path: &Path) -> Result<(Header, Vec<ReadEntry>), RecordError> {
             return Err(damaged(index, "the record grows past its cap".into()));
         }
         let mut payload = vec![0u8; len as usize];
-        match read_full(&mut lz, &mut payload) {
-            Ok(n) if n == payload.len() => {}
-            Ok(_) => {
-                return Err(RecordError::Truncated {
-                    path: path.to_owned(),
-                    entries: index,
-                });
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                return Err(RecordError::Truncated {
-                    path: path.to_owned(),
-                    entries: index,
-                });
-            }
-            Err(e) => return Err(damaged(index, format!("decompressing: {e}"))),
-        }
+        read_part(&mut lz, &mut payload, path, index)?;
         if crc32fast::hash(&payload) != crc {
             return Err(damaged(index, "its checksum does not match".into()));
         }
@@ -809,6 +773,32 @@ pub fn read(path: &Path) -> Result<(Header, Vec<ReadEntry>), RecordError> {
 }
 
 /// Reads until `buf` is full or the stream ends; the bytes read.
+/// Entry `index`'s next part, read whole: a record that ends inside it
+/// (or before it) is truncated; a decompression error is damage.
+fn read_part(
+    r: &mut impl Read,
+    buf: &mut [u8],
+    path: &Path,
+    index: u64,
+) -> Result<(), RecordError> {
+    match read_full(r, buf) {
+        Ok(n) if n == buf.len() => Ok(()),
+        Ok(_) => Err(RecordError::Truncated {
+            path: path.to_owned(),
+            entries: index,
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Err(RecordError::Truncated {
+            path: path.to_owned(),
+            entries: index,
+        }),
+        Err(e) => Err(RecordError::Damaged {
+            path: path.to_owned(),
+            index,
+            what: format!("decompressing: {e}"),
+        }),
+    }
+}
+
 fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut n = 0;
     while n < buf.len() {
