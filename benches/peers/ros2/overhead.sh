@@ -50,11 +50,8 @@ cleanup() {
   ip netns del "$ns" 2>/dev/null || true
 }
 trap cleanup EXIT
-ip netns add "$ns"
-ip netns exec "$ns" ip link set lo up
-ip netns exec "$ns" ip link set lo multicast on
-ip netns exec "$ns" ip route add 224.0.0.0/4 dev lo
-in_ns() { ip netns exec "$ns" env ROS_DOMAIN_ID=0 RMW_IMPLEMENTATION=rmw_fastrtps_cpp "$@"; }
+. "$here/netns.sh"
+make_ns
 
 # Busy and total jiffies of all cores so far.
 jiffies() { awk '/^cpu /{ print $2+$3+$4+$7+$8, $2+$3+$4+$5+$6+$7+$8 }' /proc/stat; }

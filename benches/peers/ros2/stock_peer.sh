@@ -95,11 +95,8 @@ cleanup() {
   ip netns del "$ns" 2>/dev/null || true
 }
 trap cleanup EXIT
-ip netns add "$ns"
-ip netns exec "$ns" ip link set lo up
-ip netns exec "$ns" ip link set lo multicast on
-ip netns exec "$ns" ip route add 224.0.0.0/4 dev lo
-in_ns() { ip netns exec "$ns" env ROS_DOMAIN_ID=0 RMW_IMPLEMENTATION=rmw_fastrtps_cpp "$@"; }
+. "$here/netns.sh"
+make_ns
 # In the background, its own pid (no subshell) on `pids`: stop_last ends it.
 spawn_in_ns() { # log command...
   local log="$1"; shift
