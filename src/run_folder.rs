@@ -6,6 +6,13 @@
 //! never waits on a file. `run.mcap` is the run's recording
 //! (`crate::recording`), written by a thread of its own. The daemon's
 //! folder is the run's journal folder (`<state-dir>/runs/<run>/`).
+//!
+//! Every product is written under a temporary name, synced and renamed,
+//! so a file in the folder is whole or absent: a full disk leaves no
+//! 0-byte `summary.json` nor half a `map.bt`. A product that could not be
+//! written is said in the summary's `files_failed` and handed to the
+//! folder's failure hook (the daemon journals it and shows it in
+//! `status`).
 
 use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
@@ -15,7 +22,6 @@ use std::sync::{Arc, Mutex};
 use mavlaunch_hal::device::VideoSink;
 use serde_json::{Value, json};
 
-use crate::launch::report::write_plan_files;
 use crate::recording::{Recording, Sample, Tap, Tape, TeeVideo};
 use crate::supervisor::Outcome;
 use crate::supervisor::events::{Event, EventKind, Recorder};
@@ -52,6 +58,43 @@ pub enum Record {
     Off,
 }
 
+/// A product file that could not be written.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FileFailure {
+    /// The file's name in the folder (`map.bt`, `plan.json`, …).
+    pub file: String,
+    pub error: String,
+    /// It failed for want of space (the disk or the quota is full).
+    pub out_of_space: bool,
+}
+
+impl std::fmt::Display for FileFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.file, self.error)
+    }
+}
+
+/// Told of each product file that could not be written, from the thread
+/// that tried.
+pub type FailureHook = Box<dyn Fn(&FileFailure) + Send>;
+
+type SharedHook = Arc<Mutex<Option<FailureHook>>>;
+
+fn report(hook: &SharedHook, failure: &FileFailure) {
+    tracing::error!("the run folder: {failure}");
+    if let Some(h) = lock(hook).as_ref() {
+        h(failure);
+    }
+}
+
+fn failure(file: &str, e: &std::io::Error) -> FileFailure {
+    FileFailure {
+        file: file.to_owned(),
+        error: crate::resources::describe_io(e),
+        out_of_space: crate::resources::is_out_of_space(e),
+    }
+}
+
 /// What the writer is told.
 enum Msg {
     /// A product, and when (run clock) the supervisor handed it over.
@@ -66,7 +109,8 @@ pub struct RunFolder {
     tx: mpsc::Sender<Msg>,
     writer: Option<std::thread::JoinHandle<()>>,
     /// What the writer wrote, and what it could not.
-    written: Arc<Mutex<Vec<Result<PathBuf, String>>>>,
+    written: Arc<Mutex<Vec<Result<PathBuf, FileFailure>>>>,
+    hook: SharedHook,
     /// The run's clock starts when its folder is made.
     start: tokio::time::Instant,
     /// `run.mcap`, or why there is none.
@@ -126,15 +170,21 @@ impl RunFolder {
         let run_tape = tape.clone();
         let (tx, rx) = mpsc::channel::<Msg>();
         let written = Arc::new(Mutex::new(Vec::new()));
-        let (out, log) = (dir.to_owned(), written.clone());
+        let hook: SharedHook = Arc::new(Mutex::new(None));
+        let (out, log, told) = (dir.to_owned(), written.clone(), hook.clone());
         let writer = std::thread::Builder::new()
             .name("run-folder".into())
             .spawn(move || {
                 crate::supervisor::runtime::lower_current_thread_priority();
                 for msg in rx {
-                    let Msg::Product(t_s, product) = msg else {
+                    let Msg::Product(t_s, mut product) = msg else {
                         break;
                     };
+                    // The figure's region, classified here rather than on
+                    // the mission's way.
+                    if let Product::Launch(launch) = &mut product {
+                        launch.classify_rest();
+                    }
                     let r = write_product(&out, &product);
                     // Recorded once on disk: the recording never holds
                     // up the plan files, and gets the products without a copy.
@@ -142,7 +192,7 @@ impl RunFolder {
                         let _ = tape.send(Sample::Launch { t_s, launch });
                     }
                     if let Err(e) = &r {
-                        tracing::error!("the run folder: {e}");
+                        report(&told, e);
                     }
                     lock(&log).extend(match r {
                         Ok(paths) => paths.into_iter().map(Ok).collect(),
@@ -156,6 +206,7 @@ impl RunFolder {
             tx,
             writer: Some(writer),
             written,
+            hook,
             start,
             recording,
             tape: run_tape,
@@ -191,7 +242,14 @@ impl RunFolder {
             dir: self.dir.clone(),
             tx: self.tx.clone(),
             tape: self.tape(),
+            hook: self.hook.clone(),
         })
+    }
+
+    /// `hook` is told of every product file that cannot be written from
+    /// now on (from the thread that tried).
+    pub fn on_failure(&self, hook: FailureHook) {
+        *lock(&self.hook) = Some(hook);
     }
 
     /// Waits for the writer to put every product on disk, then writes
@@ -202,12 +260,20 @@ impl RunFolder {
         if let Some(w) = self.writer.take()
             && w.join().is_err()
         {
-            lock(&self.written).push(Err("the run folder's writer panicked".into()));
+            lock(&self.written).push(Err(FileFailure {
+                file: "(products)".into(),
+                error: "the run folder's writer panicked".into(),
+                out_of_space: false,
+            }));
         }
         let (mut files, failed): (Vec<_>, Vec<_>) = std::mem::take(&mut *lock(&self.written))
             .into_iter()
             .partition(Result::is_ok);
-        let failed: Vec<String> = failed.into_iter().filter_map(Result::err).collect();
+        let failed: Vec<String> = failed
+            .into_iter()
+            .filter_map(Result::err)
+            .map(|f| f.to_string())
+            .collect();
         // Every product is recorded by now: the recording closes last.
         let recording = match std::mem::replace(&mut self.recording, Err("closed".into())) {
             Ok(r) => r.finish(),
@@ -220,9 +286,10 @@ impl RunFolder {
         }
         let path = self.dir.join("summary.json");
         let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
-        crate::state_fs::create_file(&path)
-            .and_then(|mut f| f.write_all(text.as_bytes()))
-            .map_err(io_error(&path))?;
+        if let Err(e) = crate::state_fs::write_atomically(&path, |f| f.write_all(text.as_bytes())) {
+            report(&self.hook, &failure("summary.json", &e));
+            return Err(io_error(&path)(e));
+        }
         let mut out: Vec<PathBuf> = files.drain(..).filter_map(Result::ok).collect();
         if self.dir.join(crate::recording::MCAP_FILE).is_file() {
             out.push(self.dir.join(crate::recording::MCAP_FILE));
@@ -253,6 +320,7 @@ struct FolderSink {
     dir: PathBuf,
     tx: mpsc::Sender<Msg>,
     tape: Tape,
+    hook: SharedHook,
 }
 
 impl ProductSink for FolderSink {
@@ -274,41 +342,70 @@ impl ProductSink for FolderSink {
                 self.tape.clone(),
             ))),
             Err(e) => {
-                tracing::error!("creating {}: {e}", path.display());
+                report(&self.hook, &failure("scout.h264", &e));
                 None
             }
         }
     }
 }
 
-fn write_product(dir: &Path, product: &Product) -> Result<Vec<PathBuf>, String> {
+fn write_product(dir: &Path, product: &Product) -> Result<Vec<PathBuf>, FileFailure> {
     match product {
         Product::Map(map) => {
             let path = dir.join("map.bt");
-            crate::state_fs::create_file(&path)
-                .map_err(|e| e.to_string())
-                .and_then(|f| {
-                    crate::map::write_bt(map, BufWriter::new(f))
-                        .map(|_| ())
-                        .map_err(|e| e.to_string())
-                })
-                .map_err(|e| format!("writing {}: {e}", path.display()))?;
+            crate::state_fs::write_atomically(&path, |f| {
+                crate::map::write_bt(map, BufWriter::new(f)).map(|_| ())
+            })
+            .map_err(|e| failure("map.bt", &e))?;
             Ok(vec![path])
         }
-        Product::Launch(l) => write_plan_files(
-            dir,
-            &l.title,
-            &l.setup,
-            &l.map,
-            l.plan.as_ref(),
-            &l.rejected,
-            l.examined,
-            &l.classified,
-            false,
-            l.extra.clone(),
-        )
-        .map_err(|e| format!("writing the plan and the launch region's figure: {e}")),
+        Product::Launch(l) => {
+            write_plan_files_atomically(dir, |tmp| l.report().write(tmp, l.extra.clone(), true))
+        }
     }
+}
+
+/// The plan files written into a fresh temporary directory inside `dir`,
+/// then each renamed into `dir`: whole, or not there.
+fn write_plan_files_atomically(
+    dir: &Path,
+    write: impl FnOnce(&Path) -> Result<Vec<PathBuf>, crate::launch::FigureError>,
+) -> Result<Vec<PathBuf>, FileFailure> {
+    const FILES: &str = "plan.json, launch-region.png, launch-region.json";
+    let tmp = dir.join(".plan.tmp");
+    let _ = std::fs::remove_dir_all(&tmp);
+    crate::state_fs::create_dir(&tmp).map_err(|e| failure(FILES, &e))?;
+    let written = write(&tmp).map_err(|e| match &e {
+        crate::launch::FigureError::Io { source, .. } => FileFailure {
+            file: FILES.to_owned(),
+            error: format!(
+                "writing the plan and the launch region's figure: {}",
+                crate::resources::describe_io(source)
+            ),
+            out_of_space: crate::resources::is_out_of_space(source),
+        },
+        other => FileFailure {
+            file: FILES.to_owned(),
+            error: format!("writing the plan and the launch region's figure: {other}"),
+            out_of_space: false,
+        },
+    });
+    let renamed = written.and_then(|files| {
+        files
+            .into_iter()
+            .map(|file| {
+                let name = file.file_name().map(ToOwned::to_owned).unwrap_or_default();
+                let to = dir.join(&name);
+                std::fs::File::open(&file)
+                    .and_then(|f| f.sync_all())
+                    .and_then(|()| std::fs::rename(&file, &to))
+                    .map(|()| to)
+                    .map_err(|e| failure(&name.to_string_lossy(), &e))
+            })
+            .collect()
+    });
+    let _ = std::fs::remove_dir_all(&tmp);
+    renamed
 }
 
 /// A run's `summary.json`: its outcome, per-state durations, custody
@@ -347,8 +444,10 @@ pub fn summary(
         "hold": outcome.hold,
         "fault": outcome.fault.as_ref().map(|f| json!({ "cause": f.cause, "state_path": f.state_path, "action": f.action, "attempt": f.attempt, "chain": f.chain })),
         "abort": outcome.abort,
-        "durations_s": outcome.durations_s.iter().map(|(s, d)| json!({ "state": s, "seconds": d })).collect::<Vec<_>>(),
+        "durations_s": outcome.durations_s.iter().zip(&outcome.compute).map(|((s, d), (_, c))| json!({ "state": s, "seconds": d, "compute_cpu_s": c.cpu_s, "compute_wall_s": c.wall_s })).collect::<Vec<_>>(),
         "custody_history": custody,
+        "repositions": outcome.repositions,
+        "last_look": outcome.last_looks,
         "launch": { "xyz_m": outcome.launch_xyz_m, "yaw_deg": outcome.launch_yaw_rad.map(f64::to_degrees) },
         "dip_m": { "predicted": outcome.predicted_dip_m, "observed": outcome.hover.map(|h| h.observed_dip_m) },
         "hover": outcome.hover,

@@ -9,7 +9,7 @@
 use std::fs::{DirBuilder, File, OpenOptions};
 use std::io;
 use std::os::unix::fs::{DirBuilderExt as _, OpenOptionsExt as _, PermissionsExt as _};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A directory a run keeps things in.
 pub const DIR_MODE: u32 = 0o750;
@@ -55,6 +55,30 @@ pub fn create_file(path: &Path) -> io::Result<File> {
         .open(path)
 }
 
+/// Writes `path` whole or not at all: into `<path>.tmp` ([`FILE_MODE`]),
+/// synced (a full disk shows there, not later), then renamed over `path`.
+/// On any error the temporary file is removed and `path` is untouched.
+///
+/// # Errors
+/// The first error of the creation, `write`, the sync or the rename.
+pub fn write_atomically(
+    path: &Path,
+    write: impl FnOnce(&mut File) -> io::Result<()>,
+) -> io::Result<()> {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".tmp");
+    let tmp = PathBuf::from(name);
+    let result = create_file(&tmp).and_then(|mut f| {
+        write(&mut f)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
 /// Narrows a file that a library wrote with its own mode to [`FILE_MODE`].
 ///
 /// # Errors
@@ -86,5 +110,30 @@ mod tests {
         std::fs::write(deep.join("g"), "x").unwrap();
         narrow(&deep.join("g")).unwrap();
         assert_eq!(mode(&deep.join("g")), 0o640);
+    }
+
+    #[test]
+    fn a_failed_write_leaves_the_old_file_and_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("summary.json");
+        write_atomically(&path, |f| {
+            use std::io::Write as _;
+            f.write_all(b"{}")
+        })
+        .unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"{}");
+        assert_eq!(mode(&path), 0o640);
+        let failed = write_atomically(&path, |f| {
+            use std::io::Write as _;
+            f.write_all(b"{\"half")?;
+            Err(io::Error::from_raw_os_error(libc::ENOSPC))
+        });
+        assert_eq!(failed.unwrap_err().raw_os_error(), Some(libc::ENOSPC));
+        assert_eq!(
+            std::fs::read(&path).unwrap(),
+            b"{}",
+            "the old file stays whole"
+        );
+        assert!(!dir.path().join("summary.json.tmp").exists());
     }
 }

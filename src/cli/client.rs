@@ -171,9 +171,12 @@ fn print_human(out: &mut impl Write, value: &Value, first: bool) -> std::io::Res
             "progress",
             "last_fault",
             "run_dir",
+            "disk_full",
+            "files_failed",
         ] {
             match &value[key] {
                 Value::Null => {}
+                Value::Array(a) if a.is_empty() => {}
                 Value::String(s) => line(out, format_args!("{key:>11}: {s}"))?,
                 other => line(out, format_args!("{key:>11}: {other}"))?,
             }

@@ -62,7 +62,19 @@ fn open_floor() -> mavlaunch_hal::Scene {
     }
 }
 
+/// The allocator's arenas for the daemon's threads: one per core, so
+/// what a mission freed is what the next one reuses (RELIABILITY.md, "A
+/// long run").
+pub(super) fn limit_arenas() {
+    let cores = std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get);
+    let arenas = u32::try_from(cores).unwrap_or(u32::MAX).max(2);
+    if !mavlaunch::resources::limit_allocator_arenas(arenas) {
+        tracing::warn!("the allocator refused to limit its arenas to {arenas}");
+    }
+}
+
 pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
+    limit_arenas();
     let carrier = match &args.carrier {
         Some(p) => match config::load_carrier(p) {
             Ok(c) => c,
@@ -129,15 +141,31 @@ async fn serve(
         );
     }
 
+    // A simulated obstacle is tied to one mission's states: `run` and
+    // `bench missions` make them appear; the daemon does not yet.
+    if !carrier.sim.obstacles.is_empty() {
+        anyhow::bail!(
+            "the carrier file has {} simulated obstacles (`[[sim.faults]] effect = \"obstacle\"`): \
+             `mavlaunch run` and `bench missions` make them appear, the daemon does not yet",
+            carrier.sim.obstacles.len()
+        );
+    }
+
     // Before the devices: a refused address is bad input, and nothing has
     // moved yet.
     let live = match args.live {
         Some(addr) => {
-            let live = mavlaunch::recording::Live::start(addr, &carrier.daemon.live_hosts).await?;
+            let options = mavlaunch::recording::LiveOptions::from_carrier(&carrier.daemon)
+                .context("a token for the live view")?;
+            let token_file = live_token_file(&args.socket);
+            write_live_token(&token_file, &options.token)?;
+            let live = mavlaunch::recording::Live::start(addr, options).await?;
             tracing::info!(
-                "live view: ws://{}:{} (Foxglove WebSocket, read-only)",
+                "live view: ws://{}:{} (Foxglove WebSocket, read-only; at most {} viewers; users other than the service's and the carrier's operate and observe users pass the token in {})",
                 addr.ip(),
-                live.port()
+                live.port(),
+                carrier.daemon.live_max_clients,
+                token_file.display()
             );
             Some(live)
         }
@@ -172,16 +200,21 @@ async fn serve(
         .clone()
         .unwrap_or_else(|| daemon::abort_socket_beside(&args.socket));
     let abort_listener = daemon::bind(&abort_path).await?;
-    let shared = Shared::new(initial.unwrap_or(Phase::Idle), &args.state_dir);
+    // Never idle with the arm away from rest: a carrier found so at start
+    // holds until it is brought home.
+    let initial = match initial {
+        Some(phase) => phase,
+        None => arm_at_start(&mut devices).await,
+    };
+    let shared = Shared::new(initial, &args.state_dir).context("the state directory")?;
+    if let Some(why) = daemon::recovery::disk_full_at_last_end(&args.state_dir) {
+        shared.disk_full(&why);
+    }
     // On the simulated carrier a released hold stands for the person who
-    // put the MAV back on its dock.
+    // took the MAV out of the hand (if it was there) and put it on its dock.
     let world = sim.world();
     if let Ok(mut f) = shared.on_release_hold.lock() {
-        *f = Some(Box::new(move || {
-            if !world.redock() {
-                tracing::warn!("the simulated MAV is in the gripper: it stays there");
-            }
-        }));
+        *f = Some(Box::new(move || world.hand_back_to_dock()));
     }
     let access = AccessPolicy {
         carrier: carrier.daemon.clone(),
@@ -224,7 +257,54 @@ async fn serve(
     simulators.shutdown().await;
     let _ = std::fs::remove_file(&args.socket);
     let _ = std::fs::remove_file(&abort_path);
+    if args.live.is_some() {
+        let _ = std::fs::remove_file(live_token_file(&args.socket));
+    }
     Ok(())
+}
+
+/// The live view's token, beside the control socket (`live.token`).
+fn live_token_file(socket: &std::path::Path) -> PathBuf {
+    socket.with_file_name("live.token")
+}
+
+/// Writes the live view's token for the service's group (0640, in the
+/// socket's 0750 directory): operators read it, nobody else.
+fn write_live_token(path: &std::path::Path, token: &str) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        mavlaunch::state_fs::create_dir_all(dir)
+            .with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let _ = std::fs::remove_file(path);
+    mavlaunch::state_fs::write_atomically(path, |f| {
+        use std::io::Write as _;
+        writeln!(f, "{token}")
+    })
+    .with_context(|| format!("writing the live view's token to {}", path.display()))
+}
+
+/// Idle, or a hold when the arm is away from rest (or cannot say where it
+/// is) as the daemon starts.
+async fn arm_at_start(devices: &mut mavlaunch_hal::device::Devices) -> Phase {
+    let rest = devices
+        .arm
+        .named_configuration("rest")
+        .unwrap_or(mavlaunch::launch::REST_JOINTS);
+    let reason = match tokio::time::timeout(Duration::from_secs(5), devices.arm.state()).await {
+        Ok(Ok(state)) if mavlaunch::supervisor::states::at_joints(&state.positions_rad, &rest) => {
+            return Phase::Idle;
+        }
+        Ok(Ok(state)) => mavlaunch::supervisor::retract::stays_without_a_map(&state.positions_rad),
+        Ok(Err(e)) => format!("the arm's state cannot be read at start ({e}): check the arm, then `confirm --hold`"),
+        Err(_) => "the arm did not say where it is within 5 s of the start: check the arm, then `confirm --hold`".to_owned(),
+    };
+    tracing::warn!("holding: {reason}");
+    Phase::Holding {
+        reason,
+        custody: Some(mavlaunch::supervisor::Custody::Docked),
+        run_dir: None,
+        damaged: None,
+    }
 }
 
 fn nix_free_uid() -> u32 {

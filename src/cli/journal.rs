@@ -1,5 +1,6 @@
 //! `mavlaunch journal show RUN`: a run's journal, readable or as JSON
-//! lines. Read-only: a torn tail is reported, never cut here.
+//! lines. Read-only: a torn tail is reported, never cut here. `journal
+//! list`: the runs kept, and what retention will do (`journal_list.rs`).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -23,6 +24,10 @@ pub struct JournalArgs {
 pub enum JournalCommand {
     /// Print a run's records, one per line (exit 1 on mid-file corruption).
     Show(ShowArgs),
+    /// The runs under the state directory, oldest first: their size and
+    /// end, and what the retention policy (the carrier's `[daemon]`
+    /// `keep_runs`, `keep_bytes`) keeps at the next start.
+    List(super::journal_list::ListArgs),
 }
 
 #[derive(Debug, Args)]
@@ -42,6 +47,7 @@ pub struct ShowArgs {
 pub fn run(args: &JournalArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         JournalCommand::Show(show_args) => show(show_args),
+        JournalCommand::List(list_args) => super::journal_list::list(list_args),
     }
 }
 

@@ -13,6 +13,7 @@ use mavlaunch_hal::device::Devices;
 
 use super::protocol::ProtocolError;
 use crate::config::{self, Carrier};
+use crate::journal::writer::JournalWriter;
 use crate::journal::{self, Durability, Journal};
 use crate::run_folder::{self, RunFolder};
 use crate::supervisor::context::{Control, Ctx, Heartbeat, Status};
@@ -95,12 +96,8 @@ pub struct DamagedJournal {
     pub damage: String,
 }
 
-/// The journal of the running mission, shared by its record sink and the
-/// daemon (operator requests, the run's end).
-pub type SharedJournal = Arc<Mutex<Journal>>;
-
-/// The supervisor's events into the run's journal.
-struct JournalSink(SharedJournal);
+/// The supervisor's events into the run's journal, through the one writer.
+pub(crate) struct JournalSink(pub(crate) JournalWriter);
 
 impl EventSink for JournalSink {
     fn write(&mut self, event: &Event, durable: bool) -> Result<(), String> {
@@ -110,37 +107,10 @@ impl EventSink for JournalSink {
         } else {
             Durability::Buffered
         };
-        lock(&self.0)
-            .append(&value, durability)
+        self.0
+            .append_blocking(value, durability)
             .map(|_| ())
             .map_err(|e| e.to_string())
-    }
-}
-
-/// Appends `record` durably to a run's journal.
-fn append(journal: &SharedJournal, record: &Value) -> Result<(), String> {
-    lock(journal)
-        .append(record, Durability::Sync)
-        .map(|_| ())
-        .map_err(|e| e.to_string())
-}
-
-/// Appends `record` durably to the last run's journal (between missions:
-/// a released hold must survive a restart); nothing to do before the
-/// first run.
-fn append_to_latest(state_dir: &Path, record: &Value) -> Result<(), String> {
-    let opened = journal::latest_run(state_dir)
-        .and_then(|run| run.map(|r| Journal::open_append(&r.journal)).transpose())
-        .map_err(|e| e.to_string())?;
-    match opened {
-        Some((mut j, _)) => j
-            .append(record, Durability::Sync)
-            .map(|_| ())
-            .map_err(|e| e.to_string()),
-        None => {
-            tracing::debug!("no run to journal {record} in");
-            Ok(())
-        }
     }
 }
 
@@ -161,16 +131,33 @@ pub struct Shared {
     pub watchers: Watchers,
     pub heartbeat: Arc<Heartbeat>,
     state_dir: PathBuf,
-    /// The running mission's journal, if one runs.
-    current: Mutex<Option<SharedJournal>>,
+    /// The one writer of the journals: the running mission's, else the
+    /// last run's.
+    pub journal: JournalWriter,
+    /// Why the disk counts as full (the journal's reserve could not be
+    /// renewed, or a product found no space), until a hold is released
+    /// with space back.
+    disk_full: Mutex<Option<String>>,
+    /// The product files of the current (or last) run that could not be
+    /// written.
+    files_failed: Mutex<Vec<String>>,
     /// What releasing a hold does to the world: on the simulated carrier,
-    /// the person's part (the MAV back on its dock).
+    /// the person's part (the MAV taken out of the hand, back on its dock).
     pub on_release_hold: Mutex<Option<Box<dyn Fn() + Send>>>,
 }
 
 impl Shared {
-    pub fn new(initial: Phase, state_dir: &Path) -> Arc<Self> {
-        Arc::new(Self {
+    /// The state at start (`initial`, from recovery), over `state_dir`:
+    /// between runs the journal writer appends to its last run's journal.
+    ///
+    /// # Errors
+    /// The state directory's runs cannot be listed, or the journal's
+    /// writer cannot start.
+    pub fn new(initial: Phase, state_dir: &Path) -> std::io::Result<Arc<Self>> {
+        let latest = journal::latest_run(state_dir)
+            .map_err(|e| std::io::Error::other(e.to_string()))?
+            .map(|r| r.journal);
+        Ok(Arc::new(Self {
             phase: Mutex::new(initial),
             status: Mutex::new(None),
             last_fault: Mutex::new(None),
@@ -180,9 +167,69 @@ impl Shared {
             watchers: Watchers::default(),
             heartbeat: Arc::new(Heartbeat::default()),
             state_dir: state_dir.to_owned(),
-            current: Mutex::new(None),
+            journal: JournalWriter::spawn(latest)?,
+            disk_full: Mutex::new(None),
+            files_failed: Mutex::new(Vec::new()),
             on_release_hold: Mutex::new(None),
-        })
+        }))
+    }
+
+    pub fn state_dir(&self) -> &Path {
+        &self.state_dir
+    }
+
+    /// The disk is full (`why`): a running mission is stopped through its
+    /// ladder (its closing records fit in the journal's reserve) and the
+    /// daemon holds after it.
+    pub fn disk_full(&self, why: &str) {
+        let first = {
+            let mut reason = lock(&self.disk_full);
+            // The first reason stays: what filled the disk, not what failed
+            // after it.
+            let first = reason.is_none();
+            if first {
+                *reason = Some(why.to_owned());
+            }
+            first
+        };
+        if first {
+            tracing::error!("disk full: {why}");
+            if let Some(line) = lock(&self.abort).clone() {
+                line.abort(&format!("disk full: {why}"));
+            }
+        }
+    }
+
+    /// Why the disk counts as full, if it does.
+    pub fn disk_full_reason(&self) -> Option<String> {
+        lock(&self.disk_full).clone()
+    }
+
+    /// Space is back (checked by whoever calls).
+    pub(crate) fn clear_disk_full(&self) {
+        *lock(&self.disk_full) = None;
+    }
+
+    /// A product file that could not be written: journaled (from the run
+    /// folder's thread, so blocking), shown in `status`; a full disk is
+    /// [`Shared::disk_full`].
+    pub fn file_failed(&self, failure: &run_folder::FileFailure) {
+        lock(&self.files_failed).push(failure.to_string());
+        let record = json!({
+            "kind": "file_failed",
+            "file": failure.file,
+            "error": failure.error,
+            "out_of_space": failure.out_of_space,
+        });
+        if let Err(e) = self.journal.append_blocking(record, Durability::Sync) {
+            tracing::error!("journaling that {} could not be written: {e}", failure.file);
+        }
+        if failure.out_of_space {
+            self.disk_full(&format!(
+                "{} could not be written: {}",
+                failure.file, failure.error
+            ));
+        }
     }
 
     pub fn phase(&self) -> Phase {
@@ -196,7 +243,8 @@ impl Shared {
     /// The way out of a damaged journal's hold: a new run whose journal
     /// records the damage and the custody the operator asserts (the MAV on
     /// its dock), durably, before the damaged journal is set aside
-    /// read-only. Returns the new run's folder.
+    /// read-only; the new run's journal then takes every append. Returns
+    /// the new run's folder.
     pub fn open_recovery_run(
         &self,
         damaged: &DamagedJournal,
@@ -229,6 +277,7 @@ impl Shared {
         // The new run is the latest now, so a restart finds the release;
         // setting the damaged journal aside only keeps it from being read as
         // a run's journal again.
+        self.journal.switch(run_journal);
         if let Err(e) = journal::set_aside_damaged(&damaged.journal) {
             tracing::error!(
                 "setting the damaged journal of run {} aside: {e}; it stays where it was",
@@ -241,11 +290,14 @@ impl Shared {
     /// Writes an operator's request, with its peer, durably into the
     /// journal of the run it concerns (the running mission's, else the
     /// last run's) before the request is answered.
-    pub fn journal_operator(&self, record: &Value) -> Result<(), String> {
-        let current = lock(&self.current).clone();
-        match current {
-            Some(j) => append(&j, record),
-            None => append_to_latest(&self.state_dir, record),
+    pub async fn journal_operator(&self, record: &Value) -> Result<(), String> {
+        match self.journal.append(record.clone(), Durability::Sync).await {
+            Ok(journal::writer::Appended::NoRun) => {
+                tracing::debug!("no run to journal {record} in");
+                Ok(())
+            }
+            Ok(_) => Ok(()),
+            Err(e) => Err(e.to_string()),
         }
     }
 
@@ -289,6 +341,8 @@ impl Shared {
             "progress": status.as_ref().and_then(|s| s.progress),
             "last_fault": lock(&self.last_fault).clone().or_else(|| status.and_then(|s| s.last_fault)),
             "run_dir": run_dir.map(|d| d.display().to_string()),
+            "files_failed": lock(&self.files_failed).clone(),
+            "disk_full": lock(&self.disk_full).clone(),
         })
     }
 }
@@ -299,6 +353,21 @@ pub struct StartRequest {
     /// Who asked, for the run's journal.
     pub peer: String,
     pub reply: oneshot::Sender<Result<String, ProtocolError>>,
+}
+
+/// An operator's release of the daemon's hold (`confirm --hold`), for the
+/// core: it may have to bring the arm home first.
+pub struct ReleaseRequest {
+    pub peer: String,
+    /// The MAV's custody as the operator asserts it (`--custody`).
+    pub asserted: Option<Custody>,
+    pub reply: oneshot::Sender<Result<Value, ProtocolError>>,
+}
+
+/// What the socket asks of the main loop, which owns the devices.
+pub enum LoopRequest {
+    Start(StartRequest),
+    ReleaseHold(ReleaseRequest),
 }
 
 /// A running mission: its task and its run.
@@ -316,6 +385,15 @@ pub struct Ended {
     pub supervisor: PollTime,
 }
 
+/// What the last mission of this daemon left that a hold's release needs
+/// to bring the arm home: its mission, the state it ended in, and what
+/// the ladder knew (the site, the map, the pick-up's joints).
+pub struct LastRun {
+    pub mission: Arc<config::Mission>,
+    pub ended_in: crate::supervisor::StateId,
+    pub recovery: crate::supervisor::context::Recovery,
+}
+
 /// What the core needs to run missions.
 pub struct Core {
     pub carrier: Arc<Carrier>,
@@ -326,6 +404,8 @@ pub struct Core {
     pub live: Option<Arc<foxglove::Context>>,
     /// The ROS 2 bridge's tap (`[ros2] enabled`): each run feeds it.
     pub tap: Option<crate::recording::Tap>,
+    /// The last mission this daemon ran, if any.
+    pub last: Option<LastRun>,
     state_dir: PathBuf,
 }
 
@@ -339,13 +419,15 @@ impl Core {
             seed,
             live: None,
             tap: None,
+            last: None,
             state_dir,
         }
     }
 
     /// Starts `mission` (already read and checked against the carrier) for
-    /// `peer` if the daemon is idle. The request, with its peer, is the
-    /// run's first durable record after its start.
+    /// `peer` if the daemon is idle, after the retention policy has made
+    /// room and only with the free space a run needs. The request, with
+    /// its peer, is the run's first durable record after its start.
     pub fn start(
         &mut self,
         path: &Path,
@@ -353,6 +435,14 @@ impl Core {
         peer: &str,
     ) -> Result<Running, ProtocolError> {
         self.check_idle()?;
+        let deleted = super::retention::make_room(
+            &self.state_dir,
+            &self.carrier.daemon,
+            &super::retention::protected(&self.shared.phase()),
+        );
+        self.check_space()?;
+        // Space enough for a run: an earlier shortage is over.
+        self.shared.clear_disk_full();
         let Some(devices) = self.devices.take() else {
             return Err(ProtocolError::new(
                 "no_devices",
@@ -370,9 +460,27 @@ impl Core {
                 ));
             }
         };
-        *lock(&self.shared.current) = Some(journal.clone());
+        self.shared.journal.switch(journal);
+        lock(&self.shared.files_failed).clear();
+        let shared = self.shared.clone();
+        folder.on_failure(Box::new(move |failure| shared.file_failed(failure)));
+        if !deleted.is_empty() {
+            let record = json!({
+                "kind": "retention",
+                "deleted": deleted.iter().map(|d| json!({ "run": d.run_id, "bytes": d.bytes })).collect::<Vec<_>>(),
+                "keep_runs": self.carrier.daemon.keep_runs,
+                "keep_bytes": self.carrier.daemon.keep_bytes,
+            });
+            if let Err(e) = self
+                .shared
+                .journal
+                .append_blocking(record, Durability::Buffered)
+            {
+                tracing::error!("journaling the runs retention deleted: {e}");
+            }
+        }
         let recorder = recorder
-            .with_sink(Box::new(JournalSink(journal)))
+            .with_sink(Box::new(JournalSink(self.shared.journal.clone())))
             .with_sink(Box::new(WatchSink(self.shared.watchers.clone())));
         let (control_tx, control_rx) = mpsc::unbounded_channel();
         let (abort_line, abort_rx) =
@@ -430,6 +538,35 @@ impl Core {
         }
     }
 
+    /// Refuses what needs a run's worth of space ([`DaemonSettings`]'s
+    /// `min_free_bytes`) when the state directory's file system has less:
+    /// "disk full", before any run folder is made.
+    ///
+    /// [`DaemonSettings`]: crate::config::DaemonSettings
+    pub fn check_space(&self) -> Result<(), ProtocolError> {
+        let need = self.carrier.daemon.min_free_bytes;
+        match crate::resources::free_bytes(&self.state_dir) {
+            Ok(free) if free >= need => Ok(()),
+            Ok(free) => Err(ProtocolError::new(
+                "disk_full",
+                format!(
+                    "disk full: {:.1} MiB free under {}, and a run needs {:.1} MiB ([daemon] min_free_bytes): free space (`mavlaunch journal list` shows the runs kept; keep_runs and keep_bytes bound them), then try again",
+                    mib(free),
+                    self.state_dir.display(),
+                    mib(need)
+                ),
+            )),
+            Err(e) => Err(ProtocolError::new(
+                "disk_full",
+                format!(
+                    "the free space under {} cannot be read: {}",
+                    self.state_dir.display(),
+                    crate::resources::describe_io(&e)
+                ),
+            )),
+        }
+    }
+
     /// The run's id, journal, folder (the journal's directory) and recorder.
     #[allow(clippy::type_complexity)]
     fn open_run(
@@ -438,7 +575,7 @@ impl Core {
     ) -> Result<
         (
             String,
-            SharedJournal,
+            Journal,
             RunFolder,
             crate::supervisor::events::Recorder,
         ),
@@ -448,20 +585,33 @@ impl Core {
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs());
         // The run id's sequence number, not its time, orders the runs.
-        let (journal, run) =
-            Journal::create_next(&self.state_dir, now_s, mission).map_err(|e| e.to_string())?;
+        let (journal, run) = Journal::create_next(&self.state_dir, now_s, mission)
+            .map_err(|e| journal::writer::WriteError::from(&e).message)?;
         let record = self
             .live
             .clone()
             .map_or(run_folder::Record::File, run_folder::Record::Live);
-        let folder = RunFolder::create_tapped(run.dir(), record, self.tap.clone())
-            .map_err(|e| e.to_string())?;
-        let recorder = folder.recorder().map_err(|e| e.to_string())?;
-        Ok((run.run_id, Arc::new(Mutex::new(journal)), folder, recorder))
+        let folder =
+            RunFolder::create_tapped(run.dir(), record, self.tap.clone()).map_err(|e| {
+                format!(
+                    "{}: {}",
+                    e.path.display(),
+                    crate::resources::describe_io(&e.source)
+                )
+            })?;
+        let recorder = folder.recorder().map_err(|e| {
+            format!(
+                "{}: {}",
+                e.path.display(),
+                crate::resources::describe_io(&e.source)
+            )
+        })?;
+        Ok((run.run_id, journal, folder, recorder))
     }
 
     /// Takes the devices back after a mission: the run's end journaled,
-    /// its folder's summary written, the phase settled.
+    /// its folder's summary written, the phase settled (a full disk holds
+    /// whatever the mission left).
     pub fn finish(&mut self, running: Running, ended: Ended) {
         let Ended {
             ctx,
@@ -469,21 +619,30 @@ impl Core {
             supervisor,
         } = ended;
         let outcome = &outcome;
-        let journal = lock(&self.shared.current).take();
-        if let Some(j) = &journal
-            && let Err(e) = append(
-                j,
-                &json!({
-                    "kind": "run_end",
-                    "state": outcome.state,
-                    "custody": outcome.custody,
-                    "exit_code": outcome.exit_code,
-                    "fault": outcome.fault.as_ref().map(ToString::to_string),
-                    "hold": outcome.hold,
-                    "run_dir": running.folder.dir().display().to_string(),
-                }),
-            )
-        {
+        let disk_full = self.shared.disk_full_reason();
+        let hold = match (&outcome.hold, &disk_full) {
+            (hold, Some(why)) => Some(format!(
+                "disk full: {why}; free space under {} (`mavlaunch journal list` shows the runs kept), then `confirm --hold`{}",
+                self.state_dir.display(),
+                hold.as_ref()
+                    .map_or(String::new(), |h| format!("; and: {h}"))
+            )),
+            (Some(hold), None) => Some(hold.clone()),
+            (None, None) => None,
+        };
+        if let Err(e) = self.shared.journal.append_blocking(
+            json!({
+                "kind": "run_end",
+                "state": outcome.state,
+                "custody": outcome.custody,
+                "exit_code": outcome.exit_code,
+                "fault": outcome.fault.as_ref().map(ToString::to_string),
+                "hold": hold,
+                "disk_full": disk_full,
+                "run_dir": running.folder.dir().display().to_string(),
+            }),
+            Durability::Sync,
+        ) {
             tracing::error!("journaling the run's end: {e}");
         }
         let mut summary = run_folder::summary(
@@ -496,6 +655,9 @@ impl Core {
         );
         if let Some(o) = summary.as_object_mut() {
             o.insert("supervisor".into(), json!(supervisor));
+            if let Some(why) = &disk_full {
+                o.insert("disk_full".into(), json!(why));
+            }
         }
         let run_dir = running.folder.dir().to_owned();
         if let Err(e) = running.folder.finish(summary) {
@@ -504,9 +666,9 @@ impl Core {
         *lock(&self.shared.abort) = None;
         *lock(&self.shared.control) = None;
         *lock(&self.shared.last_fault) = outcome.fault.as_ref().map(ToString::to_string);
-        let phase = match &outcome.hold {
+        let phase = match hold {
             Some(reason) => Phase::Holding {
-                reason: reason.clone(),
+                reason,
                 custody: Some(outcome.custody).filter(|c| *c != Custody::Unknown),
                 run_dir: Some(run_dir),
                 damaged: None,
@@ -514,6 +676,19 @@ impl Core {
             None => Phase::Idle,
         };
         self.shared.set_phase(phase);
+        self.last = Some(LastRun {
+            mission: ctx.mission.clone(),
+            ended_in: outcome.state,
+            recovery: ctx.recovery.clone(),
+        });
         self.devices = Some(ctx.devices);
+        // What the mission freed goes back to the system, not only to the
+        // allocator's arenas (resources::return_free_memory).
+        crate::resources::return_free_memory();
     }
+}
+
+/// Bytes in MiB, for messages.
+pub(crate) fn mib(bytes: u64) -> f64 {
+    bytes as f64 / f64::from(1u32 << 20)
 }

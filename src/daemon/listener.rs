@@ -15,7 +15,7 @@ use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{Semaphore, broadcast, mpsc, watch};
 use tokio::task::JoinSet;
 
-use super::core::{Shared, StartRequest};
+use super::core::{LoopRequest, Shared};
 use super::protocol::{self, MAX_LINE_BYTES, ProtocolError, Request, Role};
 use super::requests::{self, handle};
 use crate::config;
@@ -30,6 +30,100 @@ const REPLY_WRITE_TIMEOUT: Duration = Duration::from_secs(5);
 pub const OPERATOR_RESERVE: usize = 2;
 /// How long a shutdown waits for the clients' tasks to end.
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(2);
+/// Refusals being written at once; beyond them a refused client is
+/// closed without a word (a flood must not take descriptors).
+const REFUSALS_IN_FLIGHT: usize = 32;
+/// Descriptors kept out of the abort socket's reach whatever else is
+/// counted: the journal, a run folder's files and recording, the devices'
+/// sockets, the runtime's own, ROS 2's DDS sockets, logging.
+pub const FD_RESERVE: u64 = 256;
+/// The abort socket's cap, at the most.
+const ABORT_CONNECTIONS_MAX: usize = 4096;
+/// ... and at the least, however low the limit.
+const ABORT_CONNECTIONS_MIN: usize = 8;
+/// How often a line a flood repeats may be logged.
+const FLOOD_LOG_PERIOD: Duration = Duration::from_secs(10);
+
+static ACCEPT_FAILED: crate::resources::RateLimited =
+    crate::resources::RateLimited::new(FLOOD_LOG_PERIOD);
+static REFUSED: crate::resources::RateLimited =
+    crate::resources::RateLimited::new(FLOOD_LOG_PERIOD);
+static ABORT_FULL: crate::resources::RateLimited =
+    crate::resources::RateLimited::new(FLOOD_LOG_PERIOD);
+
+/// How many connections the abort socket serves at once, from the
+/// process's open-file limit (`None`: unlimited): what is left after
+/// [`FD_RESERVE`], the control socket's clients and refusals and the live
+/// view's clients, within [8, 4096].
+pub fn abort_connection_cap(fd_limit: Option<u64>, carrier: &config::DaemonSettings) -> usize {
+    let Some(limit) = fd_limit else {
+        return ABORT_CONNECTIONS_MAX;
+    };
+    let others =
+        (carrier.max_clients + OPERATOR_RESERVE + REFUSALS_IN_FLIGHT + carrier.live_max_clients)
+            as u64;
+    let left = limit.saturating_sub(FD_RESERVE + others);
+    usize::try_from(left)
+        .unwrap_or(ABORT_CONNECTIONS_MAX)
+        .clamp(ABORT_CONNECTIONS_MIN, ABORT_CONNECTIONS_MAX)
+}
+
+/// A descriptor kept free for the moment the limit is reached: given up
+/// to accept (and close at once) the connection that would otherwise stay
+/// in the listen queue, so a full table is said and drained, not spun on.
+struct Spare(Option<std::fs::File>);
+
+impl Spare {
+    fn new() -> Self {
+        Self(std::fs::File::open("/dev/null").ok())
+    }
+
+    /// After `accept` failed with `e`: a full descriptor table closes the
+    /// waiting connection through the spare. Logged at most once per
+    /// [`FLOOD_LOG_PERIOD`], naming EMFILE; other errors wait a little.
+    async fn after_accept_error(
+        &mut self,
+        listener: &UnixListener,
+        what: &str,
+        e: &std::io::Error,
+    ) {
+        if let Some(suppressed) = ACCEPT_FAILED.check() {
+            tracing::error!(
+                "accepting on {what}: {}{}",
+                crate::resources::describe_io(e),
+                crate::resources::suppressed_note(suppressed, FLOOD_LOG_PERIOD)
+            );
+        }
+        if crate::resources::is_out_of_fds(e) {
+            self.0 = None;
+            if let Ok(Ok((stream, _))) =
+                tokio::time::timeout(Duration::from_millis(1), listener.accept()).await
+            {
+                drop(stream);
+            }
+            *self = Self::new();
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+/// A refused client, told why unless too many refusals are being written.
+fn refuse_politely(
+    clients: &mut JoinSet<()>,
+    refusals: &Arc<Semaphore>,
+    stream: UnixStream,
+    e: ProtocolError,
+) {
+    match refusals.clone().try_acquire_owned() {
+        Ok(permit) => {
+            clients.spawn(async move {
+                refuse(stream, e).await;
+                drop(permit);
+            });
+        }
+        Err(_) => drop(stream),
+    }
+}
 
 /// Why the daemon cannot serve.
 #[derive(Debug, thiserror::Error)]
@@ -53,9 +147,10 @@ fn socket_error(path: &Path) -> impl FnOnce(std::io::Error) -> DaemonError + '_ 
     }
 }
 
-/// Binds the socket at `path` with mode 0660. Only a stale socket (a
-/// socket that no daemon answers on) is removed first; anything else at
-/// the path is left alone and refused.
+/// Binds the socket at `path` with mode 0660, making its directory 0750
+/// if it is missing. Only a stale socket (a socket that no daemon answers
+/// on) is removed first; anything else at the path is left alone and
+/// refused.
 pub async fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
     match std::fs::symlink_metadata(path) {
         Ok(meta) if meta.file_type().is_socket() => {
@@ -71,7 +166,9 @@ pub async fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
-        std::fs::create_dir_all(dir).map_err(socket_error(dir))?;
+        // 0750 for what it makes, like the state directory: only the
+        // service's user and group reach the sockets.
+        crate::state_fs::create_dir_all(dir).map_err(socket_error(dir))?;
     }
     let listener = UnixListener::bind(path).map_err(socket_error(path))?;
     std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o660))
@@ -121,11 +218,13 @@ pub async fn serve(
     listener: UnixListener,
     shared: Arc<Shared>,
     access: AccessPolicy,
-    starts: mpsc::Sender<StartRequest>,
+    main_loop: mpsc::Sender<LoopRequest>,
     mut shutdown: watch::Receiver<bool>,
 ) {
     let slots = Arc::new(Semaphore::new(access.carrier.max_clients));
     let reserve = Arc::new(Semaphore::new(OPERATOR_RESERVE));
+    let refusals = Arc::new(Semaphore::new(REFUSALS_IN_FLIGHT));
+    let mut spare = Spare::new();
     let mut clients = JoinSet::new();
     loop {
         let accepted = tokio::select! {
@@ -137,8 +236,9 @@ pub async fn serve(
         let stream = match accepted {
             Ok((stream, _)) => stream,
             Err(e) => {
-                tracing::error!("accepting a client: {e}");
-                tokio::time::sleep(Duration::from_millis(50)).await;
+                spare
+                    .after_accept_error(&listener, "the control socket", &e)
+                    .await;
                 continue;
             }
         };
@@ -146,11 +246,14 @@ pub async fn serve(
             continue;
         };
         let Some(role) = role else {
-            tracing::warn!("refused a client ({peer}): not in the allow-list");
-            clients.spawn(refuse(
-                stream,
-                ProtocolError::new("forbidden", format!("{peer} may not use this daemon")),
-            ));
+            if let Some(suppressed) = REFUSED.check() {
+                tracing::warn!(
+                    "refused a client ({peer}): not in the allow-list{}",
+                    crate::resources::suppressed_note(suppressed, FLOOD_LOG_PERIOD)
+                );
+            }
+            let e = ProtocolError::new("forbidden", format!("{peer} may not use this daemon"));
+            refuse_politely(&mut clients, &refusals, stream, e);
             continue;
         };
         // Operators may take a reserved slot when the others are taken.
@@ -159,23 +262,24 @@ pub async fn serve(
             Role::Observe => Err(e),
         });
         let Ok(permit) = permit else {
-            tracing::warn!(
-                "refused a client ({peer}): {} clients already",
-                access.carrier.max_clients
+            if let Some(suppressed) = REFUSED.check() {
+                tracing::warn!(
+                    "refused a client ({peer}): {} clients already{}",
+                    access.carrier.max_clients,
+                    crate::resources::suppressed_note(suppressed, FLOOD_LOG_PERIOD)
+                );
+            }
+            let e = ProtocolError::new(
+                "too_many_clients",
+                "the daemon serves no more clients at once; try again later",
             );
-            clients.spawn(refuse(
-                stream,
-                ProtocolError::new(
-                    "too_many_clients",
-                    "the daemon serves no more clients at once; try again later",
-                ),
-            ));
+            refuse_politely(&mut clients, &refusals, stream, e);
             continue;
         };
-        let (shared, starts, stop) = (shared.clone(), starts.clone(), shutdown.clone());
+        let (shared, main_loop, stop) = (shared.clone(), main_loop.clone(), shutdown.clone());
         let idle = access.carrier.idle_timeout;
         clients.spawn(async move {
-            client(stream, peer, role, idle, &shared, starts, stop).await;
+            client(stream, peer, role, idle, &shared, main_loop, stop).await;
             drop(permit);
         });
     }
@@ -200,14 +304,22 @@ const ABORT_READ_TIMEOUT: Duration = Duration::from_secs(1);
 /// operator sends one abort request line, gets one reply and is closed.
 /// It takes no slot and waits behind nothing, so no number of other
 /// clients on the control socket (idle, slow, or watchers gone quiet) can
-/// keep an operator from aborting.
+/// keep an operator from aborting. At most `cap` connections are served
+/// at once ([`abort_connection_cap`]: below the descriptor limit, with a
+/// reserve); a newcomer beyond them closes the oldest, which has had the
+/// longest to send its line, so a flood of silent connections can neither
+/// exhaust the descriptors nor keep a new abort waiting.
 pub async fn serve_abort(
     listener: UnixListener,
     shared: Arc<Shared>,
     access: AccessPolicy,
+    cap: usize,
     mut shutdown: watch::Receiver<bool>,
 ) {
     let mut tasks = JoinSet::new();
+    let mut order: std::collections::VecDeque<tokio::task::AbortHandle> =
+        std::collections::VecDeque::new();
+    let mut spare = Spare::new();
     loop {
         let accepted = tokio::select! {
             a = listener.accept() => a,
@@ -217,19 +329,41 @@ pub async fn serve_abort(
         let stream = match accepted {
             Ok((stream, _)) => stream,
             Err(e) => {
-                tracing::error!("accepting on the abort socket: {e}");
-                tokio::time::sleep(Duration::from_millis(10)).await;
+                spare
+                    .after_accept_error(&listener, "the abort socket", &e)
+                    .await;
                 continue;
             }
         };
+        order.retain(|t| !t.is_finished());
+        let mut closed = 0usize;
+        while order.len() >= cap {
+            if let Some(oldest) = order.pop_front() {
+                oldest.abort();
+                closed += 1;
+            }
+        }
+        if closed > 0
+            && let Some(suppressed) = ABORT_FULL.check()
+        {
+            tracing::warn!(
+                "the abort socket serves {cap} connections at once (from the open-file limit): the oldest was closed for a newcomer{}",
+                crate::resources::suppressed_note(suppressed, FLOOD_LOG_PERIOD)
+            );
+        }
         let Some((peer, role)) = identify(&stream, &access) else {
             continue;
         };
         let shared = shared.clone();
-        tasks.spawn(async move {
+        let task = tasks.spawn(async move {
             let mut stream = stream;
             if role != Some(Role::Operate) {
-                tracing::warn!("refused an abort from {peer}: not an operator");
+                if let Some(suppressed) = REFUSED.check() {
+                    tracing::warn!(
+                        "refused an abort from {peer}: not an operator{}",
+                        crate::resources::suppressed_note(suppressed, FLOOD_LOG_PERIOD)
+                    );
+                }
                 let e = ProtocolError::new("forbidden", format!("{peer} may not abort"));
                 reply(&mut stream, &protocol::error(None, &e), &peer).await;
                 return;
@@ -239,12 +373,13 @@ pub async fn serve_abort(
                 Err(e) => protocol::error(None, &e),
                 Ok(line) => match protocol::parse(&line) {
                     (id, Ok(Request::Abort { reason })) => {
-                        let answer = match requests::send_abort(&shared, &reason) {
-                            Ok(fields) => protocol::ok(id.as_ref(), fields),
+                        match requests::send_abort(&shared, &reason, &peer) {
+                            Ok(fields) => {
+                                sent = Some(reason);
+                                protocol::ok(id.as_ref(), fields)
+                            }
                             Err(e) => protocol::error(id.as_ref(), &e),
-                        };
-                        sent = Some(reason);
-                        answer
+                        }
                     }
                     (id, Ok(other)) => protocol::error(
                         id.as_ref(),
@@ -260,15 +395,14 @@ pub async fn serve_abort(
                 },
             };
             // The reply first: the abort has landed; its record with the
-            // peer follows, off the runtime (a durable write).
+            // peer follows, through the journal's one writer.
             reply(&mut stream, &answer, &peer).await;
+            drop(stream);
             if let Some(reason) = sent {
-                let _ = tokio::task::spawn_blocking(move || {
-                    requests::journal_abort(&shared, &peer, &reason);
-                })
-                .await;
+                requests::journal_abort(&shared, &peer, &reason).await;
             }
         });
+        order.push_back(task);
     }
     tasks.shutdown().await;
 }
@@ -375,7 +509,7 @@ async fn client(
     role: Role,
     idle: Duration,
     shared: &Shared,
-    starts: mpsc::Sender<StartRequest>,
+    main_loop: mpsc::Sender<LoopRequest>,
     mut shutdown: watch::Receiver<bool>,
 ) {
     let too_long = ProtocolError::new(
@@ -425,7 +559,7 @@ async fn client(
                 }
                 Ok(request) => {
                     tracing::info!("{} from {peer}", request.name());
-                    match handle(request, shared, &starts, &peer).await {
+                    match handle(request, shared, &main_loop, &peer).await {
                         Ok(fields) => protocol::ok(id.as_ref(), fields),
                         Err(e) => protocol::error(id.as_ref(), &e),
                     }
@@ -503,5 +637,43 @@ async fn watch_stream(stream: UnixStream, shared: &Shared, mut shutdown: watch::
                 return;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_abort_cap_leaves_the_reserve_below_the_descriptor_limit() {
+        let d = config::DaemonSettings::default();
+        // systemd's default soft limit: what the flood test runs under.
+        let at_1024 = abort_connection_cap(Some(1024), &d);
+        let others = d.max_clients + OPERATOR_RESERVE + REFUSALS_IN_FLIGHT + d.live_max_clients;
+        assert_eq!(at_1024 as u64, 1024 - FD_RESERVE - others as u64);
+        // The unit's LimitNOFILE=4096.
+        assert_eq!(
+            abort_connection_cap(Some(4096), &d) as u64,
+            4096 - FD_RESERVE - others as u64
+        );
+        assert_eq!(abort_connection_cap(Some(100), &d), ABORT_CONNECTIONS_MIN);
+        assert_eq!(abort_connection_cap(None, &d), ABORT_CONNECTIONS_MAX);
+        assert_eq!(
+            abort_connection_cap(Some(1 << 40), &d),
+            ABORT_CONNECTIONS_MAX
+        );
+    }
+
+    #[tokio::test]
+    async fn a_socket_directory_the_daemon_makes_is_0750() {
+        let dir = tempfile::tempdir().unwrap();
+        let socket = dir.path().join("run/mavlaunch/control.sock");
+        let _listener = bind(&socket).await.unwrap();
+        for made in [dir.path().join("run"), dir.path().join("run/mavlaunch")] {
+            let mode = std::fs::metadata(&made).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o750, "{}", made.display());
+        }
+        let mode = std::fs::metadata(&socket).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o660);
     }
 }

@@ -15,7 +15,9 @@ pub mod notify;
 pub mod peer;
 pub mod protocol;
 pub mod recovery;
+pub mod release;
 pub mod requests;
+pub mod retention;
 pub mod service;
 
 pub use core::{Core, DamagedJournal, Phase, Shared};

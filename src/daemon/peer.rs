@@ -5,8 +5,10 @@
 //! The primary group (`SO_PEERCRED`, through tokio) is not enough: an
 //! operator added to the service's group with `usermod -aG` has it as a
 //! supplementary group. Those come from `SO_PEERGROUPS` (Linux 4.13), the
-//! one socket option std and tokio do not wrap, so this module holds the
-//! crate's only `unsafe` call. Asking the user database instead
+//! one socket option std and tokio do not wrap, so this module holds one
+//! of the crate's five `unsafe` blocks (the others: the AVX2 kernel's
+//! call, `cpu_time`'s `clock_gettime`, `resources`' `malloc_trim` and
+//! `mallopt`). Asking the user database instead
 //! (getgrouplist) would say which groups the user *would* get at a new
 //! login, not the ones the connecting process has.
 

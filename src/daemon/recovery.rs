@@ -23,6 +23,9 @@ pub enum DaemonRecord {
         custody: Custody,
         #[serde(default)]
         hold: Option<String>,
+        /// Why the disk counted as full when the run ended, if it did.
+        #[serde(default)]
+        disk_full: Option<String>,
     },
     /// An operator released the hold (`custody`: what they asserted).
     HoldReleased {
@@ -136,6 +139,19 @@ pub fn read_typed(path: &Path) -> Result<Vec<Record>, JournalError> {
         .collect())
 }
 
+/// Why the last run ended with the disk full, if it did and no release of
+/// its hold has followed: after a restart that hold is released only with
+/// space back, as before it.
+pub fn disk_full_at_last_end(state_dir: &Path) -> Option<String> {
+    let run = journal::latest_run(state_dir).ok()??;
+    let records = read_typed(&run.journal).ok()?;
+    records.iter().rev().find_map(|r| match r {
+        Record::Daemon(DaemonRecord::HoldReleased { .. }) => Some(None),
+        Record::Daemon(DaemonRecord::RunEnd { disk_full, .. }) => Some(disk_full.clone()),
+        _ => None,
+    })?
+}
+
 /// What the last run's journal says: nothing to hold for, or a hold.
 pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError> {
     let Some(run) = journal::latest_run(state_dir)? else {
@@ -188,7 +204,7 @@ pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError>
         .find(|r| !matches!(r, Record::Daemon(DaemonRecord::Operator {})));
     match last {
         Some(Record::Daemon(DaemonRecord::HoldReleased { .. })) => return Ok(None),
-        Some(Record::Daemon(DaemonRecord::RunEnd { custody, hold })) => {
+        Some(Record::Daemon(DaemonRecord::RunEnd { custody, hold, .. })) => {
             return Ok(hold.as_ref().map(|reason| Phase::Holding {
                 reason: format!("run {}: {reason}", run.run_id),
                 custody: Some(*custody).filter(|c| *c != Custody::Unknown),

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use serde_json::{Value, json};
 use tokio::sync::{mpsc, oneshot};
 
-use super::core::{DamagedJournal, Phase, Shared, StartRequest, lock};
+use super::core::{LoopRequest, Phase, ReleaseRequest, Shared, StartRequest, lock};
 use super::protocol::{ConfirmWhat, ProtocolError, Request};
 use crate::supervisor::Custody;
 use crate::supervisor::context::{Control, WAITING_FOR_CONFIRM};
@@ -18,8 +18,8 @@ pub const PAUSE_NOTE: &str = "the mission holds at its next step, once the curre
 
 /// Journals an operator's request durably; a request that cannot be
 /// recorded is not carried out.
-fn journal_first(shared: &Shared, record: &Value) -> Result<(), ProtocolError> {
-    shared.journal_operator(record).map_err(|e| {
+async fn journal_first(shared: &Shared, record: &Value) -> Result<(), ProtocolError> {
+    shared.journal_operator(record).await.map_err(|e| {
         tracing::error!("journaling an operator request: {e}");
         ProtocolError::new(
             "journal",
@@ -28,23 +28,57 @@ fn journal_first(shared: &Shared, record: &Value) -> Result<(), ProtocolError> {
     })
 }
 
+/// The log line of aborts with nothing to abort: a burst is one line a
+/// second, with its count.
+static NOTHING_TO_ABORT: crate::resources::RateLimited =
+    crate::resources::RateLimited::new(std::time::Duration::from_secs(1));
+
 /// Sends an abort to the running mission, never refused for want of a
 /// record: the supervisor records the abort itself, and [`journal_abort`]
-/// adds the peer's.
-pub fn send_abort(shared: &Shared, reason: &str) -> Result<Value, ProtocolError> {
+/// adds the peer's. With nothing to abort the answer says so, and the
+/// daemon's log (not a finished run's journal) has it.
+pub fn send_abort(shared: &Shared, reason: &str, peer: &str) -> Result<Value, ProtocolError> {
     let line = lock(&shared.abort).clone();
     if line.is_some_and(|line| line.abort(reason)) {
-        Ok(json!({ "aborting": reason }))
-    } else {
-        Err(ProtocolError::new("not_running", "no mission is running"))
+        return Ok(json!({ "aborting": reason }));
+    }
+    let what = match shared.phase() {
+        Phase::Idle => "the daemon is idle".to_owned(),
+        Phase::Holding { reason, .. } => format!("the daemon holds ({reason})"),
+        Phase::Running { mission, .. } => format!("mission {mission:?} is ending"),
+    };
+    if let Some(suppressed) = NOTHING_TO_ABORT.check() {
+        tracing::warn!(
+            "abort from {peer} ({}): nothing to abort, {what}{}",
+            mavlaunch_hal::text::Escaped(reason),
+            crate::resources::suppressed_note(suppressed, std::time::Duration::from_secs(1))
+        );
+    }
+    Err(ProtocolError::new(
+        "nothing_to_abort",
+        format!("nothing to abort: no mission is running ({what})"),
+    ))
+}
+
+/// The record of an abort that was sent, with its peer.
+fn abort_record(peer: &str, reason: &str) -> Value {
+    json!({ "kind": "operator", "request": format!("abort: {reason}"), "peer": peer })
+}
+
+/// Records an abort that was sent, with its peer (durably; an error is
+/// logged: the abort has acted already).
+pub async fn journal_abort(shared: &Shared, peer: &str, reason: &str) {
+    if let Err(e) = shared.journal_operator(&abort_record(peer, reason)).await {
+        tracing::error!("journaling the abort from {peer}: {e}");
     }
 }
 
-/// Records an abort with its peer (durably; an error is logged: the abort
-/// has been sent already).
-pub fn journal_abort(shared: &Shared, peer: &str, reason: &str) {
-    let record = json!({ "kind": "operator", "request": format!("abort: {reason}"), "peer": peer });
-    if let Err(e) = shared.journal_operator(&record) {
+/// [`journal_abort`] from a thread that is not a task (the ROS 2 bridge's).
+pub fn journal_abort_blocking(shared: &Shared, peer: &str, reason: &str) {
+    if let Err(e) = shared
+        .journal
+        .append_blocking(abort_record(peer, reason), crate::journal::Durability::Sync)
+    {
         tracing::error!("journaling the abort from {peer}: {e}");
     }
 }
@@ -57,8 +91,11 @@ pub fn ros2_abort_target(
 ) -> crate::ros2::AbortTarget {
     std::sync::Arc::new(move |caller: &str| {
         let reason = format!("{service} (ROS 2)");
-        let answer = send_abort(&shared, &reason);
-        journal_abort(&shared, &format!("ros2 {caller}"), &reason);
+        let peer = format!("ros2 {caller}");
+        let answer = send_abort(&shared, &reason, &peer);
+        if answer.is_ok() {
+            journal_abort_blocking(&shared, &peer, &reason);
+        }
         answer
             .map(|_| format!("aborting: {reason}"))
             .map_err(|e| e.message)
@@ -69,31 +106,32 @@ pub fn ros2_abort_target(
 pub async fn handle(
     request: Request,
     shared: &Shared,
-    starts: &mpsc::Sender<StartRequest>,
+    main_loop: &mpsc::Sender<LoopRequest>,
     peer: &str,
 ) -> Result<Value, ProtocolError> {
     let record = |request: &str| json!({ "kind": "operator", "request": request, "peer": peer });
+    let gone = || ProtocolError::new("shutting_down", "the daemon is shutting down");
     match request {
         Request::Status => Ok(shared.status_json()),
         Request::Watch => Ok(json!({})),
         Request::Abort { reason } => {
-            let answer = send_abort(shared, &reason);
-            journal_abort(shared, peer, &reason);
+            let answer = send_abort(shared, &reason, peer);
+            if answer.is_ok() {
+                journal_abort(shared, peer, &reason).await;
+            }
             answer
         }
         Request::Start { mission } => {
             let (reply, answer) = oneshot::channel();
-            starts
-                .send(StartRequest {
+            main_loop
+                .send(LoopRequest::Start(StartRequest {
                     mission: PathBuf::from(mission),
                     peer: peer.to_owned(),
                     reply,
-                })
+                }))
                 .await
-                .map_err(|_| ProtocolError::new("shutting_down", "the daemon is shutting down"))?;
-            let run = answer.await.map_err(|_| {
-                ProtocolError::new("shutting_down", "the daemon is shutting down")
-            })??;
+                .map_err(|_| gone())?;
+            let run = answer.await.map_err(|_| gone())??;
             Ok(json!({ "run": run, "run_dir": shared.status_json()["run_dir"] }))
         }
         Request::Pause => {
@@ -119,107 +157,48 @@ pub async fn handle(
                     "the launch is under way or the MAV is flying: a pause is refused; abort lands it",
                 ));
             }
-            journal_first(shared, &record("pause"))?;
+            journal_first(shared, &record("pause")).await?;
             shared.pause.send_replace(true);
             Ok(json!({ "paused": true, "note": PAUSE_NOTE }))
         }
         Request::Resume => {
-            journal_first(shared, &record("resume"))?;
+            journal_first(shared, &record("resume")).await?;
             shared.pause.send_replace(false);
             Ok(json!({ "paused": false }))
         }
-        Request::Confirm { what, custody } => confirm(shared, peer, what, custody),
+        Request::Confirm { what, custody } => {
+            if let Phase::Holding { reason, .. } = shared.phase() {
+                if what == Some(ConfirmWhat::Gate) {
+                    return Err(ProtocolError::new(
+                        "not_waiting",
+                        format!(
+                            "no gate waits: the daemon holds ({reason}); `confirm --hold` releases it"
+                        ),
+                    ));
+                }
+                // The main loop owns the devices: the arm comes home first.
+                let (reply, answer) = oneshot::channel();
+                main_loop
+                    .send(LoopRequest::ReleaseHold(ReleaseRequest {
+                        peer: peer.to_owned(),
+                        asserted: custody,
+                        reply,
+                    }))
+                    .await
+                    .map_err(|_| gone())?;
+                return answer.await.map_err(|_| gone())?;
+            }
+            confirm_gate(shared, peer, what).await
+        }
     }
 }
 
-/// A damaged journal says nothing of custody: the operator must assert it,
-/// and a new run records the damage and their word.
-fn leave_damaged_hold(
-    shared: &Shared,
-    peer: &str,
-    reason: &str,
-    damaged: &DamagedJournal,
-    asserted: Option<Custody>,
-) -> Result<Value, ProtocolError> {
-    if asserted != Some(Custody::Docked) {
-        return Err(ProtocolError::new(
-            "custody_unknown",
-            format!(
-                "run {}'s journal is damaged, so nothing says where the MAV is: check the gripper and the dock, put the MAV on its dock, then `confirm --hold --custody docked`",
-                damaged.run_id
-            ),
-        ));
-    }
-    let run_dir = shared
-        .open_recovery_run(damaged, reason, peer)
-        .map_err(|e| {
-            tracing::error!("opening the recovery run: {e}");
-            ProtocolError::new(
-                "journal",
-                format!("the release could not be recorded, so the hold stays: {e}"),
-            )
-        })?;
-    if let Some(f) = lock(&shared.on_release_hold).as_ref() {
-        f();
-    }
-    shared.set_phase(Phase::Idle);
-    tracing::warn!(
-        "{peer} released the hold on run {}'s damaged journal, asserting the MAV docked; recorded in {}",
-        damaged.run_id,
-        run_dir.display()
-    );
-    Ok(json!({
-        "released_hold": reason,
-        "damaged_journal": damaged.journal.with_file_name(crate::journal::DAMAGED_JOURNAL_FILE).display().to_string(),
-        "recorded_in": run_dir.display().to_string(),
-    }))
-}
-
-fn confirm(
+/// A gate's confirmation for the running mission.
+async fn confirm_gate(
     shared: &Shared,
     peer: &str,
     what: Option<ConfirmWhat>,
-    asserted: Option<Custody>,
 ) -> Result<Value, ProtocolError> {
-    if let Phase::Holding {
-        reason,
-        custody,
-        damaged,
-        ..
-    } = shared.phase()
-    {
-        if what == Some(ConfirmWhat::Gate) {
-            return Err(ProtocolError::new(
-                "not_waiting",
-                format!("no gate waits: the daemon holds ({reason}); `confirm --hold` releases it"),
-            ));
-        }
-        if let Some(damaged) = damaged {
-            return leave_damaged_hold(shared, peer, &reason, &damaged, asserted);
-        }
-        if asserted.is_some_and(|c| c != Custody::Docked) {
-            return Err(ProtocolError::new(
-                "not_docked",
-                "a hold is released with the MAV on its dock: put it there, then `confirm --hold --custody docked`",
-            ));
-        }
-        // The operator's decision: the carrier is safe and the MAV is
-        // back on its dock. Journaled first, so a restart does not hold
-        // again and a hold whose release cannot be recorded stays.
-        journal_first(
-            shared,
-            &json!({ "kind": "hold_released", "reason": reason, "peer": peer, "custody": asserted }),
-        )?;
-        if let Some(f) = lock(&shared.on_release_hold).as_ref() {
-            f();
-        }
-        shared.set_phase(Phase::Idle);
-        let custody = custody.map_or("unknown".to_owned(), |c| c.to_string());
-        tracing::warn!(
-            "{peer} released the hold ({reason}; MAV last {custody}): missions may start"
-        );
-        return Ok(json!({ "released_hold": reason }));
-    }
     if what == Some(ConfirmWhat::Hold) {
         return Err(ProtocolError::new(
             "not_holding",
@@ -236,7 +215,8 @@ fn confirm(
             journal_first(
                 shared,
                 &json!({ "kind": "operator", "request": format!("confirm: {gate}"), "peer": peer }),
-            )?;
+            )
+            .await?;
             if tx.send(Control::Confirm).is_ok() {
                 Ok(json!({ "confirmed": gate }))
             } else {

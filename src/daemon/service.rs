@@ -13,7 +13,7 @@ use serde_json::{Value, json};
 use tokio::net::UnixListener;
 use tokio::sync::{mpsc, watch};
 
-use super::core::{Core, Phase, Running, StartRequest};
+use super::core::{Core, LoopRequest, Phase, Running, StartRequest};
 use super::listener::{self, AccessPolicy};
 use super::notify::{self, Notifier};
 use super::protocol::ProtocolError;
@@ -38,7 +38,7 @@ pub struct Options {
 
 /// A start whose mission file is being read.
 struct Loading {
-    task: tokio::task::JoinHandle<Result<Mission, String>>,
+    task: tokio::task::JoinHandle<Result<Mission, (String, bool)>>,
     request: StartRequest,
     /// When the reading is given up: fixed at the start, since the loop's
     /// `select!` polls [`wait_loading`] afresh on every turn (the pulse
@@ -70,14 +70,22 @@ pub async fn run(
     };
     let (start_tx, mut start_rx) = mpsc::channel(4);
     let (shutdown_tx, shutdown_rx) = watch::channel(false);
+    let fd_limit = crate::resources::fd_soft_limit();
+    let abort_cap = listener::abort_connection_cap(fd_limit, &access.carrier);
+    tracing::info!(
+        "open-file limit {}: the abort socket serves {abort_cap} connections at once",
+        fd_limit.map_or("unlimited".to_owned(), |n| n.to_string())
+    );
     let aborts = abort_listener.map(|l| {
         tokio::spawn(listener::serve_abort(
             l,
             shared.clone(),
             access.clone(),
+            abort_cap,
             shutdown_rx.clone(),
         ))
     });
+    let mut low_space = shared.journal.low_space();
     let server = tokio::spawn(listener::serve(
         listener,
         shared.clone(),
@@ -95,28 +103,57 @@ pub async fn run(
     let mut pulse = tokio::time::interval(watchdog.map_or(Duration::from_secs(1), |w| w / 3));
     let mut running: Option<Running> = None;
     let mut loading: Option<Loading> = None;
+    let mut releasing: Option<super::release::Releasing> = None;
     let mut stopping = false;
     let mut stop_extended = Duration::ZERO;
     let mut shown_status = String::new();
     loop {
         tokio::select! {
-            Some(request) = start_rx.recv() => {
+            Some(request) = start_rx.recv() => match request {
+                LoopRequest::ReleaseHold(request) => {
+                    if stopping {
+                        let _ = request.reply.send(Err(ProtocolError::new("shutting_down", "the daemon is stopping")));
+                    } else if releasing.is_some() {
+                        let _ = request.reply.send(Err(ProtocolError::new("busy", "the hold's release is under way: the arm is on its way home")));
+                    } else {
+                        releasing = core.begin_release(request);
+                    }
+                }
+                LoopRequest::Start(request) => {
+                    if stopping {
+                        let _ = request.reply.send(Err(ProtocolError::new("shutting_down", "the daemon is stopping")));
+                    } else if loading.is_some() {
+                        let _ = request.reply.send(Err(ProtocolError::new("busy", "another start is being read")));
+                    } else if let Err(e) = core.check_idle() {
+                        refused(&core, &request, &e);
+                        let _ = request.reply.send(Err(e));
+                    } else {
+                        let (path, carrier) = (request.mission.clone(), core.carrier.clone());
+                        let task = tokio::task::spawn_blocking(move || {
+                            config::load_mission_for(&path, &carrier).map_err(|errors| {
+                                let out_of_fds = errors.iter().any(|e| e.kind == config::ErrorKind::OutOfDescriptors);
+                                let text = errors.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n");
+                                (text, out_of_fds)
+                            })
+                        });
+                        let deadline = tokio::time::Instant::now() + MISSION_LOAD_TIMEOUT;
+                        loading = Some(Loading { task, request, deadline });
+                    }
+                }
+            },
+            released = super::release::wait_releasing(&mut releasing), if releasing.is_some() => {
+                if let Some(r) = releasing.take() {
+                    core.finish_release(r, released);
+                }
+                status(match shared.phase() { Phase::Holding { .. } => "holding", _ => "ready" });
                 if stopping {
-                    let _ = request.reply.send(Err(ProtocolError::new("shutting_down", "the daemon is stopping")));
-                } else if loading.is_some() {
-                    let _ = request.reply.send(Err(ProtocolError::new("busy", "another start is being read")));
-                } else if let Err(e) = core.check_idle() {
-                    refused(&core, &request, &e);
-                    let _ = request.reply.send(Err(e));
-                } else {
-                    let (path, carrier) = (request.mission.clone(), core.carrier.clone());
-                    let task = tokio::task::spawn_blocking(move || {
-                        config::load_mission_for(&path, &carrier).map_err(|errors| {
-                            errors.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n")
-                        })
-                    });
-                    let deadline = tokio::time::Instant::now() + MISSION_LOAD_TIMEOUT;
-                    loading = Some(Loading { task, request, deadline });
+                    break;
+                }
+            }
+            Ok(()) = low_space.changed() => {
+                let why = low_space.borrow_and_update().clone();
+                if let Some(why) = why {
+                    shared.disk_full(&why);
                 }
             }
             loaded = wait_loading(&mut loading), if loading.is_some() => {
@@ -168,13 +205,25 @@ pub async fn run(
             }
             stop = stops.recv() => {
                 let why = stop.unwrap_or_else(|| "the stop channel closed".to_owned());
-                if stop_requested(&shared, &why, running.is_some(), &mut stopping, notifier.as_ref()) {
+                if stop_requested(&shared, &why, running.is_some() || releasing.is_some(), &mut stopping, notifier.as_ref()) {
                     break;
                 }
             }
             _ = pulse.tick() => {
-                if running.is_none() {
+                if running.is_none() && releasing.is_none() {
                     shared.heartbeat.beat();
+                }
+                // Whoever fills the disk (the recording, a product, another
+                // program), a mission stops while its closing records fit.
+                if running.is_some()
+                    && let Ok(free) = crate::resources::free_bytes(shared.state_dir())
+                    && free < crate::journal::RESERVE_BYTES
+                {
+                    shared.disk_full(&format!(
+                        "{} KiB left under {}",
+                        free / 1024,
+                        shared.state_dir().display()
+                    ));
                 }
                 // STATUS= the current state, for `systemctl status`.
                 let now = shared.status_json();
@@ -227,16 +276,20 @@ pub async fn run(
     tracing::info!("stopped");
 }
 
-/// A refused start, journaled with its peer.
+/// A refused start, journaled with its peer (off the loop: the journal's
+/// writer answers it).
 fn refused(core: &Core, request: &StartRequest, e: &ProtocolError) {
     let record = json!({
         "kind": "operator",
         "request": format!("start {} (refused: {})", request.mission.display(), e.code),
         "peer": request.peer,
     });
-    if let Err(e) = core.shared.journal_operator(&record) {
-        tracing::error!("journaling a refused start: {e}");
-    }
+    let shared = core.shared.clone();
+    tokio::spawn(async move {
+        if let Err(e) = shared.journal_operator(&record).await {
+            tracing::error!("journaling a refused start: {e}");
+        }
+    });
 }
 
 /// The mission file being read, within [`MISSION_LOAD_TIMEOUT`].
@@ -246,7 +299,9 @@ async fn wait_loading(loading: &mut Option<Loading>) -> Result<Mission, Protocol
     };
     match tokio::time::timeout_at(l.deadline, &mut l.task).await {
         Ok(Ok(Ok(mission))) => Ok(mission),
-        Ok(Ok(Err(errors))) => Err(ProtocolError::new("bad_mission", errors)),
+        // The daemon, not the file, ran out of descriptors: said as such.
+        Ok(Ok(Err((errors, true)))) => Err(ProtocolError::new("resources", errors)),
+        Ok(Ok(Err((errors, false)))) => Err(ProtocolError::new("bad_mission", errors)),
         Ok(Err(e)) => Err(ProtocolError::new(
             "bad_mission",
             format!("reading the mission failed: {e}"),

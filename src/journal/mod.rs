@@ -29,6 +29,7 @@
 //!   offset, and nothing is repaired automatically.
 
 pub mod frame;
+pub mod writer;
 
 use std::fs::{self, File};
 use std::io::{self, Write};
@@ -110,6 +111,18 @@ pub trait Fsync: Send + std::fmt::Debug {
     fn sync_file(&mut self, file: &File) -> io::Result<()>;
     /// Makes a directory's entries durable.
     fn sync_dir(&mut self, dir: &Path) -> io::Result<()>;
+    /// Reserves the blocks of `len_bytes` from `offset_bytes` without
+    /// changing the file's size (`fallocate` with `FALLOC_FL_KEEP_SIZE`),
+    /// so that records written there cannot fail for want of space.
+    fn reserve(&mut self, file: &File, offset_bytes: u64, len_bytes: u64) -> io::Result<()> {
+        rustix::fs::fallocate(
+            file,
+            rustix::fs::FallocateFlags::KEEP_SIZE,
+            offset_bytes,
+            len_bytes,
+        )
+        .map_err(io::Error::from)
+    }
 }
 
 /// `File::sync_data`, and `sync_all` on the directory opened read-only.
@@ -123,6 +136,23 @@ impl Fsync for OsFsync {
     fn sync_dir(&mut self, dir: &Path) -> io::Result<()> {
         File::open(dir)?.sync_all()
     }
+}
+
+/// The space kept reserved beyond a journal's end (256 KiB): the records
+/// that close a run (the abort ladder's, `run_end`, a hold's release) are a
+/// few kilobytes, so they fit even when the file system is full.
+pub const RESERVE_BYTES: u64 = 256 * 1024;
+
+/// Whether the journal's reserve is in place.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Reserve {
+    /// [`RESERVE_BYTES`] are reserved beyond the end, or at least half.
+    Held,
+    /// The file system cannot reserve (`EOPNOTSUPP`): appends go on without.
+    Unsupported,
+    /// The reserve could not be renewed for want of space: what is left of
+    /// it (at least half) still takes the closing records.
+    Low(String),
 }
 
 /// One run's journal, open for appending. Owned by whoever writes the run.
@@ -139,6 +169,11 @@ pub struct Journal {
     next_seq: u64,
     poisoned: Option<String>,
     fsync: Box<dyn Fsync>,
+    /// The file's length: what the appends have written.
+    len_bytes: u64,
+    /// Blocks are reserved up to here (see [`RESERVE_BYTES`]).
+    reserved_to_bytes: u64,
+    reserve: Reserve,
 }
 
 impl Journal {
@@ -250,13 +285,18 @@ impl Journal {
                 source,
             })?;
         }
-        Ok(Self {
+        let mut journal = Self {
             path,
             file,
             next_seq: 0,
             poisoned: None,
             fsync,
-        })
+            len_bytes: 0,
+            reserved_to_bytes: 0,
+            reserve: Reserve::Held,
+        };
+        journal.renew_reserve();
+        Ok(journal)
     }
 
     /// Reopens an existing journal to append to it (after a restart):
@@ -267,13 +307,17 @@ impl Journal {
             .append(true)
             .open(path)
             .map_err(io_err(path))?;
-        let journal = Self {
+        let mut journal = Self {
             path: path.to_owned(),
             file,
             next_seq: report.verify.records,
             poisoned: None,
             fsync: Box::new(OsFsync),
+            len_bytes: report.verify.good_len_bytes,
+            reserved_to_bytes: 0,
+            reserve: Reserve::Held,
         };
+        journal.renew_reserve();
         Ok((journal, report))
     }
 
@@ -289,6 +333,50 @@ impl Journal {
     /// Why the journal refuses appends, if it does.
     pub fn poisoned(&self) -> Option<&str> {
         self.poisoned.as_deref()
+    }
+
+    /// Whether the reserve for the closing records is in place.
+    pub fn reserve(&self) -> &Reserve {
+        &self.reserve
+    }
+
+    /// Renews the reserve once less than half of it is left beyond the
+    /// end. A file system without `fallocate` goes on without one; one
+    /// without space leaves the reserve [`Reserve::Low`] (what is left of
+    /// it still takes the closing records) and is tried again at the next
+    /// append.
+    fn renew_reserve(&mut self) {
+        if self.reserve == Reserve::Unsupported
+            || self.reserved_to_bytes.saturating_sub(self.len_bytes) >= RESERVE_BYTES / 2
+        {
+            return;
+        }
+        match self
+            .fsync
+            .reserve(&self.file, self.len_bytes, RESERVE_BYTES)
+        {
+            Ok(()) => {
+                self.reserved_to_bytes = self.len_bytes + RESERVE_BYTES;
+                self.reserve = Reserve::Held;
+            }
+            Err(e) if !crate::resources::is_out_of_space(&e) => {
+                tracing::warn!(
+                    "{}: this file system cannot reserve space ({e}); the journal goes on without a reserve",
+                    self.path.display()
+                );
+                self.reserve = Reserve::Unsupported;
+            }
+            Err(e) => {
+                let left = self.reserved_to_bytes.saturating_sub(self.len_bytes);
+                self.reserve = Reserve::Low(format!(
+                    "{}: the journal's reserve of {} KiB could not be renewed ({}); {} KiB of it are left for the closing records",
+                    self.path.display(),
+                    RESERVE_BYTES / 1024,
+                    crate::resources::describe_io(&e),
+                    left / 1024
+                ));
+            }
+        }
     }
 
     /// Appends `record` (a JSON object without `seq` or `wall_ms`) with the
@@ -319,6 +407,8 @@ impl Journal {
             });
         }
         self.next_seq += 1;
+        self.len_bytes += framed.len() as u64;
+        self.renew_reserve();
         if durability == Durability::Sync {
             self.sync()?;
         }

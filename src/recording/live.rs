@@ -1,18 +1,57 @@
-//! The live view (`run --live ADDR`, `daemon --live ADDR`): the SDK's
-//! Foxglove WebSocket server on the recording's context, so every channel
-//! of `run.mcap` streams while the run goes on.
+//! The live view (`run --live ADDR`, `daemon --live ADDR`): every channel
+//! of `run.mcap` streamed over the Foxglove WebSocket protocol
+//! (subprotocol `foxglove.sdk.v1`) while the run goes on.
 //!
-//! Read-only: the server is started without capabilities (no client
-//! publishing, services, parameters or asset fetches), so nothing a viewer
-//! sends reaches the carrier. It binds loopback unless the carrier's
-//! `[daemon] live_hosts` names the address. Messages are logged from the
-//! recording thread, never from the supervisor; a slow viewer is dropped
-//! by the SDK's own back-pressure (its bounded per-client queue).
+//! The accept loop is ours, so that what a viewer may cost is bounded:
+//! - at most `[daemon] live_max_clients` viewers at once; a newcomer
+//!   beyond them is refused with HTTP 503 before anything is sent to it;
+//! - each viewer's messages wait in a queue of at most
+//!   `[daemon] live_queue_bytes`: a slow reader loses the oldest ones
+//!   (counted, and told so in a status message), one that takes nothing
+//!   for [`SEND_TIMEOUT`] is cut off, and a viewer's queue goes with it;
+//! - a loopback peer is judged by its user as on the operator socket (the
+//!   owner of its socket, from `/proc/self/net/tcp{,6}`: the daemon's own
+//!   user, `operate_uids`, `observe_uids`); anyone else must pass the
+//!   token (`ws://HOST:PORT/?token=...`) the daemon writes beside its
+//!   socket, readable by the service's group.
+//!
+//! Read-only: no capability is offered, and of what a viewer sends only
+//! subscribe and unsubscribe are read. It binds loopback unless the
+//! carrier's `[daemon] live_hosts` names the address. Foxglove's SDK
+//! encodes every message (its protocol types: server info, advertise,
+//! unadvertise, message data, status) and delivers the recording's
+//! messages to each viewer through its context's sink interface (as its
+//! own server does); tokio-tungstenite speaks WebSocket. Messages are
+//! logged from the recording thread, never from the supervisor.
 
+use std::collections::{HashMap, VecDeque};
 use std::net::{IpAddr, SocketAddr};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
-use foxglove::{Context, WebSocketServerHandle};
+use foxglove::websocket::ws_protocol::server::{
+    MessageData, ServerInfo, Status, Unadvertise, advertise,
+};
+use foxglove::websocket::ws_protocol::{BinaryMessage as _, JsonMessage, client};
+use foxglove::{ChannelId, Context, Metadata, RawChannel, Sink, SinkId};
+use futures::{SinkExt as _, StreamExt as _};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{Notify, Semaphore, watch};
+use tokio_tungstenite::tungstenite::handshake::server::{ErrorResponse, Request, Response};
+use tokio_tungstenite::tungstenite::http::{HeaderValue, StatusCode};
+use tokio_tungstenite::tungstenite::{Message, Utf8Bytes};
+
+/// The one subprotocol served: channel advertisements carry their schema.
+pub const SUBPROTOCOL: &str = "foxglove.sdk.v1";
+/// How long a viewer may take to accept one message before it is cut off.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long the WebSocket handshake may take.
+const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
+/// Protocol messages (advertisements, status) waiting for one viewer, at
+/// most; beyond them it is cut off.
+const CONTROL_BACKLOG: usize = 4096;
+/// How often a viewer losing messages is told so.
+const DROP_NOTE_PERIOD: Duration = Duration::from_secs(2);
 
 /// Why the live view cannot start.
 #[derive(Debug, thiserror::Error)]
@@ -21,19 +60,70 @@ pub enum LiveError {
         "--live {0}: only loopback, or an address the carrier's [daemon] live_hosts allows, may serve the live view"
     )]
     NotAllowed(SocketAddr),
-    #[error("--live {addr}: {source}")]
-    Server {
+    #[error("--live {addr}: {}", crate::resources::describe_io(.source))]
+    Bind {
         addr: SocketAddr,
         #[source]
-        source: foxglove::FoxgloveError,
+        source: std::io::Error,
     },
+}
+
+/// Who may view, and what a viewer may cost.
+#[derive(Debug, Clone)]
+pub struct LiveOptions {
+    /// Addresses it may bind besides loopback.
+    pub live_hosts: Vec<IpAddr>,
+    pub max_clients: usize,
+    pub queue_bytes: usize,
+    /// Users whose loopback connections need no token.
+    pub uids: Vec<u32>,
+    /// What any other viewer passes as `?token=`.
+    pub token: String,
+}
+
+impl LiveOptions {
+    /// The carrier's `[daemon]` rules: this process's user and the
+    /// operate and observe users need no token; a fresh random one
+    /// otherwise.
+    ///
+    /// # Errors
+    /// When no randomness can be read for the token.
+    pub fn from_carrier(daemon: &crate::config::DaemonSettings) -> std::io::Result<Self> {
+        let mut uids = vec![rustix::process::getuid().as_raw()];
+        uids.extend(&daemon.operate.uids);
+        uids.extend(&daemon.observe.uids);
+        Ok(Self {
+            live_hosts: daemon.live_hosts.clone(),
+            max_clients: daemon.live_max_clients,
+            queue_bytes: daemon.live_queue_bytes,
+            uids,
+            token: random_token()?,
+        })
+    }
+}
+
+/// 128 random bits in hex, from the kernel's generator.
+fn random_token() -> std::io::Result<String> {
+    use std::io::Read as _;
+    let mut bytes = [0u8; 16];
+    std::fs::File::open("/dev/urandom")?.read_exact(&mut bytes)?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// What the live view has done, for its logs and tests.
+#[derive(Debug, Default)]
+struct Counters {
+    refused_full: std::sync::atomic::AtomicU64,
+    refused_peer: std::sync::atomic::AtomicU64,
+    dropped: std::sync::atomic::AtomicU64,
 }
 
 /// The running server and the context the recordings log into.
 pub struct Live {
     context: Arc<Context>,
-    server: Option<WebSocketServerHandle>,
     port: u16,
+    stop: watch::Sender<bool>,
+    counters: Arc<Counters>,
 }
 
 impl std::fmt::Debug for Live {
@@ -49,23 +139,35 @@ pub fn allowed(ip: IpAddr, live_hosts: &[IpAddr]) -> bool {
 
 impl Live {
     /// Starts the server on `addr` (port 0: any) in the current runtime.
-    pub async fn start(addr: SocketAddr, live_hosts: &[IpAddr]) -> Result<Self, LiveError> {
-        if !allowed(addr.ip(), live_hosts) {
+    ///
+    /// # Errors
+    /// The address is not allowed, or cannot be bound.
+    pub async fn start(addr: SocketAddr, options: LiveOptions) -> Result<Self, LiveError> {
+        if !allowed(addr.ip(), &options.live_hosts) {
             return Err(LiveError::NotAllowed(addr));
         }
-        let context = Context::new();
-        let server = context
-            .websocket_server()
-            .name("mavlaunch")
-            .bind(addr.ip().to_string(), addr.port())
-            .start()
+        let listener = TcpListener::bind(addr)
             .await
-            .map_err(|source| LiveError::Server { addr, source })?;
-        let port = server.port();
+            .map_err(|source| LiveError::Bind { addr, source })?;
+        let port = listener
+            .local_addr()
+            .map_err(|source| LiveError::Bind { addr, source })?
+            .port();
+        let context = Context::new();
+        let (stop, stopped) = watch::channel(false);
+        let counters = Arc::new(Counters::default());
+        tokio::spawn(serve(
+            listener,
+            Arc::downgrade(&context),
+            Arc::new(options),
+            stopped,
+            counters.clone(),
+        ));
         Ok(Self {
             context,
-            server: Some(server),
             port,
+            stop,
+            counters,
         })
     }
 
@@ -78,15 +180,479 @@ impl Live {
     pub fn context(&self) -> Arc<Context> {
         self.context.clone()
     }
+
+    /// Messages dropped so far for viewers too slow to take them.
+    pub fn dropped(&self) -> u64 {
+        self.counters
+            .dropped
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
 }
 
 impl Drop for Live {
     fn drop(&mut self) {
-        if let Some(server) = self.server.take() {
-            // Viewers are let go at once.
-            drop(server.stop());
+        // Viewers are let go at once.
+        self.stop.send_replace(true);
+    }
+}
+
+async fn serve(
+    listener: TcpListener,
+    context: std::sync::Weak<Context>,
+    options: Arc<LiveOptions>,
+    mut stopped: watch::Receiver<bool>,
+    counters: Arc<Counters>,
+) {
+    let slots = Arc::new(Semaphore::new(options.max_clients));
+    let mut viewers = tokio::task::JoinSet::new();
+    loop {
+        let accepted = tokio::select! {
+            a = listener.accept() => a,
+            _ = stopped.wait_for(|s| *s) => break,
+            Some(_) = viewers.join_next(), if !viewers.is_empty() => continue,
+        };
+        let (stream, peer) = match accepted {
+            Ok(a) => a,
+            Err(e) => {
+                tracing::warn!(
+                    "live view: accepting: {}",
+                    crate::resources::describe_io(&e)
+                );
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let permit = slots.clone().try_acquire_owned().ok();
+        let (context, options, counters, stopped) = (
+            context.clone(),
+            options.clone(),
+            counters.clone(),
+            stopped.clone(),
+        );
+        viewers.spawn(async move {
+            viewer(stream, peer, permit, context, &options, &counters, stopped).await;
+        });
+    }
+    viewers.shutdown().await;
+}
+
+/// How a connection is judged before its handshake.
+enum Admission {
+    Admit,
+    /// Only with the token.
+    TokenNeeded,
+    Full,
+}
+
+/// One viewer: judged, handshaken, then fed until it goes.
+async fn viewer(
+    stream: TcpStream,
+    peer: SocketAddr,
+    permit: Option<tokio::sync::OwnedSemaphorePermit>,
+    context: std::sync::Weak<Context>,
+    options: &LiveOptions,
+    counters: &Counters,
+    mut stopped: watch::Receiver<bool>,
+) {
+    use std::sync::atomic::Ordering::Relaxed;
+    let admission = match (&permit, stream.local_addr()) {
+        (None, _) => Admission::Full,
+        (Some(_), Ok(local)) if peer.ip().is_loopback() => match loopback_peer_uid(peer, local) {
+            Some(uid) if options.uids.contains(&uid) => Admission::Admit,
+            _ => Admission::TokenNeeded,
+        },
+        (Some(_), _) => Admission::TokenNeeded,
+    };
+    let max = options.max_clients;
+    let token = options.token.clone();
+    let callback = move |request: &Request, mut response: Response| {
+        let refuse = |status: StatusCode, why: String| {
+            let mut r = ErrorResponse::new(Some(why));
+            *r.status_mut() = status;
+            r
+        };
+        if matches!(admission, Admission::Full) {
+            return Err(refuse(
+                StatusCode::SERVICE_UNAVAILABLE,
+                format!("the live view serves {max} viewers at once ([daemon] live_max_clients)"),
+            ));
+        }
+        let offered = request
+            .headers()
+            .get_all("sec-websocket-protocol")
+            .iter()
+            .filter_map(|h| h.to_str().ok())
+            .flat_map(|h| h.split(','))
+            .any(|p| p.trim() == SUBPROTOCOL);
+        if !offered {
+            return Err(refuse(
+                StatusCode::BAD_REQUEST,
+                format!("the live view speaks the {SUBPROTOCOL} subprotocol only"),
+            ));
+        }
+        if matches!(admission, Admission::TokenNeeded) {
+            let passed = request
+                .uri()
+                .query()
+                .unwrap_or("")
+                .split('&')
+                .filter_map(|kv| kv.strip_prefix("token="))
+                .any(|t| t == token);
+            if !passed {
+                return Err(refuse(
+                    StatusCode::FORBIDDEN,
+                    "this viewer's user may not view without the token (?token=...)".to_owned(),
+                ));
+            }
+        }
+        response.headers_mut().insert(
+            "sec-websocket-protocol",
+            HeaderValue::from_static(SUBPROTOCOL),
+        );
+        Ok(response)
+    };
+    let handshake = tokio::time::timeout(
+        HANDSHAKE_TIMEOUT,
+        tokio_tungstenite::accept_hdr_async(stream, callback),
+    )
+    .await;
+    let ws = match handshake {
+        Ok(Ok(ws)) => ws,
+        Ok(Err(e)) => {
+            if permit.is_none() {
+                counters.refused_full.fetch_add(1, Relaxed);
+                tracing::debug!("live view: refused {peer}: {max} viewers already");
+            } else {
+                counters.refused_peer.fetch_add(1, Relaxed);
+                tracing::info!("live view: refused {peer}: {e}");
+            }
+            return;
+        }
+        Err(_) => {
+            tracing::debug!("live view: {peer}: no handshake within {HANDSHAKE_TIMEOUT:?}");
+            return;
+        }
+    };
+    let Some(ctx) = context.upgrade() else {
+        return;
+    };
+    let client = Arc::new(Viewer::new(options.queue_bytes));
+    let (mut write, mut read) = ws.split();
+    let info = JsonMessage::to_string(&ServerInfo::new("mavlaunch"));
+    if write.send(Message::Text(info.into())).await.is_err() {
+        return;
+    }
+    ctx.add_sink(client.clone());
+    tracing::info!("live view: {peer} connected");
+    let mut last_note: Option<tokio::time::Instant> = None;
+    let mut told_dropped = 0u64;
+    loop {
+        let next = client.next();
+        let out = tokio::select! {
+            out = next => out,
+            got = read.next() => match got {
+                Some(Ok(message)) => {
+                    client.read(&ctx, &message);
+                    continue;
+                }
+                // Gone, or broken.
+                _ => break,
+            },
+            _ = stopped.wait_for(|s| *s) => break,
+        };
+        let Some(out) = out else {
+            break;
+        };
+        let message = match out {
+            Out::Text(text) => Message::Text(text),
+            Out::Data {
+                subscription,
+                log_time,
+                payload,
+            } => Message::Binary(
+                MessageData::new(subscription, log_time, payload.as_slice())
+                    .to_bytes()
+                    .into(),
+            ),
+        };
+        match tokio::time::timeout(SEND_TIMEOUT, write.send(message)).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => break,
+            Err(_) => {
+                tracing::warn!(
+                    "live view: cut off {peer}: it took no message for {SEND_TIMEOUT:?}"
+                );
+                break;
+            }
+        }
+        let dropped = client.dropped();
+        if dropped > told_dropped && last_note.is_none_or(|t| t.elapsed() >= DROP_NOTE_PERIOD) {
+            counters.dropped.fetch_add(dropped - told_dropped, Relaxed);
+            told_dropped = dropped;
+            last_note = Some(tokio::time::Instant::now());
+            client.note(Status::warning(format!(
+                "this viewer reads too slowly: {dropped} messages dropped so far (the oldest first)"
+            )));
         }
     }
+    ctx.remove_sink(client.sink_id);
+    counters
+        .dropped
+        .fetch_add(client.dropped().saturating_sub(told_dropped), Relaxed);
+    tracing::info!(
+        "live view: {peer} left ({} messages dropped for it)",
+        client.dropped()
+    );
+    // Its queue goes back to the system, not only to the allocator.
+    drop(client);
+    drop((write, read));
+    crate::resources::return_free_memory();
+    drop(permit);
+}
+
+/// What goes out to a viewer next.
+enum Out {
+    Text(Utf8Bytes),
+    Data {
+        subscription: u32,
+        log_time: u64,
+        payload: Vec<u8>,
+    },
+}
+
+#[derive(Default)]
+struct Queue {
+    control: VecDeque<Utf8Bytes>,
+    data: VecDeque<(u32, u64, Vec<u8>)>,
+    data_bytes: usize,
+    dropped: u64,
+    /// Cut off: the control backlog overflowed.
+    closed: bool,
+}
+
+#[derive(Default)]
+struct Subscriptions {
+    by_channel: HashMap<ChannelId, u32>,
+    by_id: HashMap<u32, ChannelId>,
+}
+
+/// One viewer as the context's sink: the channels advertised to it, its
+/// subscriptions, and its bounded queue.
+struct Viewer {
+    sink_id: SinkId,
+    queue: Mutex<Queue>,
+    wake: Notify,
+    cap_bytes: usize,
+    subs: Mutex<Subscriptions>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+impl Viewer {
+    fn new(cap_bytes: usize) -> Self {
+        Self {
+            sink_id: SinkId::next(),
+            queue: Mutex::new(Queue::default()),
+            wake: Notify::new(),
+            cap_bytes,
+            subs: Mutex::new(Subscriptions::default()),
+        }
+    }
+
+    fn dropped(&self) -> u64 {
+        lock(&self.queue).dropped
+    }
+
+    fn control(&self, text: String) {
+        let mut q = lock(&self.queue);
+        if q.control.len() >= CONTROL_BACKLOG {
+            q.closed = true;
+        } else {
+            q.control.push_back(text.into());
+        }
+        drop(q);
+        self.wake.notify_one();
+    }
+
+    fn note(&self, status: Status) {
+        self.control(JsonMessage::to_string(&status));
+    }
+
+    /// A message for subscription `subscription`: queued behind the
+    /// others, the oldest dropped (and counted) while the queue would be
+    /// over its bytes.
+    fn push(&self, subscription: u32, log_time: u64, payload: &[u8]) {
+        let mut q = lock(&self.queue);
+        if payload.len() > self.cap_bytes {
+            q.dropped += 1;
+            return;
+        }
+        while q.data_bytes + payload.len() > self.cap_bytes {
+            let Some((_, _, old)) = q.data.pop_front() else {
+                break;
+            };
+            q.data_bytes -= old.len();
+            q.dropped += 1;
+        }
+        q.data_bytes += payload.len();
+        q.data.push_back((subscription, log_time, payload.to_vec()));
+        drop(q);
+        self.wake.notify_one();
+    }
+
+    /// The next message to send (protocol messages first); `None` once
+    /// the viewer is cut off.
+    async fn next(&self) -> Option<Out> {
+        loop {
+            let notified = self.wake.notified();
+            {
+                let mut q = lock(&self.queue);
+                if q.closed {
+                    return None;
+                }
+                if let Some(text) = q.control.pop_front() {
+                    return Some(Out::Text(text));
+                }
+                if let Some((subscription, log_time, payload)) = q.data.pop_front() {
+                    q.data_bytes -= payload.len();
+                    return Some(Out::Data {
+                        subscription,
+                        log_time,
+                        payload,
+                    });
+                }
+            }
+            notified.await;
+        }
+    }
+
+    /// What the viewer sent: subscriptions change; anything else is
+    /// ignored (the view is read-only).
+    fn read(&self, ctx: &Context, message: &Message) {
+        let Ok(parsed) = client::ClientMessage::try_from(message) else {
+            return;
+        };
+        match parsed {
+            client::ClientMessage::Subscribe(s) => {
+                let mut added = Vec::new();
+                let mut subs = lock(&self.subs);
+                for sub in s.subscriptions {
+                    let channel = ChannelId::new(sub.channel_id);
+                    if subs.by_id.contains_key(&sub.id) || subs.by_channel.contains_key(&channel) {
+                        continue;
+                    }
+                    subs.by_id.insert(sub.id, channel);
+                    subs.by_channel.insert(channel, sub.id);
+                    added.push(channel);
+                }
+                drop(subs);
+                ctx.subscribe_channels(self.sink_id, &added);
+            }
+            client::ClientMessage::Unsubscribe(u) => {
+                let mut removed = Vec::new();
+                let mut subs = lock(&self.subs);
+                for id in u.subscription_ids {
+                    if let Some(channel) = subs.by_id.remove(&id) {
+                        subs.by_channel.remove(&channel);
+                        removed.push(channel);
+                    }
+                }
+                drop(subs);
+                ctx.unsubscribe_channels(self.sink_id, &removed);
+            }
+            _ => {}
+        }
+    }
+}
+
+impl Sink for Viewer {
+    fn id(&self) -> SinkId {
+        self.sink_id
+    }
+
+    fn log(
+        &self,
+        channel: &RawChannel,
+        msg: &[u8],
+        metadata: &Metadata,
+    ) -> Result<(), foxglove::FoxgloveError> {
+        let subscription = lock(&self.subs).by_channel.get(&channel.id()).copied();
+        if let Some(subscription) = subscription {
+            self.push(subscription, metadata.log_time, msg);
+        }
+        Ok(())
+    }
+
+    fn add_channels(&self, channels: &[&Arc<RawChannel>]) -> Option<Vec<ChannelId>> {
+        // Called under the context's lock: only queued here.
+        let message = advertise::advertise_channels(channels.iter().copied());
+        if !message.channels.is_empty() {
+            self.control(JsonMessage::to_string(&message));
+        }
+        // Viewers subscribe as they choose.
+        None
+    }
+
+    fn remove_channel(&self, channel: &RawChannel) {
+        let id = channel.id();
+        let mut subs = lock(&self.subs);
+        if let Some(sub) = subs.by_channel.remove(&id) {
+            subs.by_id.remove(&sub);
+        }
+        drop(subs);
+        self.control(JsonMessage::to_string(&Unadvertise::new([u64::from(id)])));
+    }
+
+    fn auto_subscribe(&self) -> bool {
+        false
+    }
+}
+
+/// The user owning the socket that connected from `peer` to our `local`
+/// address over loopback, from the kernel's table of TCP sockets (the
+/// entry whose local end is the peer's and remote end ours).
+fn loopback_peer_uid(peer: SocketAddr, local: SocketAddr) -> Option<u32> {
+    let table = if peer.is_ipv4() {
+        "/proc/self/net/tcp"
+    } else {
+        "/proc/self/net/tcp6"
+    };
+    let text = std::fs::read_to_string(table).ok()?;
+    socket_owner(&text, peer, local)
+}
+
+/// In a `/proc/net/tcp{,6}` table, the uid of the socket whose local
+/// address is `local` and remote address `remote`.
+fn socket_owner(table: &str, local: SocketAddr, remote: SocketAddr) -> Option<u32> {
+    table.lines().skip(1).find_map(|line| {
+        let fields: Vec<&str> = line.split_whitespace().collect();
+        let (l, r, uid) = (fields.get(1)?, fields.get(2)?, fields.get(7)?);
+        (parse_addr(l)? == local && parse_addr(r)? == remote)
+            .then(|| uid.parse().ok())
+            .flatten()
+    })
+}
+
+/// `0100007F:1F90` (IPv4: one little-endian word) or 32 hex digits (IPv6:
+/// four such words), then the port in hex.
+fn parse_addr(text: &str) -> Option<SocketAddr> {
+    let (ip, port) = text.split_once(':')?;
+    let port = u16::from_str_radix(port, 16).ok()?;
+    let word = |hex: &str| u32::from_str_radix(hex, 16).ok().map(u32::to_le_bytes);
+    let ip: IpAddr = match ip.len() {
+        8 => IpAddr::from(word(ip)?),
+        32 => {
+            let mut bytes = [0u8; 16];
+            for (i, chunk) in bytes.chunks_mut(4).enumerate() {
+                chunk.copy_from_slice(&word(ip.get(i * 8..i * 8 + 8)?)?);
+            }
+            IpAddr::from(bytes)
+        }
+        _ => return None,
+    };
+    Some(SocketAddr::new(ip, port))
 }
 
 #[cfg(test)]
@@ -101,5 +667,45 @@ mod tests {
         assert!(!allowed(lan, &[]));
         assert!(!allowed("0.0.0.0".parse().unwrap(), &[lan]));
         assert!(allowed(lan, &[lan]));
+    }
+
+    #[test]
+    fn the_kernels_socket_table_names_the_peers_user() {
+        let table = "  sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode\n\
+            \x20  0: 0100007F:2227 00000000:0000 0A 00000000:00000000 00:00000000 00000000     0        0 1 1 0 100 0 0 10 0\n\
+            \x20  1: 0100007F:A1B2 0100007F:2227 01 00000000:00000000 00:00000000 00000000 65534        0 2 1 0 20 4 30 10 -1\n";
+        let server: SocketAddr = "127.0.0.1:8743".parse().unwrap();
+        let client: SocketAddr = "127.0.0.1:41394".parse().unwrap();
+        assert_eq!(socket_owner(table, client, server), Some(65534));
+        assert_eq!(socket_owner(table, server, client), None);
+        let v6 = parse_addr("00000000000000000000000001000000:1F90").unwrap();
+        assert_eq!(v6, "[::1]:8080".parse().unwrap());
+    }
+
+    /// Our own loopback connection is found, owned by our user.
+    #[tokio::test]
+    async fn a_loopback_peer_is_found_in_the_table() {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let server = listener.local_addr().unwrap();
+        let _client = TcpStream::connect(server).await.unwrap();
+        let (_accepted, peer) = listener.accept().await.unwrap();
+        assert_eq!(
+            loopback_peer_uid(peer, server),
+            Some(rustix::process::getuid().as_raw())
+        );
+    }
+
+    #[test]
+    fn a_slow_viewer_loses_the_oldest_and_they_are_counted() {
+        let v = Viewer::new(1000);
+        for n in 0..10u8 {
+            v.push(1, u64::from(n), &[n; 300]);
+        }
+        // Three of 300 bytes fit in 1000: the seven oldest went.
+        assert_eq!(v.dropped(), 7);
+        let q = lock(&v.queue);
+        assert_eq!(q.data.len(), 3);
+        assert_eq!(q.data.front().map(|d| d.1), Some(7));
+        assert!(q.data_bytes <= 1000);
     }
 }

@@ -15,7 +15,7 @@ pub(crate) struct Daemon {
     pub(crate) child: Child,
     pub(crate) socket: PathBuf,
     pub(crate) state: PathBuf,
-    _dir: tempfile::TempDir,
+    pub(crate) _dir: tempfile::TempDir,
 }
 
 impl Drop for Daemon {
@@ -540,7 +540,7 @@ fn peers_are_checked_against_the_allow_list() {
     let (code, out) = as_member("4242", "abort");
     assert_eq!(code, Some(1));
     assert!(
-        out.contains("not_running") && !out.contains("forbidden"),
+        out.contains("nothing_to_abort") && !out.contains("forbidden"),
         "{out}"
     );
     // Group 4343 observes.
@@ -551,7 +551,7 @@ fn peers_are_checked_against_the_allow_list() {
     assert!(out.contains("forbidden"), "{out}");
     // The daemon's own group (here root's, 0) operates too.
     let (code, out) = as_member("0", "abort");
-    assert!(out.contains("not_running"), "{code:?} {out}");
+    assert!(out.contains("nothing_to_abort"), "{code:?} {out}");
 }
 
 fn nix_is_root() -> bool {
@@ -785,6 +785,21 @@ fn killed_during_a_grasp_it_holds_with_custody_unknown() {
     // The status names the run's folder, where the journal is.
     let run_dir = PathBuf::from(s["run_dir"].as_str().unwrap());
     assert!(run_dir.join("journal.mlj").is_file(), "{s}");
+    // Without the operator's word for it, custody unknown is not released
+    // (it used to be, and recorded `docked`).
+    let refused = ask(
+        &d.socket,
+        json!({ "v": 1, "type": "confirm", "what": "hold" }),
+    );
+    assert_eq!(refused["error"]["code"], "custody_unknown", "{refused}");
+    assert!(
+        refused["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("--custody docked"),
+        "{refused}"
+    );
+    assert_eq!(status(&d)["phase"], "holding");
     // A release of a hold whose custody the daemon does not know takes the
     // operator's word for it, journaled.
     let released = ask(

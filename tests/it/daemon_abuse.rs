@@ -138,7 +138,13 @@ fn the_abort_socket_takes_only_the_abort_line() {
     assert!(reply.contains("abort_only"), "{reply}");
     // Nothing runs: the abort is answered, and says so.
     let (reply, _) = abort_via(&abort_socket, "nothing runs");
-    assert_eq!(reply["error"]["code"], "not_running", "{reply}");
+    assert_eq!(reply["error"]["code"], "nothing_to_abort", "{reply}");
+    assert!(
+        reply["error"]["message"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("nothing to abort")),
+        "{reply}"
+    );
     // A client that never finishes its line is cut off within a second.
     let silent = UnixStream::connect(&abort_socket).unwrap();
     silent
@@ -156,7 +162,7 @@ fn the_abort_socket_takes_only_the_abort_line() {
         .output()
         .unwrap();
     assert!(
-        String::from_utf8_lossy(&out.stdout).contains("not_running"),
+        String::from_utf8_lossy(&out.stdout).contains("nothing_to_abort"),
         "{}",
         String::from_utf8_lossy(&out.stdout)
     );

@@ -1,0 +1,375 @@
+//! `mavlaunch bench soak`: missions one after another in one daemon, on a
+//! paused clock (the daemon's library loop over the simulated carrier, its
+//! socket driven as an operator would: start, confirm each gate, release
+//! the hold the landing leaves), and after each mission what this process
+//! holds: resident memory, descriptors, threads, and the bytes under the
+//! state directory. With `--real-time` the daemon is this binary's
+//! `mavlaunch daemon` as a child, on real time and its multi-threaded
+//! runtime, as the service runs it, and the figures are the child's. One
+//! JSON line per mission, then a summary line; exit 1 when resident
+//! memory grew more than 10 % from the fifth mission to the last, or
+//! descriptors or threads changed after the first (on real time by more
+//! than one: a status client's connection or a planner's thread may be
+//! there as a figure is read).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use clap::Args;
+use serde_json::{Value, json};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::UnixStream;
+
+use mavlaunch::config::{self, Carrier};
+use mavlaunch::daemon::protocol::{ConfirmWhat, Request};
+use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
+use mavlaunch::devices::{self, CarrierDevices};
+use mavlaunch::supervisor::Custody;
+
+/// The mission from which resident memory must stay flat.
+const FLAT_FROM: u32 = 5;
+/// How much it may grow from there, in percent.
+const FLAT_WITHIN_PCT: f64 = 10.0;
+
+#[derive(Debug, Args)]
+pub struct SoakArgs {
+    /// Missions to run.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    missions: u32,
+    /// The mission file.
+    #[arg(long, default_value = "missions/lab-mockup.toml")]
+    mission: PathBuf,
+    /// The simulated carrier's world.
+    #[arg(long, default_value = "missions/scenes/lab-mockup.toml")]
+    scene: PathBuf,
+    /// The carrier file; the built-in carrier when absent.
+    #[arg(long)]
+    carrier: Option<PathBuf>,
+    /// Overrides the carrier's `[daemon] keep_runs` (runs kept on disk).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    keep_runs: Option<u64>,
+    /// The simulated MAV's battery at start, percent: each flight takes
+    /// about 1.5 %, and the mission refuses to start below 50 %, so 30
+    /// missions need a full one (no one swaps it between them here).
+    #[arg(long, default_value_t = 100.0)]
+    battery_pct: f64,
+    /// Seeds the simulators and the planner.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Drive `mavlaunch daemon` as a child process on real time instead
+    /// (a mission takes about 40 s on the simulated carrier).
+    #[arg(long)]
+    real_time: bool,
+    /// With `--real-time`: the `mavlaunch` binary whose daemon runs (this
+    /// one when absent), to compare builds.
+    #[arg(long, requires = "real_time")]
+    daemon_bin: Option<PathBuf>,
+}
+
+/// A `/proc/<pid>/status` field in kB (or a count).
+fn proc_status(pid: &str, key: &str) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix(key))
+                .and_then(|v| v.split_whitespace().next().map(str::to_owned))
+        })
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
+}
+
+fn bytes_under(dir: &Path) -> u64 {
+    std::fs::read_dir(dir).map_or(0, |entries| {
+        entries
+            .filter_map(Result::ok)
+            .map(|e| match e.metadata() {
+                Ok(m) if m.is_dir() => bytes_under(&e.path()),
+                Ok(m) => m.len(),
+                Err(_) => 0,
+            })
+            .sum()
+    })
+}
+
+async fn ask(socket: &Path, request: &Request) -> anyhow::Result<Value> {
+    let mut stream = UnixStream::connect(socket).await?;
+    stream.write_all(request.to_line().as_bytes()).await?;
+    let mut line = String::new();
+    BufReader::new(stream).read_line(&mut line).await?;
+    Ok(serde_json::from_str(&line)?)
+}
+
+pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
+    let mut carrier = match &args.carrier {
+        Some(p) => match config::load_carrier(p) {
+            Ok(c) => c,
+            Err(errors) => {
+                for e in errors.iter() {
+                    eprintln!("{e}");
+                }
+                return Ok(ExitCode::from(2));
+            }
+        },
+        None => Carrier::builtin(),
+    };
+    if let Some(keep) = args.keep_runs {
+        carrier.daemon.keep_runs = usize::try_from(keep).unwrap_or(usize::MAX);
+    }
+    anyhow::ensure!(
+        (0.0..=100.0).contains(&args.battery_pct),
+        "--battery-pct {} is not a percentage",
+        args.battery_pct
+    );
+    carrier.sim.tello.battery_pct = args.battery_pct;
+    let scene = match config::load_scene(&args.scene) {
+        Ok(s) => s,
+        Err(errors) => {
+            for e in errors.iter() {
+                eprintln!("{e}");
+            }
+            return Ok(ExitCode::from(2));
+        }
+    };
+    let mission =
+        std::fs::canonicalize(&args.mission).with_context(|| args.mission.display().to_string())?;
+    let rows = if args.real_time {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .context("starting the runtime")?;
+        runtime.block_on(soak_child(args, &mission))?
+    } else {
+        // The allocator as the daemon sets it.
+        super::daemon::limit_arenas();
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .start_paused(true)
+            .build()
+            .context("starting the runtime")?;
+        runtime.block_on(soak(args, carrier, scene, &mission))?
+    };
+    let at = |n: u32| rows.iter().find(|r| r["mission"] == n);
+    let rss = |r: Option<&Value>| r.and_then(|r| r["rss_kib"].as_u64()).unwrap_or(0);
+    let from = at(FLAT_FROM.min(args.missions));
+    let last = rows.last();
+    let growth_pct = if rss(from) > 0 {
+        (rss(last) as f64 - rss(from) as f64) * 100.0 / rss(from) as f64
+    } else {
+        0.0
+    };
+    let after_first = |key: &str| -> (u64, u64) {
+        let values: Vec<u64> = rows
+            .iter()
+            .skip(1)
+            .filter_map(|r| r[key].as_u64())
+            .collect();
+        (
+            values.iter().copied().min().unwrap_or(0),
+            values.iter().copied().max().unwrap_or(0),
+        )
+    };
+    let (fds, threads) = (after_first("fds"), after_first("threads"));
+    let spread = u64::from(args.real_time);
+    let flat =
+        growth_pct <= FLAT_WITHIN_PCT && fds.1 - fds.0 <= spread && threads.1 - threads.0 <= spread;
+    println!(
+        "{}",
+        json!({
+            "summary": {
+                "missions": rows.len(),
+                "rss_kib_at": { "from": FLAT_FROM.min(args.missions), "kib": rss(from) },
+                "rss_kib_last": rss(last),
+                "rss_growth_pct": (growth_pct * 10.0).round() / 10.0,
+                "fds_after_first": [fds.0, fds.1],
+                "threads_after_first": [threads.0, threads.1],
+                "flat": flat,
+            }
+        })
+    );
+    Ok(if flat {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+async fn soak(
+    args: &SoakArgs,
+    carrier: Carrier,
+    scene: mavlaunch_hal::Scene,
+    mission: &Path,
+) -> anyhow::Result<Vec<Value>> {
+    let dir = tempfile::tempdir().context("a directory for the soak")?;
+    let state_dir = dir.path().join("state");
+    mavlaunch::state_fs::create_dir_all(&state_dir)?;
+    let socket = dir.path().join("control.sock");
+    let CarrierDevices {
+        mut devices,
+        sim,
+        simulators,
+    } = devices::start(&carrier, scene, mavlaunch_hal::Pose::identity(), args.seed)
+        .await
+        .context("starting the simulated carrier")?;
+    devices.mav.connect().await.context("connecting the MAV")?;
+    let listener = daemon::bind(&socket).await?;
+    let shared = Shared::new(Phase::Idle, &state_dir)?;
+    let world = sim.world();
+    if let Ok(mut f) = shared.on_release_hold.lock() {
+        *f = Some(Box::new(move || world.hand_back_to_dock()));
+    }
+    let access = AccessPolicy {
+        carrier: carrier.daemon.clone(),
+        own_uid: rustix::process::getuid().as_raw(),
+        own_gid: rustix::process::getgid().as_raw(),
+    };
+    let core = Core::new(Arc::new(carrier), devices, shared.clone(), args.seed);
+    let (stop_tx, stops) = tokio::sync::mpsc::unbounded_channel();
+    let daemon = tokio::spawn(daemon::run(
+        listener,
+        core,
+        Options {
+            access,
+            notifier: None,
+            abort_listener: None,
+        },
+        stops,
+    ));
+    let rows = drive(args, &socket, mission, &state_dir, "self").await?;
+    let _ = stop_tx.send("the soak is done".into());
+    let _ = daemon.await;
+    simulators.shutdown().await;
+    Ok(rows)
+}
+
+/// The missions over `socket`, measured in process `pid` (`self` or a
+/// number) after each.
+async fn drive(
+    args: &SoakArgs,
+    socket: &Path,
+    mission: &Path,
+    state_dir: &Path,
+    pid: &str,
+) -> anyhow::Result<Vec<Value>> {
+    let mission = mission.display().to_string();
+    let mut rows = Vec::new();
+    for n in 1..=args.missions {
+        let started = ask(
+            socket,
+            &Request::Start {
+                mission: mission.clone(),
+            },
+        )
+        .await?;
+        anyhow::ensure!(started["ok"] == true, "mission {n}: {started}");
+        let run_dir = PathBuf::from(started["run_dir"].as_str().unwrap_or_default());
+        let end = loop {
+            let s = ask(socket, &Request::Status).await?;
+            let holding = s["holding"].as_str().unwrap_or("");
+            match s["phase"].as_str() {
+                Some("running") if holding.starts_with("waiting for the operator") => {
+                    let c = Request::Confirm {
+                        what: Some(ConfirmWhat::Gate),
+                        custody: None,
+                    };
+                    ask(socket, &c).await?;
+                }
+                Some("running") => {}
+                _ => break s,
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        };
+        if end["phase"] == "holding" {
+            let release = Request::Confirm {
+                what: Some(ConfirmWhat::Hold),
+                custody: Some(Custody::Docked),
+            };
+            let r = ask(socket, &release).await?;
+            anyhow::ensure!(r["ok"] == true, "mission {n}: releasing the hold: {r}");
+        }
+        let outcome = std::fs::read(run_dir.join("summary.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
+            .map_or(Value::Null, |s| s["outcome"].clone());
+        let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count());
+        let row = json!({
+            "mission": n,
+            "outcome": outcome,
+            "rss_kib": proc_status(pid, "VmRSS:"),
+            // The heap and stacks, apart from the binary's pages read in
+            // as more of its code runs (RssFile, which levels off).
+            "rss_anon_kib": proc_status(pid, "RssAnon:"),
+            "rss_file_kib": proc_status(pid, "RssFile:"),
+            "hwm_kib": proc_status(pid, "VmHWM:"),
+            "fds": fds,
+            "threads": proc_status(pid, "Threads:"),
+            "state_bytes": bytes_under(state_dir),
+            "runs_kept": mavlaunch::daemon::retention::runs_on_disk(state_dir).map_or(0, |r| r.len()),
+        });
+        println!("{row}");
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// `mavlaunch daemon` as a child, driven on real time.
+async fn soak_child(args: &SoakArgs, mission: &Path) -> anyhow::Result<Vec<Value>> {
+    let dir = tempfile::tempdir().context("a directory for the soak")?;
+    let state_dir = dir.path().join("state");
+    let socket = dir.path().join("control.sock");
+    let bin = match &args.daemon_bin {
+        Some(b) => b.clone(),
+        None => std::env::current_exe()?,
+    };
+    let mut cmd = std::process::Command::new(bin);
+    cmd.arg("daemon")
+        .arg("--scene")
+        .arg(&args.scene)
+        .arg("--socket")
+        .arg(&socket)
+        .arg("--state-dir")
+        .arg(&state_dir)
+        .arg("--seed")
+        .arg(args.seed.to_string())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    // The child reads its overrides from a carrier file of its own.
+    let carrier_file = dir.path().join("carrier.toml");
+    match &args.carrier {
+        Some(c) => {
+            anyhow::ensure!(
+                args.keep_runs.is_none(),
+                "--real-time with --carrier: set keep_runs and the battery in that file"
+            );
+            cmd.arg("--carrier").arg(c);
+        }
+        None => {
+            let mut text = format!(
+                "[sim]\ntello = {{ battery_pct = {:.1} }}\n",
+                args.battery_pct
+            );
+            if let Some(keep) = args.keep_runs {
+                text.push_str(&format!("\n[daemon]\nkeep_runs = {keep}\n"));
+            }
+            std::fs::write(&carrier_file, text)?;
+            cmd.arg("--carrier").arg(&carrier_file);
+        }
+    }
+    let mut child = cmd.spawn().context("starting mavlaunch daemon")?;
+    let pid = child.id().to_string();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    while UnixStream::connect(&socket).await.is_err() {
+        anyhow::ensure!(
+            tokio::time::Instant::now() < deadline,
+            "the daemon never listened"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let rows = drive(args, &socket, mission, &state_dir, &pid).await;
+    let _ = child.kill();
+    let _ = child.wait();
+    rows
+}
