@@ -3,17 +3,26 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory as _, Parser, Subcommand};
 use mavlaunch::daemon::protocol::{ConfirmWhat, Request};
 use mavlaunch::supervisor::Custody;
 
 mod cli;
 mod logging;
 
+/// `mavlaunch --version`: the crate's version and the commit it was built
+/// from (`build.rs`; `unknown` when built without git).
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("MAVLAUNCH_COMMIT"),
+    ")"
+);
+
 #[derive(Debug, Parser)]
 #[command(
     name = "mavlaunch",
-    version,
+    version = VERSION,
     about = "Mission executive for launching a MAV from a mobile manipulator"
 )]
 struct Cli {
@@ -56,6 +65,7 @@ enum Command {
     },
     /// Abort the running mission through the abort ladder.
     Abort {
+        /// Why: journaled with the abort and shown as its last fault.
         #[arg(long, default_value = "operator request")]
         reason: String,
         #[command(flatten)]
@@ -101,6 +111,10 @@ enum Command {
     /// action client or server on test_msgs/action/Fibonacci.
     #[command(hide = true)]
     Ros2PeerCheck(cli::ros2_peer_check::Ros2PeerCheckArgs),
+    /// The man pages and shell completions of this command line, for the
+    /// Debian package (packaging/build-deb.sh).
+    #[command(hide = true)]
+    PackageAssets(cli::package_assets::PackageAssetsArgs),
 }
 
 fn parse_custody(name: &str) -> Result<Custody, String> {
@@ -165,6 +179,7 @@ fn main() -> ExitCode {
         Command::Journal(args) => cli::journal::run(&args),
         Command::BagPeer(args) => cli::bag_peer::run(&args),
         Command::Ros2PeerCheck(args) => cli::ros2_peer_check::run(&args),
+        Command::PackageAssets(args) => cli::package_assets::run(&args, Cli::command(), VERSION),
     };
     match result {
         Ok(code) => code,
