@@ -510,3 +510,78 @@ async fn mav_device(
         }
     }
 }
+
+/// Makes the carrier file's obstacles (`[[sim.faults]] effect =
+/// "obstacle"`) appear in the simulated world as the mission reaches their
+/// state (and step), or their time after the start. The task ends once all
+/// have appeared or the status ends with the mission; `None` when there are
+/// none.
+///
+/// A state or step is seen as the supervisor enters it: a step brief
+/// enough to pass between two polls of the status may be missed, so name
+/// one that lasts (a motion, not the capture that follows it).
+pub fn spawn_obstacles(
+    obstacles: Vec<crate::config::SimObstacle>,
+    world: mavlaunch_hal::sim::SimWorld,
+    mut status: tokio::sync::watch::Receiver<crate::supervisor::context::Status>,
+) -> Option<tokio::task::JoinHandle<()>> {
+    use crate::config::ObstacleWhen;
+    if obstacles.is_empty() {
+        return None;
+    }
+    let start = tokio::time::Instant::now();
+    Some(tokio::spawn(async move {
+        let mut pending: Vec<_> = obstacles.into_iter().map(Some).collect();
+        loop {
+            let now = {
+                let s = status.borrow_and_update();
+                (s.state, s.step.clone())
+            };
+            let mut next_time: Option<tokio::time::Instant> = None;
+            for slot in &mut pending {
+                let Some(o) = slot else { continue };
+                let due = match &o.when {
+                    ObstacleWhen::State { state, step } => {
+                        *state == now.0 && step.as_ref().is_none_or(|s| *s == now.1)
+                    }
+                    ObstacleWhen::After(after) => {
+                        let at = start + *after;
+                        if tokio::time::Instant::now() >= at {
+                            true
+                        } else {
+                            next_time = Some(next_time.map_or(at, |t| t.min(at)));
+                            false
+                        }
+                    }
+                };
+                if due {
+                    tracing::info!(
+                        name = %o.scene_box.name,
+                        center_m = ?o.scene_box.center_m,
+                        size_m = ?o.scene_box.size_m,
+                        "the simulated world: an obstacle appears"
+                    );
+                    world.add_box(o.scene_box.clone());
+                    *slot = None;
+                }
+            }
+            if pending.iter().all(Option::is_none) {
+                return;
+            }
+            let sleep = async {
+                match next_time {
+                    Some(t) => tokio::time::sleep_until(t).await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                changed = status.changed() => {
+                    if changed.is_err() {
+                        return;
+                    }
+                }
+                () = sleep => {}
+            }
+        }
+    }))
+}

@@ -20,7 +20,7 @@ pub enum ReadError {
     NotRegular(&'static str),
     #[error("cannot read: larger than {}, the most this command reads", size(*.limit_bytes))]
     TooLarge { limit_bytes: u64 },
-    #[error("cannot read: {0}")]
+    #[error("cannot read: {}", crate::resources::describe_io(.0))]
     Io(#[from] std::io::Error),
 }
 

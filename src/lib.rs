@@ -6,12 +6,15 @@
 //! robot's collision model (`collision`), arm motion planning (`planning`),
 //! the carrier at its site (`site`), the launch search (`launch`), the
 //! supervisor that runs the paper's Figure 6 (`supervisor`), the run
-//! folder (`run_folder`) and the run journal (`journal`), the daemon that
+//! folder (`run_folder`) and the run journal (`journal`), the run's
+//! recording (`recording`: `run.mcap` and the live view) and its replay
+//! record (`replay`), the executive on ROS 2 (`ros2`), the daemon that
 //! runs missions one after another as a service (`daemon`), a whole run in
-//! this process (`local_run`), and which driver each device gets
-//! (`devices`). Device I/O lives in `mavlaunch_hal`, behind its traits;
-//! here only the daemon's socket, the journal and the run folder touch the
-//! operating system.
+//! this process (`local_run`), which driver each device gets (`devices`),
+//! and the process's limits (`resources`, `cpu_time`, `state_fs`). Device
+//! I/O lives in `mavlaunch_hal`, behind its traits; here the daemon's
+//! sockets, the journal, the run folder, the recording, the replay record,
+//! the live view and the ROS 2 bridge touch the operating system.
 
 pub mod collision;
 pub mod config;
@@ -26,6 +29,7 @@ pub mod map;
 pub mod planning;
 pub mod recording;
 pub mod replay;
+pub mod resources;
 pub mod ros2;
 pub mod run_folder;
 pub mod site;

@@ -108,10 +108,16 @@ pub async fn run_local_with(
             }
         }
     };
+    let (obstacles, world) = (carrier.sim.obstacles.clone(), started.sim.world());
+    let mut appearing = None;
     let ran = run_in_folder(devices, carrier, mission, &folder, seed, aborts, |status| {
+        appearing = devices::spawn_obstacles(obstacles, world, status.clone());
         started_with(status, abort_line);
     })
     .await?;
+    if let Some(task) = appearing {
+        task.abort();
+    }
     let mut summary = ran.summary(seed);
     if let Some(o) = summary.as_object_mut() {
         let replay = match replay {

@@ -5,18 +5,22 @@
 //! empty, or closed on the MAV). The supervisor builds one from the pose
 //! the base reached; offline tools (`plan`, `bench planning`) from the
 //! mission's nominal site. Viewpoints, the launch search, the pick-up, the
-//! retract and the return to the dock all plan in one [`Site`], so an
-//! arrival error moves every one of them with the base.
+//! retract and the return to the dock all plan in one [`Site`]: the arm and
+//! everything it touches stand where the base stopped, while L0, the
+//! launch lattice and the launch region stay where the mission put them in
+//! the world (the site's frame: the nominal base pose), unless the mission
+//! says `launch.l0_moves_with_base`.
 
 use std::sync::Arc;
 
 use nalgebra::{Point3, Translation3, Vector3};
 
 use mavlaunch_hal::Pose;
+use mavlaunch_hal::kinematics::Joints;
 
 use crate::collision::{
-    CheckerError, CollisionChecker, EnvError, Environment, GripperState, Part, RobotGeometry,
-    ToolSetup, UnknownPolicy, dock_plate, robot_bodies,
+    CheckerError, CollisionChecker, EnvError, Environment, GripperState, RobotGeometry, ToolSetup,
+    UnknownPolicy, UnknownRule, dock_plate, robot_bodies,
 };
 use crate::config::{Carrier, Mission, SearchRegion, UnknownSpace};
 use crate::map::{Aabb, OccupancyMap};
@@ -77,7 +81,16 @@ pub enum DockPlate {
 pub struct Site {
     carrier: Arc<Carrier>,
     mission: Arc<Mission>,
+    /// Where the base stands: the arm, its collision model and every arm
+    /// motion hang on it.
     world_from_base: Pose,
+    /// The frame L0, the lattice and the launch region hang on: the
+    /// mission's nominal base pose at the site, or the base's own pose
+    /// when the mission's L0 moves with the base.
+    world_from_site: Pose,
+    /// The arm's rest configuration, where it stands between missions and
+    /// while the site is mapped.
+    rest_rad: Joints,
 }
 
 /// The carrier's base at the mission's site, as planned: on the ground
@@ -95,13 +108,36 @@ pub fn nominal_world_from_base(mission: &Mission) -> Pose {
 }
 
 impl Site {
-    /// The carrier with its base at `world_from_base`.
+    /// The carrier with its base at `world_from_base`; L0 where the
+    /// mission puts it (the nominal site, or this base pose when
+    /// `launch.l0_moves_with_base`).
     pub fn new(carrier: Arc<Carrier>, mission: Arc<Mission>, world_from_base: Pose) -> Self {
+        let world_from_site = if mission.launch.l0_moves_with_base {
+            world_from_base
+        } else {
+            nominal_world_from_base(&mission)
+        };
         Self {
             carrier,
             mission,
             world_from_base,
+            world_from_site,
+            rest_rad: crate::launch::REST_JOINTS,
         }
+    }
+
+    /// The same site with the arm resting at `rest_rad` (the arm's own
+    /// rest configuration; [`crate::launch::REST_JOINTS`] unless told).
+    pub fn with_rest_joints(mut self, rest_rad: Joints) -> Self {
+        self.rest_rad = rest_rad;
+        self
+    }
+
+    /// The same site with the base at `world_from_base` (a reposition):
+    /// L0 stays where it was in the world unless it moves with the base.
+    pub fn with_base(&self, world_from_base: Pose) -> Self {
+        Self::new(self.carrier.clone(), self.mission.clone(), world_from_base)
+            .with_rest_joints(self.rest_rad)
     }
 
     /// The carrier at the mission's nominal site.
@@ -122,29 +158,35 @@ impl Site {
         &self.world_from_base
     }
 
+    /// The frame of L0 and the lattice (see [`Site::new`]).
+    pub fn world_from_site(&self) -> &Pose {
+        &self.world_from_site
+    }
+
     /// The arm's base frame.
     pub fn world_from_arm(&self) -> Pose {
         self.world_from_base * self.carrier.arm.base_from_arm
     }
 
-    /// The nominal launch pose L0.
+    /// The nominal launch pose L0: the mission's `launch.l0` in the site's
+    /// frame.
     pub fn world_from_l0(&self) -> Pose {
-        self.world_from_base * self.mission.launch.base_from_l0
+        self.world_from_site * self.mission.launch.base_from_l0
     }
 
-    /// The launch lattice's frame: L0's position, the carrier's heading,
+    /// The launch lattice's frame: L0's position, the site's heading,
     /// level.
     pub fn world_from_lattice(&self) -> Pose {
         // The C library's transcendentals differ in the last bit between
         // CPUs; these give the same lattice everywhere.
-        let heading_rad = mavlaunch_hal::math::yaw_of(&self.world_from_base.rotation);
+        let heading_rad = mavlaunch_hal::math::yaw_of(&self.world_from_site.rotation);
         Pose::from_parts(
             Translation3::from(self.world_from_l0().translation.vector),
             mavlaunch_hal::math::rotation_z(heading_rad),
         )
     }
 
-    /// Half extents of the launch search region around L0, in the base
+    /// Half extents of the launch search region around L0, in the site
     /// frame's axes.
     pub fn launch_half_extents_m(&self) -> Vector3<f64> {
         match self.mission.launch.search {
@@ -154,12 +196,12 @@ impl Site {
     }
 
     /// The launch search region around L0 grown by `margin_m`, as a world
-    /// box (a box axis-aligned in the base frame is bounded by its turned
+    /// box (a box axis-aligned in the site frame is bounded by its turned
     /// extents).
     pub fn launch_region(&self, margin_m: f64) -> Aabb {
         let half = match self.mission.launch.search {
             SearchRegion::Box { half_extents_m } => {
-                self.world_from_base
+                self.world_from_site
                     .rotation
                     .to_rotation_matrix()
                     .matrix()
@@ -175,34 +217,53 @@ impl Site {
     /// Where unknown voxels are obstacles in a map of `coverage`: the
     /// mission's `planning.unknown_space`, everywhere or in the launch
     /// region grown by its margin (see [`MapCoverage`] for what
-    /// "everywhere" means in a map of the launch region alone). A grown
-    /// box stops half a voxel short of the arm's base housing: the housing
-    /// stands fixed on the carrier where nothing unseen can be, no camera
-    /// view sees it, and a box reaching into it would make every
-    /// configuration collide.
+    /// "everywhere" means in a map of the launch region alone).
     pub fn unknown_policy(&self, coverage: MapCoverage) -> UnknownPolicy {
         let margin_m = match (self.mission.planning.unknown_space, coverage) {
             (UnknownSpace::Obstacle, MapCoverage::Whole) => return UnknownPolicy::Obstacle,
             (UnknownSpace::Obstacle, MapCoverage::LaunchRegion) => DEFAULT_UNKNOWN_MARGIN_M,
             (UnknownSpace::ObstacleInLaunchRegion { margin_m }, _) => margin_m,
         };
-        let cap_m = (self.housing_clearance_m() - 0.5 * self.mission.launch.voxel_m).max(0.0);
-        UnknownPolicy::ObstacleInside(self.launch_region(margin_m.min(cap_m)))
+        UnknownPolicy::ObstacleInside(self.launch_region(margin_m))
     }
 
-    /// How far the bare launch region may grow before it reaches the
-    /// spheres of the arm's base housing (link 0): per axis, since a grown
-    /// box stays a box.
-    fn housing_clearance_m(&self) -> f64 {
-        let region = self.launch_region(0.0);
+    /// [`Site::unknown_policy`] with the robot's own body carved out. The
+    /// space the robot stands in holds no obstacle: the carrier's arm base
+    /// housing stands fixed where nothing unseen can be, and the arm at
+    /// rest (where it waits while the site is mapped, its gripper open and
+    /// empty) fills what it fills; no camera view sees either. So an
+    /// unknown voxel that could touch one of those spheres (its centre
+    /// within the sphere grown by half the voxel's diagonal) is the robot,
+    /// not an obstacle, as a depth camera's self-filter removes the robot
+    /// from its cloud. Without it, a launch region that reaches the
+    /// carrier (L0 fixed in the world, a base stopped past its goal) makes
+    /// the arm at rest, and so every path from there, collide.
+    pub fn unknown_rule(&self, coverage: MapCoverage) -> UnknownRule {
+        let half_diagonal_m = 0.5 * 3f64.sqrt() * self.mission.launch.voxel_m;
         let world_from_arm = self.world_from_arm();
-        RobotGeometry::from_carrier(&self.carrier)
-            .links
+        let carrier = &self.carrier;
+        let flange_from_camera =
+            carrier.gripper.flange_from_gripper * carrier.camera.gripper_from_camera;
+        let bodies = robot_bodies(
+            &RobotGeometry::from_carrier(carrier),
+            &flange_from_camera,
+            &self.tool(Tool::OpenEmpty),
+        );
+        let frames = carrier.arm_kinematics().link_frames(&self.rest_rad);
+        let own_body = bodies
             .iter()
-            .filter(|b| b.part == Part::Link(0))
-            .flat_map(|b| b.spheres.iter())
-            .map(|s| box_distance(&region, &(world_from_arm * s.center)) - s.radius_m)
-            .fold(f64::INFINITY, f64::min)
+            .flat_map(|b| b.spheres.iter().map(move |s| (b.frame, s)))
+            .map(|(frame, s)| {
+                (
+                    world_from_arm * (frames[frame] * s.center),
+                    s.radius_m + half_diagonal_m,
+                )
+            })
+            .collect();
+        UnknownRule {
+            policy: self.unknown_policy(coverage),
+            own_body,
+        }
     }
 
     /// The planning region: a cube of half edge [`REGION_HALF_EXTENT_M`]
@@ -227,10 +288,10 @@ impl Site {
         coverage: MapCoverage,
     ) -> Result<Environment, SiteError> {
         let region = self.planning_region(map.resolution_m());
-        Ok(Environment::from_map(
+        Ok(Environment::from_map_with(
             map,
             &region,
-            self.unknown_policy(coverage),
+            &self.unknown_rule(coverage),
         )?)
     }
 
@@ -307,15 +368,6 @@ impl Site {
     }
 }
 
-/// The smallest distance per axis the box must grow by to reach `p`:
-/// growing an axis-aligned box by `m` on every side reaches `p` exactly
-/// when this is at most `m` (the grown box is a box, not a rounded one).
-fn box_distance(b: &Aabb, p: &Point3<f64>) -> f64 {
-    (0..3)
-        .map(|i| (b.min[i] - p[i]).max(p[i] - b.max[i]).max(0.0))
-        .fold(0.0, f64::max)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -326,19 +378,45 @@ mod tests {
         Site::nominal(Arc::new(Carrier::builtin()), Arc::new(mission))
     }
 
+    /// The base stopped 3 cm short and 2 degrees off.
+    fn reached() -> Pose {
+        Pose::from_parts(
+            Translation3::new(1.97, 0.01, 0.0),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 2f64.to_radians()),
+        )
+    }
+
     #[test]
-    fn frames_follow_the_base_wherever_it_stops() {
+    fn l0_stays_in_the_world_and_the_arm_moves_with_the_base() {
         let site = lab();
         let l0 = site.world_from_l0().translation.vector;
         assert!((l0 - Vector3::new(2.65, 0.0, 0.5)).norm() < 1e-12);
-        // The base stopped 3 cm short and 2 degrees off: L0, the lattice
-        // and the launch region move with it.
-        let reached = Pose::from_parts(
-            Translation3::new(1.97, 0.01, 0.0),
-            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 2f64.to_radians()),
+        let moved = Site::new(site.carrier.clone(), site.mission.clone(), reached());
+        // L0, the lattice and the launch region stay where the mission put
+        // them: the nominal site's.
+        assert_eq!(moved.world_from_l0(), site.world_from_l0());
+        assert_eq!(moved.world_from_lattice(), site.world_from_lattice());
+        let (_, _, yaw) = moved.world_from_lattice().rotation.euler_angles();
+        assert_eq!(yaw, 0.0);
+        assert_eq!(moved.launch_region(0.0), site.launch_region(0.0));
+        // The arm stands where the base stopped.
+        let arm = reached() * site.carrier.arm.base_from_arm;
+        assert!(
+            (moved.world_from_arm().translation.vector - arm.translation.vector).norm() < 1e-12
         );
-        let moved = Site::new(site.carrier.clone(), site.mission.clone(), reached);
-        let expected = reached * site.mission.launch.base_from_l0;
+        assert_eq!(moved.world_from_base(), &reached());
+        // A reposition keeps L0 too.
+        let again = moved.with_base(Pose::identity());
+        assert_eq!(again.world_from_l0(), site.world_from_l0());
+    }
+
+    #[test]
+    fn l0_moves_with_the_base_when_the_mission_says() {
+        let site = lab();
+        let mut mission = site.mission.as_ref().clone();
+        mission.launch.l0_moves_with_base = true;
+        let moved = Site::new(site.carrier.clone(), Arc::new(mission), reached());
+        let expected = reached() * site.mission.launch.base_from_l0;
         assert!(
             (moved.world_from_l0().translation.vector - expected.translation.vector).norm() < 1e-12
         );
@@ -352,15 +430,13 @@ mod tests {
     #[test]
     fn the_unknown_policy_follows_the_mission_and_the_coverage() {
         let site = lab();
-        // The lab mission: the launch region grown by its 5 cm margin, but
-        // no nearer the arm's base housing than half a voxel (it stands
-        // 7 cm from the region's carrier side).
+        // The lab mission: the launch region grown by its 5 cm margin.
         let UnknownPolicy::ObstacleInside(b) = site.unknown_policy(MapCoverage::Whole) else {
             panic!("the lab mission limits unknown space to the launch region")
         };
         let bare = site.launch_region(0.0);
         let grown = bare.min.x - b.min.x;
-        assert!((grown - 0.045).abs() < 1e-9, "grown by {grown}");
+        assert!((grown - 0.05).abs() < 1e-9, "grown by {grown}");
         assert!(
             (b.max.z - bare.max.z - grown).abs() < 1e-12,
             "the same on every side"
@@ -376,8 +452,54 @@ mod tests {
         else {
             panic!("a map of the launch region alone cannot honour `everywhere`")
         };
-        // Grown by the default margin, but stopped short of the housing.
-        assert!(b.min.x > bare.min.x - DEFAULT_UNKNOWN_MARGIN_M - 1e-12);
-        assert!(b.min.x < bare.min.x);
+        // Grown by the default margin.
+        assert!((bare.min.x - b.min.x - DEFAULT_UNKNOWN_MARGIN_M).abs() < 1e-12);
+    }
+
+    /// A launch region reaching into the carrier (the base stopped 25 cm
+    /// past its goal, L0 fixed in the world) holds unknown voxels where
+    /// the arm's base housing and the arm at rest stand: they are the robot,
+    /// never obstacles, while unknown voxels of the region away from it
+    /// still are.
+    #[test]
+    fn unknown_space_where_the_robot_stands_is_not_an_obstacle() {
+        let site = lab();
+        let past = site.with_base(Pose::from_parts(
+            Translation3::new(2.25, 0.0, 0.0),
+            nalgebra::UnitQuaternion::identity(),
+        ));
+        let rule = past.unknown_rule(MapCoverage::LaunchRegion);
+        let UnknownPolicy::ObstacleInside(b) = rule.policy else {
+            panic!("inside the launch region")
+        };
+        let housing = past.world_from_arm() * nalgebra::Point3::origin();
+        let in_box =
+            |p: &nalgebra::Point3<f64>| (0..3).all(|i| p[i] >= b.min[i] && p[i] <= b.max[i]);
+        let at_housing = nalgebra::Point3::new(housing.x + 0.05, housing.y, housing.z);
+        assert!(in_box(&at_housing), "the region reaches the housing");
+        assert!(!rule.blocks(&at_housing), "the housing is the robot");
+        // Far from the robot, inside the region: still an obstacle.
+        let far = nalgebra::Point3::from(site.world_from_l0().translation.vector);
+        assert!(in_box(&far) && rule.blocks(&far));
+        // An empty map: the arm at rest is free in it although the region
+        // around it is all unknown.
+        let map = OccupancyMap::new(0.05).unwrap();
+        let checker = past
+            .checker_in(
+                &map,
+                MapCoverage::LaunchRegion,
+                Tool::OpenEmpty,
+                DockPlate::Included,
+            )
+            .unwrap();
+        assert_eq!(checker.check(&crate::launch::REST_JOINTS), None);
+        let plain = Environment::from_map(&map, &past.planning_region(0.05), rule.policy).unwrap();
+        let bare = past
+            .checker(plain, Tool::OpenEmpty, DockPlate::Included)
+            .unwrap();
+        assert!(
+            bare.check(&crate::launch::REST_JOINTS).is_some(),
+            "without the carve-out the arm at rest collides"
+        );
     }
 }

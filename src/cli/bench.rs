@@ -33,6 +33,13 @@ enum BenchCommand {
     /// What the ROS 2 tap adds to the supervisor's work, per sample, with
     /// a run folder's events.
     Tap(super::bench_tap::TapBenchArgs),
+    /// Missions one after another in one daemon (paused clock): resident
+    /// memory, descriptors, threads and disk after each.
+    Soak(super::bench_soak::SoakArgs),
+    /// Whole missions on the simulated carrier over many seeds, on paused
+    /// time and several at once: completion, aborts, repositions,
+    /// PlanLaunch's time and the launch's distance from L0.
+    Missions(super::bench_missions::MissionsBenchArgs),
 }
 
 #[derive(Debug, Args)]
@@ -74,6 +81,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         BenchCommand::Planning(b) => planning(b),
         BenchCommand::Bag(b) => super::bench_bag::run(b),
         BenchCommand::Tap(b) => super::bench_tap::run(b),
+        BenchCommand::Soak(b) => super::bench_soak::run(b),
+        BenchCommand::Missions(b) => super::bench_missions::run(b),
     }
 }
 

@@ -47,14 +47,28 @@ pub struct BagMapArgs<'a> {
 
 /// Six numbers, metres and radians: `X Y Z ROLL PITCH YAW`.
 fn six(text: &str) -> Result<[f32; 6], String> {
-    let values: Result<Vec<f64>, _> = text.split_whitespace().map(str::parse::<f64>).collect();
-    match values {
-        Ok(v) if v.len() == 6 && v.iter().all(|x| x.is_finite()) => {
-            Ok(std::array::from_fn(|i| v[i] as f32))
-        }
-        Ok(v) => Err(format!("6 finite numbers, got {}", v.len())),
-        Err(e) => Err(format!("6 numbers: {e}")),
+    const NAMES: [&str; 6] = ["X", "Y", "Z", "ROLL", "PITCH", "YAW"];
+    let v: Vec<f64> = text
+        .split_whitespace()
+        .map(str::parse::<f64>)
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("6 numbers: {e}"))?;
+    if v.len() != 6 {
+        return Err(format!("6 numbers (X Y Z ROLL PITCH YAW), got {}", v.len()));
     }
+    // Finite as the f32 the map uses, too: 1e300 is not a position.
+    if let Some((i, x)) = v
+        .iter()
+        .enumerate()
+        .find(|(_, x)| !(x.is_finite() && (**x as f32).is_finite()))
+    {
+        return Err(format!(
+            "6 finite numbers, but {} (number {}) is {x}",
+            NAMES[i],
+            i + 1
+        ));
+    }
+    Ok(std::array::from_fn(|i| v[i] as f32))
 }
 
 fn octo_pose([x, y, z, roll, pitch, yaw]: [f32; 6]) -> OctoPose {
@@ -243,4 +257,20 @@ pub fn run(a: &BagMapArgs<'_>) -> anyhow::Result<ExitCode> {
         outln!("wrote {}", a.out.display())?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pose_that_is_not_six_finite_numbers_says_which_and_why() {
+        assert_eq!(six("1 2 3 0 0 0").unwrap(), [1.0, 2.0, 3.0, 0.0, 0.0, 0.0]);
+        let nan = six("1 2 NaN 0 0 0").unwrap_err();
+        assert_eq!(nan, "6 finite numbers, but Z (number 3) is NaN");
+        let big = six("1 2 3 0 0 1e300").unwrap_err();
+        assert!(big.contains("YAW (number 6)"), "{big}");
+        let five = six("1 2 3 0 0").unwrap_err();
+        assert_eq!(five, "6 numbers (X Y Z ROLL PITCH YAW), got 5");
+    }
 }

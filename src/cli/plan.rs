@@ -18,15 +18,12 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde_json::json;
 
 use mavlaunch::config::{self, Carrier, ConfigErrors, Mission};
-use mavlaunch::launch::report::{
-    CLASSES, counts_json, launch_json, region_summary, takeoff_json, trajectory_json, xyz,
-};
+use mavlaunch::launch::report::{CLASSES, counts_json, launch_json, region_summary, xyz};
 use mavlaunch::launch::{
-    Classified, LaunchError, LaunchPlan, LaunchSetup, LaunchSetupError, RegionView,
-    RejectionCounts, class_name, classify_region, find_launch, wrapped_deg, write_region_json,
-    write_region_png,
+    Classified, LaunchError, LaunchPlan, LaunchSetup, LaunchSetupError, PlanReport,
+    RejectionCounts, class_name, classify_region, classify_rest, search, wrapped_deg,
 };
-use mavlaunch::map::{DEFAULT_MAX_VOXELS, OccupancyMap, VoxelState, read_bt};
+use mavlaunch::map::{DEFAULT_MAX_VOXELS, OccupancyMap, read_bt};
 use mavlaunch::site::{MapCoverage, Site};
 
 /// Exit status when no candidate passes every check.
@@ -166,9 +163,17 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<ExitCode> {
     let setup_ms = ms(t);
     let problem = setup.problem();
 
+    // Algorithm 1 alone, timed; then the same search again explaining:
+    // its verdicts on what it examined (check 4 included), checks 1–3 on
+    // the rest of the region (the same answer: the search is
+    // deterministic).
     let t = Instant::now();
-    let found = find_launch(&problem, None);
+    let found = search(&problem, false, None).found;
     let search_ms = ms(t);
+    let bar = progress_bar();
+    let t = Instant::now();
+    let searched = search(&problem, true, None);
+    debug_assert_eq!(searched.found, found);
     let (launch, rejected, examined) = match found {
         Ok(plan) => {
             let (r, e) = (plan.rejected, plan.examined);
@@ -177,70 +182,52 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<ExitCode> {
         Err(LaunchError::NoFeasibleLaunch { examined, rejected }) => (None, rejected, examined),
         Err(e @ LaunchError::Cancelled { .. }) => return Err(anyhow!(e)),
     };
-
-    let bar = progress_bar();
-    let t = Instant::now();
-    let classified = classify_region(&problem, args.paths, None, &mut |done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })
-    .map_err(|e| anyhow!(e))?;
+    let mut classified = searched.classified;
+    classify_rest(&problem, &mut classified);
+    if args.paths {
+        // Check 4 on the rest of the region too; the search's own verdicts
+        // stand for what it examined.
+        let region = classify_region(&problem, true, None, &mut |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        })
+        .map_err(|e| anyhow!(e))?;
+        for (mine, theirs) in classified.iter_mut().zip(region).skip(examined) {
+            mine.class = theirs.class;
+        }
+    }
     bar.finish_and_clear();
     let classify_ms = ms(t);
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let plan_path = args.out.join("plan.json");
-    let png_path = args.out.join("launch-region.png");
-    let region_path = args.out.join("launch-region.json");
     let timings = json!({
         "setup_ms": setup_ms,
         "search_ms": search_ms,
         "classification_ms": classify_ms,
     });
-    let region = region_summary(&classified, args.paths);
-    let doc = json!({
-        "format": "mavlaunch-plan/1",
+    let title = format!(
+        "Launch region of mission “{}” (carrier “{}”)",
+        mission.name, carrier.name
+    );
+    let report = PlanReport {
+        title: &title,
+        setup: &setup,
+        map: &map,
+        launch: launch.as_ref(),
+        rejected: &rejected,
+        examined,
+        classified: &classified,
+        path_checked: &searched.path_checked,
+        paths: args.paths,
+    };
+    let extra = json!({
         "mission": mission.name,
         "carrier": carrier.name,
-        "found": launch.is_some(),
-        "l0_xyz_m": xyz(&setup.world_from_l0),
-        "launch": launch.as_ref().map(launch_json),
-        "trajectory": launch.as_ref().map(|l| trajectory_json(&setup, l)),
-        "takeoff": takeoff_json(&setup),
-        "rejected": counts_json(&rejected),
-        "examined": examined,
-        "region": region,
         "timings": timings,
     });
-    std::fs::write(&plan_path, doc.to_string())
-        .with_context(|| format!("writing {}", plan_path.display()))?;
-    write_region_json(&region_path, &classified)?;
-    let mut written = vec![plan_path, region_path];
-    if !args.no_figure {
-        let view = RegionView {
-            title: format!(
-                "Launch region of mission “{}” (carrier “{}”)",
-                mission.name, carrier.name
-            ),
-            world_from_lattice: setup.world_from_lattice,
-            voxel_m: setup.voxel_m,
-            map_voxel_m: map.resolution_m(),
-        };
-        let model = map.sensor_model();
-        let occupied = map
-            .iter_known()
-            .filter(|(_, v)| model.classify(*v) == VoxelState::Occupied)
-            .map(|(k, _)| map.center_of(k));
-        write_region_png(
-            &png_path,
-            &classified,
-            &view,
-            occupied,
-            launch.as_ref().map(|l| &l.candidate),
-        )?;
-        written.insert(1, png_path);
-    }
+    let written = report.write(&args.out, extra, !args.no_figure)?;
+    let region = region_summary(&classified, args.paths);
 
     let mut lines = Vec::new();
     if args.json {
@@ -315,13 +302,6 @@ fn region_counts_line(classified: &[Classified]) -> String {
         .join(", ")
 }
 
-fn rejected_line(r: &RejectionCounts) -> String {
-    format!(
-        "{} blocked, {} takeoff-unsafe, {} unreachable, {} without a path",
-        r.blocked, r.takeoff_unsafe, r.unreachable, r.path_infeasible
-    )
-}
-
 /// The human summary of the search, a line each.
 fn summary_lines(
     lines: &mut Vec<String>,
@@ -359,8 +339,7 @@ fn summary_lines(
                 off[2]
             ));
             lines.push(format!(
-                "examined:    {examined} candidates, rejected {}",
-                rejected_line(rejected)
+                "examined:    {examined} candidates, rejected {rejected}"
             ));
             let t = &l.plan.trajectory;
             lines.push(format!(
@@ -372,8 +351,7 @@ fn summary_lines(
             ));
         }
         None => lines.push(format!(
-            "no feasible launch among {examined} candidates: {}",
-            rejected_line(rejected)
+            "no feasible launch among {examined} candidates: {rejected}"
         )),
     }
     let p = &setup.takeoff;
@@ -393,12 +371,14 @@ mod tests {
             blocked: 1,
             takeoff_unsafe: 2,
             unreachable: 3,
-            path_infeasible: 4,
+            held_collides: 4,
+            path_infeasible: 5,
         };
         assert_eq!(
-            rejected_line(&r),
-            "1 blocked, 2 takeoff-unsafe, 3 unreachable, 4 without a path"
+            r.to_string(),
+            "1 blocked, 2 takeoff-unsafe, 3 unreachable, 4 colliding with the MAV held, 5 without a path"
         );
         assert_eq!(counts_json(&r)["unreachable"], 3);
+        assert_eq!(counts_json(&r)["held_collides"], 4);
     }
 }

@@ -80,8 +80,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         record: Record::Off,
     };
     // Bad configuration is said before anything starts.
-    let live_hosts = match replay::configuration(&loaded.header, &options) {
-        Ok((carrier, _)) => carrier.daemon.live_hosts,
+    let daemon_settings = match replay::configuration(&loaded.header, &options) {
+        Ok((carrier, _)) => carrier.daemon,
         Err(e) => {
             eprintln!("{e}");
             return Ok(ExitCode::from(BAD_INPUT));
@@ -96,7 +96,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         .context("starting the live view's runtime")?;
     let live = match args.live {
         None => None,
-        Some(addr) => match super::run::start_live(&live_runtime, addr, &live_hosts) {
+        Some(addr) => match super::run::start_live(&live_runtime, addr, &daemon_settings) {
             Some(live) => Some(live),
             None => return Ok(ExitCode::from(BAD_INPUT)),
         },

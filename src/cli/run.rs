@@ -43,48 +43,42 @@ pub struct RunArgs {
     pub no_recording: bool,
 }
 
-pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let carrier = match &args.carrier {
-        Some(p) => match config::load_carrier(p) {
-            Ok(c) => c,
-            Err(errors) => {
-                for e in errors.iter() {
-                    eprintln!("{e}");
-                }
-                return Ok(ExitCode::from(BAD_INPUT));
-            }
-        },
+/// A mission with its carrier and the scene the simulated carrier runs in,
+/// each file checked; `Err` once every problem was printed.
+pub(super) fn load_run_inputs(
+    mission_path: &Path,
+    carrier_path: Option<&Path>,
+) -> Result<(Carrier, Mission, mavlaunch_hal::Scene), ExitCode> {
+    let bad = |errors: config::ConfigErrors| {
+        for e in errors.iter() {
+            eprintln!("{e}");
+        }
+        ExitCode::from(BAD_INPUT)
+    };
+    let carrier = match carrier_path {
+        Some(p) => config::load_carrier(p).map_err(bad)?,
         None => Carrier::builtin(),
     };
-    let mission = match config::load_mission_for(&args.mission, &carrier) {
-        Ok(m) => m,
-        Err(errors) => {
-            for e in errors.iter() {
-                eprintln!("{e}");
-            }
-            return Ok(ExitCode::from(BAD_INPUT));
-        }
-    };
-    let mission_name = args.mission.display().to_string();
+    let mission = config::load_mission_for(mission_path, &carrier).map_err(bad)?;
     let Some(scene_rel) = mission.site.scene.clone() else {
         eprintln!(
-            "{mission_name}: site.scene: the simulated carrier needs a scene: add `scene = \"scenes/….toml\"` to [site]"
+            "{}: site.scene: the simulated carrier needs a scene: add `scene = \"scenes/….toml\"` to [site]",
+            mission_path.display()
         );
-        return Ok(ExitCode::from(BAD_INPUT));
+        return Err(ExitCode::from(BAD_INPUT));
     };
-    let scene_path = args
-        .mission
+    let scene_path = mission_path
         .parent()
         .unwrap_or(Path::new("."))
         .join(&scene_rel);
-    let scene = match config::load_scene(&scene_path) {
-        Ok(s) => s,
-        Err(errors) => {
-            for e in errors.iter() {
-                eprintln!("{e}");
-            }
-            return Ok(ExitCode::from(BAD_INPUT));
-        }
+    let scene = config::load_scene(&scene_path).map_err(bad)?;
+    Ok((carrier, mission, scene))
+}
+
+pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let (carrier, mission, scene) = match load_run_inputs(&args.mission, args.carrier.as_deref()) {
+        Ok(inputs) => inputs,
+        Err(code) => return Ok(code),
     };
     let out = args
         .out
@@ -106,7 +100,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         .context("starting the runtime")?;
     let seed = args.seed;
     let live = match args.live {
-        Some(addr) => match start_live(&runtime, addr, &carrier.daemon.live_hosts) {
+        Some(addr) => match start_live(&runtime, addr, &carrier.daemon) {
             Some(live) => Some(live),
             None => return Ok(ExitCode::from(BAD_INPUT)),
         },
@@ -253,17 +247,26 @@ fn print_outcome(outcome: &Outcome, out: &Path) -> std::io::Result<()> {
 }
 
 /// Starts the live view (Foxglove WebSocket, read-only) at `addr` on
-/// `runtime` and says where it is; `None` (the reason printed) if the
+/// `runtime`, under the carrier's `[daemon]` rules, and says where it is
+/// (with the token other users pass); `None` (the reason printed) if the
 /// address is not allowed or cannot be bound.
 pub(super) fn start_live(
     runtime: &tokio::runtime::Runtime,
     addr: std::net::SocketAddr,
-    live_hosts: &[std::net::IpAddr],
+    daemon: &mavlaunch::config::DaemonSettings,
 ) -> Option<Live> {
-    match runtime.block_on(Live::start(addr, live_hosts)) {
+    let options = match mavlaunch::recording::LiveOptions::from_carrier(daemon) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("--live {addr}: a token for the live view: {e}");
+            return None;
+        }
+    };
+    let token = options.token.clone();
+    match runtime.block_on(Live::start(addr, options)) {
         Ok(live) => {
             eprintln!(
-                "live view: ws://{}:{} (Foxglove WebSocket, read-only)",
+                "live view: ws://{}:{} (Foxglove WebSocket, read-only; other users add ?token={token})",
                 addr.ip(),
                 live.port()
             );

@@ -23,6 +23,43 @@ pub enum UnknownPolicy {
     Free,
 }
 
+/// Where unknown voxels are obstacles, with the carrier's own fixed body
+/// carved out: an unknown voxel whose centre lies in one of `own_body`'s
+/// balls is the robot itself (no camera view sees it, and nothing unseen
+/// can stand there), never an obstacle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnknownRule {
+    pub policy: UnknownPolicy,
+    /// Balls (centre, radius) in the world.
+    pub own_body: Vec<(Point3<f64>, f64)>,
+}
+
+impl UnknownRule {
+    /// The policy alone, nothing carved out.
+    pub fn plain(policy: UnknownPolicy) -> Self {
+        Self {
+            policy,
+            own_body: Vec::new(),
+        }
+    }
+
+    /// Whether an unknown voxel centred at `c` is an obstacle.
+    pub fn blocks(&self, c: &Point3<f64>) -> bool {
+        let by_policy = match self.policy {
+            UnknownPolicy::Obstacle => true,
+            UnknownPolicy::ObstacleInside(b) => {
+                (0..3).all(|i| c[i] >= b.min[i] && c[i] <= b.max[i])
+            }
+            UnknownPolicy::Free => false,
+        };
+        by_policy
+            && !self
+                .own_body
+                .iter()
+                .any(|(p, r)| (c - p).norm_squared() <= r * r)
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
     #[error("planning region is empty or not finite: {0:?}")]
@@ -53,6 +90,16 @@ impl Environment {
         map: &OccupancyMap,
         region: &Aabb,
         unknown: UnknownPolicy,
+    ) -> Result<Self, EnvError> {
+        Self::from_map_with(map, region, &UnknownRule::plain(unknown))
+    }
+
+    /// [`Environment::from_map`] with the robot's own body carved out of
+    /// the unknown space ([`UnknownRule`]).
+    pub fn from_map_with(
+        map: &OccupancyMap,
+        region: &Aabb,
+        unknown: &UnknownRule,
     ) -> Result<Self, EnvError> {
         let v = map.resolution_m();
         let valid = (0..3).all(|i| {
@@ -87,13 +134,7 @@ impl Environment {
                     let blocked = match map.state_at(&c) {
                         VoxelState::Occupied => true,
                         VoxelState::Free => false,
-                        VoxelState::Unknown => match unknown {
-                            UnknownPolicy::Obstacle => true,
-                            UnknownPolicy::ObstacleInside(b) => {
-                                (0..3).all(|i| c[i] >= b.min[i] && c[i] <= b.max[i])
-                            }
-                            UnknownPolicy::Free => false,
-                        },
+                        VoxelState::Unknown => unknown.blocks(&c),
                     };
                     if blocked {
                         let i = env.index(x, y, z);

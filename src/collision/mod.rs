@@ -15,7 +15,7 @@ mod oracle_tests;
 pub use checker::{
     CheckerError, Collision, CollisionChecker, MAX_MOTION_CHECKS, MAX_SPHERES, MIN_GROWTH_M,
 };
-pub use env::{EnvError, Environment, UnknownPolicy};
+pub use env::{EnvError, Environment, UnknownPolicy, UnknownRule};
 pub use geometry::{
     BaseBox, Body, GripperState, Part, RobotGeometry, Sphere, ToolSetup, dock_plate, robot_bodies,
     self_collision_pairs, spheres_covering_box,

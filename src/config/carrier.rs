@@ -373,6 +373,14 @@ impl Schema for Carrier {
                 }
             }
         }
+        if camera.backend != CameraBackend::Sim && !sim.obstacles.is_empty() {
+            // An obstacle appears in the simulated world, which only the
+            // simulated camera sees.
+            ck.invalid(
+                &root.key("sim").key("faults"),
+                "obstacle faults appear in the simulated world, which only camera backend \"sim\" sees",
+            );
+        }
         let daemon = daemon(ck, &root.key("daemon"), raw.daemon.unwrap_or_default());
         let ros2 = ros2(ck, &root.key("ros2"), raw.ros2.unwrap_or_default());
 

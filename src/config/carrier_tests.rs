@@ -615,9 +615,60 @@ fn bad_tello_and_sim_keys_are_located() {
              execute, stop, move_to_named, clear_protective_stop",
             "c.toml:13:10: sim.faults[1].effect: unknown effect \"drop_frame\" for the gripper; \
              effects: timeout, disconnect, protective_stop (arm), grasp_miss, slip (gripper), \
-             drop_frame (camera)",
+             drop_frame (camera), obstacle (the world, at a state or a time)",
             "c.toml:15:10: sim.faults[2].device: unknown device \"mav\"; faults go to: base, \
              arm, gripper, camera (the MAV's are in [sim.tello])",
         ]
     );
+}
+
+#[test]
+fn an_obstacle_fault_is_a_box_at_a_state_or_a_time() {
+    let text = "[[sim.faults]]\neffect = \"obstacle\"\nname = \"a hand\"\n\
+                center_m = [2.7, 0.0, 0.5]\nsize_m = [0.1, 0.2, 0.3]\nyaw_deg = 90\n\
+                at_state = \"ExecuteLaunch\"\nat_step = \"Carry\"\n\
+                [[sim.faults]]\neffect = \"obstacle\"\ncenter_m = [1, 2, 3]\n\
+                size_m = [1, 1, 1]\nat_secs = 12.5\n";
+    let c = toml(text).unwrap();
+    assert!(c.sim.faults.is_empty());
+    assert_eq!(c.sim.obstacles.len(), 2);
+    let o = &c.sim.obstacles[0];
+    assert_eq!(o.scene_box.name, "a hand");
+    assert_eq!(o.scene_box.size_m, Vector3::new(0.1, 0.2, 0.3));
+    assert!((o.scene_box.yaw_rad - FRAC_PI_2).abs() < 1e-12);
+    assert_eq!(
+        o.when,
+        crate::config::ObstacleWhen::State {
+            state: crate::supervisor::StateId::ExecuteLaunch,
+            step: Some("Carry".into()),
+        }
+    );
+    assert_eq!(
+        c.sim.obstacles[1].when,
+        crate::config::ObstacleWhen::After(std::time::Duration::from_millis(12_500))
+    );
+    assert_eq!(c.sim.obstacles[1].scene_box.name, "obstacle");
+}
+
+#[test]
+fn a_bad_obstacle_is_named_by_its_line_and_field() {
+    let e = errors(
+        "[[sim.faults]]\neffect = \"obstacle\"\ncenter_m = [0, 0, 0]\nsize_m = [0.1, -1, 0.1]\nat_state = \"Flying\"\n",
+    );
+    let all = e.join("\n");
+    assert!(all.contains("sim.faults[0].size_m[1]"), "{all}");
+    assert!(all.contains("no state is named \"Flying\""), "{all}");
+    assert!(all.contains("c.toml:"), "{all}");
+    let e =
+        errors("[[sim.faults]]\neffect = \"obstacle\"\ncenter_m = [0, 0, 0]\nsize_m = [1, 1, 1]\n");
+    assert!(e.join("\n").contains("needs `at_state`"), "{e:?}");
+    let e = errors(
+        "[[sim.faults]]\neffect = \"obstacle\"\ndevice = \"arm\"\ncenter_m = [0, 0, 0]\nsize_m = [1, 1, 1]\nat_secs = 1\n",
+    );
+    assert!(e.join("\n").contains("sim.faults[0].device"), "{e:?}");
+    // Obstacles are the simulated world's: not with a real camera.
+    let e = errors(
+        "[camera]\nbackend = \"realsense\"\n[[sim.faults]]\neffect = \"obstacle\"\ncenter_m = [0, 0, 0]\nsize_m = [1, 1, 1]\nat_secs = 1\n",
+    );
+    assert!(e.join("\n").contains("obstacle"), "{e:?}");
 }

@@ -63,6 +63,29 @@ pub struct SimSettings {
     pub tello: TelloSimSettings,
     /// Faults to inject, each on the nth call of a device method.
     pub faults: Vec<FaultSpec>,
+    /// Boxes that appear in the simulated world during a mission
+    /// (`effect = "obstacle"`).
+    pub obstacles: Vec<SimObstacle>,
+}
+
+/// A box that appears in the simulated world while a mission runs: a hand
+/// reaching in, a box moved into the way.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimObstacle {
+    pub scene_box: mavlaunch_hal::SceneBox,
+    pub when: ObstacleWhen,
+}
+
+/// When a [`SimObstacle`] appears.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ObstacleWhen {
+    /// As the supervisor enters this state, and this step of it if given.
+    State {
+        state: crate::supervisor::StateId,
+        step: Option<String>,
+    },
+    /// This long after the mission starts (the run's clock).
+    After(std::time::Duration),
 }
 
 /// Who may use the daemon's socket, by the peer's credentials.
@@ -98,6 +121,22 @@ pub struct DaemonSettings {
     /// Addresses the live view (`--live ADDR`) may bind besides loopback
     /// (`live_hosts`); none by default.
     pub live_hosts: Vec<std::net::IpAddr>,
+    /// Live-view clients connected at once (`live_max_clients`); more are
+    /// refused (HTTP 503).
+    pub live_max_clients: usize,
+    /// What one live-view client may have queued, in bytes
+    /// (`live_queue_bytes`): beyond it the oldest messages are dropped, and
+    /// counted.
+    pub live_queue_bytes: usize,
+    /// Runs kept under the state directory (`keep_runs`), the new one
+    /// included: the oldest beyond it are deleted before a start.
+    pub keep_runs: usize,
+    /// Bytes the kept runs may take in all (`keep_bytes`): the oldest are
+    /// deleted before a start until the rest fit.
+    pub keep_bytes: u64,
+    /// Free space a start needs on the state directory's file system
+    /// (`min_free_bytes`); less is "disk full".
+    pub min_free_bytes: u64,
 }
 
 impl Default for DaemonSettings {
@@ -108,6 +147,11 @@ impl Default for DaemonSettings {
             max_clients: 16,
             idle_timeout: Duration::from_secs(300),
             live_hosts: Vec::new(),
+            live_max_clients: 4,
+            live_queue_bytes: 4 << 20,
+            keep_runs: 100,
+            keep_bytes: 10 << 30,
+            min_free_bytes: 64 << 20,
         }
     }
 }
@@ -122,6 +166,11 @@ pub(super) struct RawDaemon {
     max_clients: Option<u64>,
     idle_timeout_secs: Option<f64>,
     live_hosts: Option<Vec<String>>,
+    live_max_clients: Option<u64>,
+    live_queue_bytes: Option<u64>,
+    keep_runs: Option<u64>,
+    keep_bytes: Option<u64>,
+    min_free_bytes: Option<u64>,
 }
 
 /// Validates the `[daemon]` table.
@@ -161,6 +210,21 @@ pub(super) fn daemon(ck: &mut Checker, at: &ConfigPath, raw: RawDaemon) -> Daemo
                 }
             })
             .collect(),
+        live_max_clients: raw.live_max_clients.map_or(d.live_max_clients, |n| {
+            ck.count_between(&at.key("live_max_clients"), n, 1, 64) as usize
+        }),
+        live_queue_bytes: raw.live_queue_bytes.map_or(d.live_queue_bytes, |n| {
+            ck.count_between(&at.key("live_queue_bytes"), n, 64 << 10, 256 << 20) as usize
+        }),
+        keep_runs: raw.keep_runs.map_or(d.keep_runs, |n| {
+            ck.count_between(&at.key("keep_runs"), n, 1, 1_000_000) as usize
+        }),
+        keep_bytes: raw.keep_bytes.map_or(d.keep_bytes, |n| {
+            ck.count_between(&at.key("keep_bytes"), n, 1 << 20, 1 << 50)
+        }),
+        min_free_bytes: raw.min_free_bytes.map_or(d.min_free_bytes, |n| {
+            ck.count_between(&at.key("min_free_bytes"), n, 0, 1 << 50)
+        }),
     }
 }
 
@@ -227,6 +291,14 @@ struct RawFault {
     effect: Option<String>,
     after_secs: Option<f64>,
     at_fraction: Option<f64>,
+    // effect = "obstacle"
+    name: Option<String>,
+    center_m: Option<[f64; 3]>,
+    size_m: Option<[f64; 3]>,
+    yaw_deg: Option<f64>,
+    at_state: Option<String>,
+    at_step: Option<String>,
+    at_secs: Option<f64>,
 }
 
 fn address(
@@ -370,16 +442,23 @@ pub(super) fn sim(ck: &mut Checker, at: &ConfigPath, raw: RawSim) -> SimSettings
                 format!("at most {MAX_FAULTS} faults, got {}", list.len()),
             );
         }
-        list.into_iter()
-            .enumerate()
-            .filter_map(|(i, raw)| fault(ck, &path.index(i), raw))
-            .collect()
+        list
     });
+    let (mut list, mut obstacles) = (Vec::new(), Vec::new());
+    let path = at.key("faults");
+    for (i, raw) in faults.into_iter().enumerate() {
+        if raw.effect.as_deref() == Some("obstacle") {
+            obstacles.extend(obstacle(ck, &path.index(i), raw));
+        } else {
+            list.extend(fault(ck, &path.index(i), raw));
+        }
+    }
     SimSettings {
         camera,
         base,
         tello,
-        faults,
+        faults: list,
+        obstacles,
     }
 }
 
@@ -445,6 +524,90 @@ const FAULT_CALLS: &[(&str, Device, &[&str])] = &[
     ("camera", Device::Camera, &["capture"]),
 ];
 
+/// The most a scene coordinate of an obstacle may be, metres.
+const MAX_OBSTACLE_M: f64 = 10_000.0;
+
+/// `effect = "obstacle"`: a box (`center_m`, `size_m`, optional `yaw_deg`
+/// and `name`) and when it appears: `at_state` (with `at_step`) or
+/// `at_secs`.
+fn obstacle(ck: &mut Checker, at: &ConfigPath, raw: RawFault) -> Option<SimObstacle> {
+    for (key, given) in [
+        ("device", raw.device.is_some()),
+        ("call", raw.call.is_some()),
+        ("nth", raw.nth.is_some()),
+        ("after_secs", raw.after_secs.is_some()),
+        ("at_fraction", raw.at_fraction.is_some()),
+    ] {
+        if given {
+            ck.invalid(
+                &at.key(key),
+                "an obstacle appears at a state or a time (at_state, at_secs), not on a device's call",
+            );
+        }
+    }
+    let center = ck.required(at, "center_m", raw.center_m);
+    let size = ck.required(at, "size_m", raw.size_m);
+    let (center, size) = (center?, size?);
+    let center = ck.each_between(&at.key("center_m"), center, -MAX_OBSTACLE_M, MAX_OBSTACLE_M);
+    let size_at = at.key("size_m");
+    for (i, v) in size.iter().enumerate() {
+        ck.positive_at_most(&size_at.index(i), *v, 100.0);
+    }
+    let yaw_rad = raw
+        .yaw_deg
+        .map_or(0.0, |v| ck.between(&at.key("yaw_deg"), v, -360.0, 360.0))
+        .to_radians();
+    let when = match (raw.at_state, raw.at_secs) {
+        (Some(name), None) => {
+            let Some(state) = crate::supervisor::StateId::named(&name) else {
+                let names: Vec<&str> = crate::supervisor::StateId::ALL
+                    .iter()
+                    .map(|s| s.name())
+                    .collect();
+                ck.invalid(
+                    &at.key("at_state"),
+                    format!(
+                        "no state is named {name:?}; the states: {}",
+                        names.join(", ")
+                    ),
+                );
+                return None;
+            };
+            ObstacleWhen::State {
+                state,
+                step: raw.at_step,
+            }
+        }
+        (None, Some(secs)) => {
+            if raw.at_step.is_some() {
+                ck.invalid(&at.key("at_step"), "a step goes with at_state");
+            }
+            let secs = ck.between(&at.key("at_secs"), secs, 0.0, 86_400.0);
+            ObstacleWhen::After(std::time::Duration::try_from_secs_f64(secs).unwrap_or_default())
+        }
+        (Some(_), Some(_)) => {
+            ck.invalid(at, "give one of `at_state` or `at_secs`, not both");
+            return None;
+        }
+        (None, None) => {
+            ck.invalid(
+                at,
+                "an obstacle needs `at_state` (a state's name) or `at_secs`",
+            );
+            return None;
+        }
+    };
+    Some(SimObstacle {
+        scene_box: mavlaunch_hal::SceneBox {
+            name: raw.name.unwrap_or_else(|| "obstacle".to_owned()),
+            center_m: nalgebra::Point3::from(center),
+            size_m: nalgebra::Vector3::from(size),
+            yaw_rad,
+        },
+        when,
+    })
+}
+
 fn fault(ck: &mut Checker, at: &ConfigPath, raw: RawFault) -> Option<FaultSpec> {
     let device = ck.required(at, "device", raw.device);
     let call = ck.required(at, "call", raw.call);
@@ -494,7 +657,8 @@ fn fault(ck: &mut Checker, at: &ConfigPath, raw: RawFault) -> Option<FaultSpec> 
                 &at.key("effect"),
                 format!(
                     "unknown effect {other:?} for the {device}; effects: timeout, disconnect, \
-                     protective_stop (arm), grasp_miss, slip (gripper), drop_frame (camera)"
+                     protective_stop (arm), grasp_miss, slip (gripper), drop_frame (camera), \
+                     obstacle (the world, at a state or a time)"
                 ),
             );
             return None;

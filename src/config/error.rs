@@ -34,6 +34,9 @@ impl fmt::Display for Location {
 pub enum ErrorKind {
     /// The file could not be read (missing, unreadable, not UTF-8).
     Io(std::io::ErrorKind),
+    /// The reader has no file descriptor left (EMFILE, ENFILE): the file
+    /// is not at fault.
+    OutOfDescriptors,
     /// The file name has no `.toml`, `.yaml` or `.yml` extension.
     UnsupportedFormat,
     /// The text is not valid TOML or YAML (or uses YAML features we refuse).

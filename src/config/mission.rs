@@ -11,6 +11,7 @@ use serde::Deserialize;
 
 use super::choices::UnknownSpaceMode;
 use super::load::Schema;
+use super::navigate::{NavigateConfig, RawNavigate, navigate};
 use super::source::ConfigPath;
 use super::validate::{Checker, Choice, MAX_ANGLE_DEG};
 
@@ -27,6 +28,7 @@ pub struct Mission {
     pub planning: PlanningConfig,
     pub pick_up: PickUpConfig,
     pub release: ReleaseConfig,
+    pub navigate: NavigateConfig,
 }
 
 /// How the MAV is taken from its dock.
@@ -103,9 +105,14 @@ pub struct SiteConfig {
 /// The launch search (Algorithm 1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LaunchConfig {
-    /// The nominal launch pose `L0` in the base frame once at the site
-    /// (yaw only: the MAV launches level).
+    /// The nominal launch pose `L0` in the site's frame: the base's goal,
+    /// `site.world_from_site` (yaw only: the MAV launches level). It is a
+    /// place in the world, wherever the base really stops, unless
+    /// `l0_moves_with_base`.
     pub base_from_l0: Pose,
+    /// L0, its lattice and its region hang on the pose the base reached
+    /// instead of the site's (the meaning before L0 was world-fixed).
+    pub l0_moves_with_base: bool,
     /// Voxel edge of the launch-region map, in metres.
     pub voxel_m: f64,
     /// MAV yaws tried at each candidate position, in radians.
@@ -160,6 +167,8 @@ pub struct Timeouts {
     pub release: Duration,
     pub confirm_hover: Duration,
     pub scout: Duration,
+    /// A reposition: the search for a base pose and the drive there.
+    pub reposition: Duration,
 }
 
 impl Default for Timeouts {
@@ -175,6 +184,7 @@ impl Default for Timeouts {
             release: secs(10),
             confirm_hover: secs(15),
             scout: secs(600),
+            reposition: secs(180),
         }
     }
 }
@@ -284,6 +294,7 @@ pub(crate) struct RawMission {
     planning: Option<RawPlanning>,
     pick_up: Option<RawPickUp>,
     release: Option<RawRelease>,
+    navigate: Option<RawNavigate>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -326,6 +337,7 @@ struct RawGroundPose {
 #[serde(deny_unknown_fields, expecting = "a table")]
 struct RawLaunch {
     l0: Option<RawYawPose>,
+    l0_moves_with_base: Option<bool>,
     voxel_m: Option<f64>,
     yaw_candidates_deg: Option<Vec<f64>>,
     search: Option<RawSearch>,
@@ -369,6 +381,7 @@ struct RawTimeouts {
     release_secs: Option<f64>,
     confirm_hover_secs: Option<f64>,
     scout_secs: Option<f64>,
+    reposition_secs: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -418,6 +431,7 @@ impl Schema for Mission {
                 Some(raw) => launch(ck, &root.key("launch"), raw),
                 None => LaunchConfig {
                     base_from_l0: Pose::identity(),
+                    l0_moves_with_base: false,
                     voxel_m: DEFAULT_VOXEL_M,
                     yaw_candidates_rad: Vec::new(),
                     search: SearchRegion::default(),
@@ -430,6 +444,7 @@ impl Schema for Mission {
             planning: planning(ck, &root.key("planning"), raw.planning.unwrap_or_default()),
             pick_up: pick_up(ck, &root.key("pick_up"), raw.pick_up.unwrap_or_default()),
             release: release(ck, &root.key("release"), raw.release.unwrap_or_default()),
+            navigate: navigate(ck, &root.key("navigate"), raw.navigate.unwrap_or_default()),
         }
     }
 }
@@ -499,6 +514,7 @@ fn launch(ck: &mut Checker, at: &ConfigPath, raw: RawLaunch) -> LaunchConfig {
             Some(l0) => yaw_pose(ck, &at.key("l0"), &l0, MAX_L0_OFFSET_M),
             None => Pose::identity(),
         },
+        l0_moves_with_base: raw.l0_moves_with_base.unwrap_or(false),
         voxel_m,
         yaw_candidates_rad,
         search: raw
@@ -576,6 +592,7 @@ fn timeouts(ck: &mut Checker, at: &ConfigPath, raw: RawTimeouts) -> Timeouts {
             d.confirm_hover,
         ),
         scout: timeout("scout_secs", raw.scout_secs, d.scout),
+        reposition: timeout("reposition_secs", raw.reposition_secs, d.reposition),
     }
 }
 

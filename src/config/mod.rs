@@ -32,6 +32,7 @@ mod gripper;
 mod load;
 mod mav;
 mod mission;
+mod navigate;
 mod pair;
 mod ros2;
 mod scene;
@@ -46,7 +47,9 @@ pub use camera::{BagSettings, CameraDriverSettings, L515_RANGE_M, RealSenseSetti
 pub use carrier::{ArmConfig, BaseConfig, CameraConfig, Carrier, GripperConfig};
 pub use choices::{ArmBackend, ArmModel, BaseBackend, CameraBackend, GripperBackend, MavBackend};
 pub use collision::{CarrierBox, CollisionConfig};
-pub use devices::{Access, DaemonSettings, SimSettings, TelloSimSettings};
+pub use devices::{
+    Access, DaemonSettings, ObstacleWhen, SimObstacle, SimSettings, TelloSimSettings,
+};
 pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use gripper::{DEFAULT_RTU_TCP_PORT, RobotiqSettings, RtuPlace};
 pub use mav::MavConfig;
@@ -55,6 +58,7 @@ pub use mission::{
     PlanningConfig, ReleaseConfig, ScoutConfig, SearchRegion, SiteConfig, Timeouts, UnknownSpace,
     Waypoint,
 };
+pub use navigate::NavigateConfig;
 pub use ros2::Ros2Settings;
 pub use source::Format;
 
@@ -237,7 +241,13 @@ fn read(path: &Path) -> Result<(String, String, Format), ConfigErrors> {
             crate::input::ReadError::TooLarge { .. } => "cannot read: larger than 1 MiB".to_owned(),
             other => other.to_string(),
         };
-        refuse(e.kind(), message)
+        match &e {
+            // The reader ran out of descriptors: the file is not at fault.
+            crate::input::ReadError::Io(io) if crate::resources::is_out_of_fds(io) => {
+                ConfigError::whole_file(&file, ErrorKind::OutOfDescriptors, message).into()
+            }
+            _ => refuse(e.kind(), message),
+        }
     })?;
     Ok((file, text, format))
 }

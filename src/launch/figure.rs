@@ -52,12 +52,16 @@ pub enum FigureError {
 pub struct RegionView {
     /// Heading line of the figure, e.g. the mission's name.
     pub title: String,
-    /// L0's position, the carrier's heading, level.
+    /// L0's position, the site's heading, level.
     pub world_from_lattice: Pose,
     /// The lattice step.
     pub voxel_m: f64,
     /// The edge of the occupied map voxels given.
     pub map_voxel_m: f64,
+    /// How many of the classified candidates (nearest first, as the
+    /// search takes them) the search examined: their classes are its
+    /// verdicts, check 4's included; those after them got checks 1–3 only.
+    pub examined: usize,
 }
 
 /// Registers the embedded font once per process.
@@ -73,15 +77,17 @@ fn rank(class: CandidateClass) -> u8 {
         CandidateClass::Blocked => 0,
         CandidateClass::TakeoffUnsafe => 1,
         CandidateClass::Unreachable => 2,
-        CandidateClass::PathInfeasible => 3,
-        CandidateClass::Valid => 4,
+        CandidateClass::HeldCollides => 3,
+        CandidateClass::PathInfeasible => 4,
+        CandidateClass::Valid => 5,
     }
 }
 
 /// Every class, best first (the legend's order).
-const CLASSES: [CandidateClass; 5] = [
+pub const CLASSES: [CandidateClass; 6] = [
     CandidateClass::Valid,
     CandidateClass::PathInfeasible,
+    CandidateClass::HeldCollides,
     CandidateClass::Unreachable,
     CandidateClass::TakeoffUnsafe,
     CandidateClass::Blocked,
@@ -93,6 +99,7 @@ pub fn class_name(class: CandidateClass) -> &'static str {
         CandidateClass::Blocked => "blocked",
         CandidateClass::TakeoffUnsafe => "takeoff_unsafe",
         CandidateClass::Unreachable => "unreachable",
+        CandidateClass::HeldCollides => "held_collides",
         CandidateClass::Valid => "valid",
         CandidateClass::PathInfeasible => "path_infeasible",
     }
@@ -102,6 +109,7 @@ fn class_label(class: CandidateClass) -> &'static str {
     match class {
         CandidateClass::Valid => "valid (checks 1–3 pass)",
         CandidateClass::PathInfeasible => "no collision-free path (check 4)",
+        CandidateClass::HeldCollides => "collides with the MAV held (check 3)",
         CandidateClass::Unreachable => "unreachable: no IK solution (check 3)",
         CandidateClass::TakeoffUnsafe => "takeoff unsafe: the MAV's dip hits (check 2)",
         CandidateClass::Blocked => "blocked: the MAV body collides (check 1)",
@@ -113,6 +121,7 @@ pub fn class_color(class: CandidateClass) -> RGBColor {
     match class {
         CandidateClass::Valid => RGBColor(31, 100, 220),
         CandidateClass::PathInfeasible => RGBColor(140, 60, 190),
+        CandidateClass::HeldCollides => RGBColor(200, 70, 140),
         CandidateClass::Unreachable => RGBColor(215, 40, 40),
         CandidateClass::TakeoffUnsafe => RGBColor(245, 145, 20),
         CandidateClass::Blocked => RGBColor(175, 175, 175),
@@ -468,10 +477,6 @@ fn draw_legend(
     area.draw_text("Legend", &font(22), (x0, y))
         .map_err(|e| err(&e))?;
     y += row + 6;
-    let mut counts = [0usize; 5];
-    for c in classified {
-        counts[usize::from(rank(c.class))] += 1;
-    }
     let swatch = |y: i32| [(x0, y), (x0 + 22, y + 22)];
     for class in CLASSES {
         let style = if class == CandidateClass::Blocked {
@@ -534,10 +539,29 @@ fn draw_legend(
     y += row + 20;
 
     let total = classified.len();
-    let mut lines = vec![format!("{total} candidates (cells × yaws):")];
+    let (searched, beyond) = classified.split_at(view.examined.min(total));
+    let count = |part: &[Classified], class| part.iter().filter(|c| c.class == class).count();
+    let mut lines = vec![
+        format!("{total} candidates (cells × yaws)"),
+        format!("examined by the search: {}", searched.len()),
+    ];
     for class in CLASSES {
-        let n = counts[usize::from(rank(class))];
-        lines.push(format!("    {}: {n}", class_name(class).replace('_', " ")));
+        let n = count(searched, class);
+        let name = if class == CandidateClass::Valid {
+            "chosen".to_owned()
+        } else {
+            class_name(class).replace('_', " ")
+        };
+        lines.push(format!("    {name}: {n}"));
+    }
+    if !beyond.is_empty() {
+        lines.push(format!("beyond the chosen (checks 1–3): {}", beyond.len()));
+        for class in CLASSES {
+            let n = count(beyond, class);
+            if n > 0 {
+                lines.push(format!("    {}: {n}", class_name(class).replace('_', " ")));
+            }
+        }
     }
     lines.push(String::new());
     match chosen {
@@ -674,6 +698,7 @@ mod tests {
             ),
             voxel_m: 0.05,
             map_voxel_m: 0.05,
+            examined: 40,
         };
         let occupied = (0..10).map(|i| Point3::new(1.0 + 0.05 * f64::from(i), 0.1, 0.5));
         let png = dir.path().join("region.png");
@@ -703,6 +728,7 @@ mod tests {
             world_from_lattice: Pose::identity(),
             voxel_m: 0.05,
             map_voxel_m: 0.05,
+            examined: 40,
         };
         assert!(write_region_png(&missing, &region(), &view, [], None).is_err());
         assert!(write_region_json(&missing.with_extension("json"), &region()).is_err());

@@ -7,6 +7,7 @@
 //! `plan.json` (the callers decide where files go).
 
 mod figure;
+pub mod last_look;
 mod reach;
 pub mod report;
 mod search;
@@ -18,9 +19,11 @@ pub use figure::{
     CHOSEN, FigureError, RegionView, class_color, class_name, wrapped_deg, write_region_json,
     write_region_png,
 };
+pub use report::PlanReport;
 pub use search::{
-    Candidate, CandidateClass, Classified, LaunchError, LaunchPlan, LaunchProblem, RejectionCounts,
-    candidates, classify, classify_region, find_launch, prune,
+    Candidate, CandidateClass, Classified, LaunchError, LaunchPlan, LaunchProblem, PathCheck,
+    PathOutcome, RejectionCounts, Search, candidates, classify, classify_region, classify_rest,
+    find_launch, prune, search,
 };
 pub use setup::{LaunchSetup, LaunchSetupError, REST_JOINTS};
 pub use swept::{TakeoffVolume, point_aabb_distance_sq};

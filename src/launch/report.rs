@@ -11,17 +11,11 @@ use serde_json::{Value, json};
 use super::figure::{
     FigureError, RegionView, class_name, wrapped_deg, write_region_json, write_region_png,
 };
-use super::search::{CandidateClass, Classified, LaunchPlan, RejectionCounts};
+use super::search::{Classified, LaunchPlan, PathCheck, RejectionCounts};
 use super::setup::LaunchSetup;
 use crate::map::{OccupancyMap, VoxelState};
 
-pub const CLASSES: [CandidateClass; 5] = [
-    CandidateClass::Valid,
-    CandidateClass::PathInfeasible,
-    CandidateClass::Unreachable,
-    CandidateClass::TakeoffUnsafe,
-    CandidateClass::Blocked,
-];
+pub use super::figure::CLASSES;
 
 pub fn xyz(p: &Pose) -> [f64; 3] {
     let t = p.translation.vector;
@@ -42,6 +36,7 @@ pub fn counts_json(r: &RejectionCounts) -> Value {
         "blocked": r.blocked,
         "takeoff_unsafe": r.takeoff_unsafe,
         "unreachable": r.unreachable,
+        "held_collides": r.held_collides,
         "path_infeasible": r.path_infeasible,
     })
 }
@@ -111,61 +106,109 @@ pub fn region_summary(classified: &[Classified], paths: bool) -> Value {
     })
 }
 
-/// Writes `plan.json`, `launch-region.png` and `launch-region.json` for a
-/// search into `dir` and returns their paths. `extra` is merged into the
-/// plan document (timings, the caller's own keys).
-#[allow(clippy::too_many_arguments)]
-pub fn write_plan_files(
-    dir: &Path,
-    title: &str,
-    setup: &LaunchSetup,
-    map: &OccupancyMap,
-    launch: Option<&LaunchPlan>,
-    rejected: &RejectionCounts,
-    examined: usize,
-    classified: &[Classified],
-    paths: bool,
-    extra: Value,
-) -> Result<Vec<PathBuf>, FigureError> {
-    let plan_path = dir.join("plan.json");
-    let png_path = dir.join("launch-region.png");
-    let region_path = dir.join("launch-region.json");
-    let mut doc = json!({
-        "format": "mavlaunch-plan/1",
-        "found": launch.is_some(),
-        "l0_xyz_m": xyz(&setup.world_from_l0),
-        "launch": launch.map(launch_json),
-        "trajectory": launch.map(|l| trajectory_json(setup, l)),
-        "takeoff": takeoff_json(setup),
-        "rejected": counts_json(rejected),
-        "examined": examined,
-        "region": region_summary(classified, paths),
-    });
-    if let (Some(doc), Value::Object(extra)) = (doc.as_object_mut(), extra) {
-        doc.extend(extra);
+/// Check 4's candidates as `plan.json` lists them, in the order the
+/// search path-checked them.
+pub fn path_checked_json(checked: &[PathCheck]) -> Value {
+    json!(
+        checked
+            .iter()
+            .map(|p| {
+                let c = &p.candidate;
+                json!({
+                    "lattice": c.lattice,
+                    "xyz_m": xyz(&c.world_from_mav),
+                    "yaw_deg": wrapped_deg(c.yaw_rad),
+                    "distance_m": c.distance_m,
+                    "outcome": p.outcome.name(),
+                })
+            })
+            .collect::<Vec<_>>()
+    )
+}
+
+/// One search's results, as its files say them.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanReport<'a> {
+    /// The figure's heading.
+    pub title: &'a str,
+    pub setup: &'a LaunchSetup,
+    pub map: &'a OccupancyMap,
+    pub launch: Option<&'a LaunchPlan>,
+    /// The search's counts over the candidates it examined.
+    pub rejected: &'a RejectionCounts,
+    pub examined: usize,
+    /// The region, nearest first: the search's verdicts on the first
+    /// `examined`, checks 1–3 (or the region's check 4, with `paths`) on
+    /// the rest.
+    pub classified: &'a [Classified],
+    pub path_checked: &'a [PathCheck],
+    /// Whether the candidates beyond the search were path-checked too.
+    pub paths: bool,
+}
+
+impl PlanReport<'_> {
+    /// `plan.json`'s document; `extra` is merged in (timings, the
+    /// caller's own keys).
+    pub fn plan_json(&self, extra: Value) -> Value {
+        let (setup, launch) = (self.setup, self.launch);
+        let mut doc = json!({
+            "format": "mavlaunch-plan/1",
+            "found": launch.is_some(),
+            "l0_xyz_m": xyz(&setup.world_from_l0),
+            "launch": launch.map(launch_json),
+            "trajectory": launch.map(|l| trajectory_json(setup, l)),
+            "takeoff": takeoff_json(setup),
+            "rejected": counts_json(self.rejected),
+            "examined": self.examined,
+            "path_checked": path_checked_json(self.path_checked),
+            "region": region_summary(self.classified, self.paths),
+        });
+        if let (Some(doc), Value::Object(extra)) = (doc.as_object_mut(), extra) {
+            doc.extend(extra);
+        }
+        doc
     }
-    std::fs::write(&plan_path, doc.to_string()).map_err(|source| FigureError::Io {
-        path: plan_path.clone(),
-        source,
-    })?;
-    write_region_json(&region_path, classified)?;
-    let view = RegionView {
-        title: title.to_owned(),
-        world_from_lattice: setup.world_from_lattice,
-        voxel_m: setup.voxel_m,
-        map_voxel_m: map.resolution_m(),
-    };
-    let model = map.sensor_model();
-    let occupied = map
-        .iter_known()
-        .filter(|(_, v)| model.classify(*v) == VoxelState::Occupied)
-        .map(|(k, _)| map.center_of(k));
-    write_region_png(
-        &png_path,
-        classified,
-        &view,
-        occupied,
-        launch.map(|l| &l.candidate),
-    )?;
-    Ok(vec![plan_path, png_path, region_path])
+
+    /// Writes `plan.json`, `launch-region.json` and, with `figure`,
+    /// `launch-region.png` into `dir`; returns their paths.
+    pub fn write(
+        &self,
+        dir: &Path,
+        extra: Value,
+        figure: bool,
+    ) -> Result<Vec<PathBuf>, FigureError> {
+        let plan_path = dir.join("plan.json");
+        let png_path = dir.join("launch-region.png");
+        let region_path = dir.join("launch-region.json");
+        let doc = self.plan_json(extra);
+        std::fs::write(&plan_path, doc.to_string()).map_err(|source| FigureError::Io {
+            path: plan_path.clone(),
+            source,
+        })?;
+        write_region_json(&region_path, self.classified)?;
+        if !figure {
+            return Ok(vec![plan_path, region_path]);
+        }
+        let view = RegionView {
+            title: self.title.to_owned(),
+            world_from_lattice: self.setup.world_from_lattice,
+            voxel_m: self.setup.voxel_m,
+            map_voxel_m: self.map.resolution_m(),
+            examined: self.examined,
+        };
+        let model = self.map.sensor_model();
+        let occupied = self
+            .map
+            .iter_known()
+            .filter(|(_, v)| model.classify(*v) == VoxelState::Occupied)
+            .map(|(k, _)| self.map.center_of(k));
+        write_region_png(
+            &png_path,
+            self.classified,
+            &view,
+            occupied,
+            self.launch.map(|l| &l.candidate),
+        )?;
+        Ok(vec![plan_path, png_path, region_path])
+    }
 }

@@ -13,7 +13,7 @@ use mavlaunch_hal::takeoff::TakeoffPrediction;
 use super::swept::{TakeoffVolume, point_aabb_distance_sq};
 use crate::collision::CollisionChecker;
 use crate::config::SearchRegion;
-use crate::planning::{Plan, PlannerParams, PlanningError, plan};
+use crate::planning::{Plan, PlanError, PlannerParams, RrtSession, SessionStats, finish};
 
 /// Everything the search needs. `attached` checks the robot with the MAV
 /// in the closed gripper (the launch configuration and the path there);
@@ -58,6 +58,10 @@ pub enum CandidateClass {
     TakeoffUnsafe,
     /// Check 3: no IK solution within the joint limits.
     Unreachable,
+    /// Check 3: every launch configuration collides as it will be, with
+    /// the gripper closed on the MAV (the arm, the gripper or the held
+    /// MAV against the map, the carrier or the arm itself).
+    HeldCollides,
     /// Checks 1-3 pass.
     Valid,
     /// Check 4 (when asked): no collision-free trajectory reaches it.
@@ -70,22 +74,42 @@ pub struct RejectionCounts {
     pub blocked: usize,
     pub takeoff_unsafe: usize,
     pub unreachable: usize,
+    pub held_collides: usize,
     pub path_infeasible: usize,
 }
 
 impl RejectionCounts {
-    fn count(&mut self, class: CandidateClass) {
+    pub fn count(&mut self, class: CandidateClass) {
         match class {
             CandidateClass::Blocked => self.blocked += 1,
             CandidateClass::TakeoffUnsafe => self.takeoff_unsafe += 1,
             CandidateClass::Unreachable => self.unreachable += 1,
+            CandidateClass::HeldCollides => self.held_collides += 1,
             CandidateClass::PathInfeasible => self.path_infeasible += 1,
             CandidateClass::Valid => {}
         }
     }
 
     pub fn total(&self) -> usize {
-        self.blocked + self.takeoff_unsafe + self.unreachable + self.path_infeasible
+        self.blocked
+            + self.takeoff_unsafe
+            + self.unreachable
+            + self.held_collides
+            + self.path_infeasible
+    }
+}
+
+impl std::fmt::Display for RejectionCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} blocked, {} takeoff-unsafe, {} unreachable, {} colliding with the MAV held, {} without a path",
+            self.blocked,
+            self.takeoff_unsafe,
+            self.unreachable,
+            self.held_collides,
+            self.path_infeasible
+        )
     }
 }
 
@@ -103,10 +127,7 @@ pub struct LaunchPlan {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LaunchError {
-    #[error(
-        "no feasible launch among {examined} candidates: {} blocked, {} takeoff-unsafe, {} unreachable, {} without a path",
-        rejected.blocked, rejected.takeoff_unsafe, rejected.unreachable, rejected.path_infeasible
-    )]
+    #[error("no feasible launch among {examined} candidates: {rejected}")]
     NoFeasibleLaunch {
         examined: usize,
         rejected: RejectionCounts,
@@ -206,10 +227,11 @@ fn sweep_misses_robot(problem: &LaunchProblem<'_>, c: &Candidate, q: &Joints) ->
 }
 
 /// Checks 1-3; returns the class and, when valid, the launch configurations
-/// where the gripper can open (its open fingers touch nothing: the map, the
-/// carrier or the arm) and whose open gripper the sweep misses (the goals
-/// for check 4). A configuration where the fingers cannot open is no
-/// release at all: takeoff-unsafe.
+/// that are free with the MAV held (the gripper closed on it, as the arm
+/// will stand there), where the gripper can open (its open fingers touch
+/// nothing: the map, the carrier or the arm) and whose open gripper the
+/// sweep misses (the goals for check 4). A configuration where the
+/// fingers cannot open is no release at all: takeoff-unsafe.
 pub fn classify(problem: &LaunchProblem<'_>, c: &Candidate) -> (CandidateClass, Vec<Joints>) {
     if let Some(class) = prune(problem, c) {
         return (class, Vec::new());
@@ -223,7 +245,15 @@ pub fn classify(problem: &LaunchProblem<'_>, c: &Candidate) -> (CandidateClass, 
     else {
         return (CandidateClass::Unreachable, Vec::new());
     };
-    let goals: Vec<Joints> = solutions
+    // The configuration as it will be: the gripper closed on the MAV.
+    let held: Vec<Joints> = solutions
+        .into_iter()
+        .filter(|q| checker.config_free(q))
+        .collect();
+    if held.is_empty() {
+        return (CandidateClass::HeldCollides, Vec::new());
+    }
+    let goals: Vec<Joints> = held
         .into_iter()
         .filter(|q| problem.released.config_free(q) && sweep_misses_robot(problem, c, q))
         .collect();
@@ -240,41 +270,275 @@ pub fn find_launch(
     problem: &LaunchProblem<'_>,
     cancel: Option<&AtomicBool>,
 ) -> Result<LaunchPlan, LaunchError> {
-    let mut rejected = RejectionCounts::default();
-    let mut examined = 0;
-    for c in candidates(problem) {
-        if cancel.is_some_and(|f| f.load(Ordering::Relaxed)) {
-            return Err(LaunchError::Cancelled { examined, rejected });
-        }
-        examined += 1;
-        let (class, goals) = classify(problem, &c);
-        if class != CandidateClass::Valid {
-            rejected.count(class);
-            continue;
-        }
-        match plan(
-            problem.attached,
-            &problem.start,
-            &goals,
-            problem.planner,
-            cancel,
-        ) {
-            Ok(plan) => {
-                return Ok(LaunchPlan {
-                    candidate: c,
-                    plan,
-                    takeoff: problem.takeoff.clone(),
-                    rejected,
-                    examined,
-                });
-            }
-            Err(PlanningError::Plan(crate::planning::PlanError::Cancelled { .. })) => {
-                return Err(LaunchError::Cancelled { examined, rejected });
-            }
-            Err(_) => rejected.count(CandidateClass::PathInfeasible),
+    search(problem, false, cancel).found
+}
+
+/// One search: Algorithm 1's answer, what check 4 learnt on the way, and,
+/// when asked to explain, the verdict on every candidate it examined.
+#[derive(Debug, Clone)]
+pub struct Search {
+    pub found: Result<LaunchPlan, LaunchError>,
+    /// With `explain`: the candidates the search examined, nearest first,
+    /// each with the class it gave them (a valid one it path-checked and
+    /// could not reach is [`CandidateClass::PathInfeasible`]);
+    /// [`classify_rest`] adds the others.
+    pub classified: Vec<Classified>,
+    /// The candidates check 4 was run on, in order, and what it found.
+    pub path_checked: Vec<PathCheck>,
+    pub planner: SessionStats,
+}
+
+/// A candidate check 4 was run on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathCheck {
+    pub candidate: Candidate,
+    pub outcome: PathOutcome,
+}
+
+/// What check 4 made of a candidate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PathOutcome {
+    /// A path: the launch chosen.
+    Reached,
+    /// Its own query ran out of budget (or all goals collide).
+    NoPath,
+    /// Its goals join a region an earlier query searched without reaching.
+    JoinsUnreached,
+    /// The held MAV cannot back out of any of its launch configurations by
+    /// one retreat step in any direction: no path ends there with a
+    /// straight approach, and none is planned.
+    BoxedIn,
+}
+
+impl PathOutcome {
+    pub fn name(self) -> &'static str {
+        match self {
+            PathOutcome::Reached => "reached",
+            PathOutcome::NoPath => "no_path",
+            PathOutcome::JoinsUnreached => "joins_unreached_region",
+            PathOutcome::BoxedIn => "boxed_in",
         }
     }
-    Err(LaunchError::NoFeasibleLaunch { examined, rejected })
+}
+
+/// Algorithm 1, one planner session for every check 4 of the search (what
+/// a failed query learnt serves the next), and with `explain` its verdict
+/// on each candidate it examined, for the figure.
+pub fn search(problem: &LaunchProblem<'_>, explain: bool, cancel: Option<&AtomicBool>) -> Search {
+    let mut rejected = RejectionCounts::default();
+    let mut examined = 0;
+    let mut classified = Vec::new();
+    let mut path_checked = Vec::new();
+    // Made at the first valid candidate: most searches end before one.
+    let mut session: Option<RrtSession<'_>> = None;
+    let mut found: Option<LaunchPlan> = None;
+    let mut cancelled = false;
+    for c in candidates(problem) {
+        if cancel.is_some_and(|f| f.load(Ordering::Relaxed)) {
+            cancelled = true;
+            break;
+        }
+        let (class, goals) = classify(problem, &c);
+        examined += 1;
+        let class = if class == CandidateClass::Valid {
+            let outcome = check_path(problem, &mut session, &c, &goals, cancel);
+            let outcome = match outcome {
+                Err(Cancelled) => {
+                    cancelled = true;
+                    break;
+                }
+                Ok(Ok(plan)) => {
+                    found = Some(LaunchPlan {
+                        candidate: c,
+                        plan,
+                        takeoff: problem.takeoff.clone(),
+                        rejected,
+                        examined,
+                    });
+                    PathOutcome::Reached
+                }
+                Ok(Err(outcome)) => outcome,
+            };
+            path_checked.push(PathCheck {
+                candidate: c,
+                outcome,
+            });
+            if outcome == PathOutcome::Reached {
+                CandidateClass::Valid
+            } else {
+                CandidateClass::PathInfeasible
+            }
+        } else {
+            class
+        };
+        rejected.count(class);
+        if explain {
+            classified.push(Classified {
+                candidate: c,
+                class,
+            });
+        }
+        if found.is_some() {
+            break;
+        }
+    }
+    let found = match (found, cancelled) {
+        (Some(plan), false) => Ok(plan),
+        (_, true) => Err(LaunchError::Cancelled { examined, rejected }),
+        (None, false) => Err(LaunchError::NoFeasibleLaunch { examined, rejected }),
+    };
+    Search {
+        found,
+        classified,
+        path_checked,
+        planner: session.map(|s| s.stats()).unwrap_or_default(),
+    }
+}
+
+/// Appends to `classified` (a search's verdicts on the candidates it
+/// examined, nearest first) the region's other candidates, classified by
+/// checks 1–3 only: the whole region for the figure, the search's own
+/// story untouched.
+pub fn classify_rest(problem: &LaunchProblem<'_>, classified: &mut Vec<Classified>) {
+    let done = classified.len();
+    classified.extend(
+        candidates(problem)
+            .into_iter()
+            .skip(done)
+            .map(|c| Classified {
+                class: classify(problem, &c).0,
+                candidate: c,
+            }),
+    );
+}
+
+/// The search was cancelled.
+struct Cancelled;
+
+/// How far one step of a retreat moves the tool, and how many steps.
+const RETREAT_STEP_M: f64 = 0.05;
+const RETREAT_STEPS: usize = 6;
+
+/// The retreats from launch configuration `goal`: the tool, holding the
+/// MAV level, moved in steps of [`RETREAT_STEP_M`] along each world axis
+/// (back along the lattice's axes and up and down), each step's joints the
+/// IK solution nearest the last on its branch, as far as every straight
+/// motion between them is free (certified) and stays on the branch. Chains
+/// start at `goal`; one that cannot take a first step is left out.
+fn retreats(problem: &LaunchProblem<'_>, candidate: &Candidate, goal: &Joints) -> Vec<Vec<Joints>> {
+    let axes = [
+        Vector3::x(),
+        -Vector3::x(),
+        Vector3::y(),
+        -Vector3::y(),
+        Vector3::z(),
+        -Vector3::z(),
+    ];
+    axes.iter()
+        .filter_map(|axis| {
+            let mut chain = vec![*goal];
+            for k in 1..=RETREAT_STEPS {
+                let Some(&last) = chain.last() else { break };
+                match retreat_step(
+                    problem,
+                    candidate,
+                    &last,
+                    &(axis * (RETREAT_STEP_M * k as f64)),
+                ) {
+                    Some(q) => chain.push(q),
+                    None => break,
+                }
+            }
+            (chain.len() > 1).then_some(chain)
+        })
+        .collect()
+}
+
+/// The launch configuration `from`'s tool moved by `shift_m` (world) from
+/// the candidate's pose, on `from`'s branch, when the straight motion
+/// there is free.
+fn retreat_step(
+    problem: &LaunchProblem<'_>,
+    candidate: &Candidate,
+    from: &Joints,
+    shift_m: &Vector3<f64>,
+) -> Option<Joints> {
+    let checker = problem.attached;
+    let world_from_gripper = candidate.world_from_mav * problem.gripper_from_mav.inverse();
+    let target =
+        checker.world_from_arm().inverse() * (Translation3::from(*shift_m) * world_from_gripper);
+    let q = checker
+        .kinematics()
+        .ik_tool(&target, Some(from))
+        .ok()?
+        .first()
+        .copied()?;
+    (crate::planning::max_abs(from, &q) <= BRANCH_STEP_RAD && checker.motion_free(from, &q))
+        .then_some(q)
+}
+
+/// Whether the held MAV at `goal` cannot back out one retreat step in any
+/// of the 26 directions of a cube's faces, edges and corners: every way
+/// out of the launch pose is closed within [`RETREAT_STEP_M`], so no path
+/// can end there with a straight approach. (Only asked when the six axes,
+/// [`retreats`], gave nothing.)
+fn boxed_in(problem: &LaunchProblem<'_>, candidate: &Candidate, goal: &Joints) -> bool {
+    // The 20 edge and corner directions (the six faces were tried).
+    let diagonals = (0..27).map(|i| {
+        Vector3::new(
+            f64::from(i % 3) - 1.0,
+            f64::from(i / 3 % 3) - 1.0,
+            f64::from(i / 9) - 1.0,
+        )
+    });
+    !diagonals.filter(|d| d.norm_squared() > 1.5).any(|d| {
+        retreat_step(problem, candidate, goal, &(d.normalize() * RETREAT_STEP_M)).is_some()
+    })
+}
+
+/// A retreat step that moves a joint further than this left the IK branch
+/// (or met a singularity): the chain ends there.
+const BRANCH_STEP_RAD: f64 = 0.5;
+
+/// Check 4 on one valid candidate's goals, in the search's one planner
+/// session (made at the first call).
+fn check_path<'a>(
+    problem: &LaunchProblem<'a>,
+    session: &mut Option<RrtSession<'a>>,
+    candidate: &Candidate,
+    goals: &[Joints],
+    cancel: Option<&AtomicBool>,
+) -> Result<Result<Plan, PathOutcome>, Cancelled> {
+    let session = match session {
+        Some(s) => s,
+        None => match RrtSession::new(problem.attached, &problem.start, problem.planner.rrt) {
+            Ok(s) => session.insert(s),
+            // The setup refuses a colliding start; a session that cannot
+            // start reaches nothing.
+            Err(_) => return Ok(Err(PathOutcome::NoPath)),
+        },
+    };
+    let mut approaches = Vec::new();
+    let mut open = Vec::with_capacity(goals.len());
+    for g in goals {
+        let chains = retreats(problem, candidate, g);
+        if chains.is_empty() && boxed_in(problem, candidate, g) {
+            continue;
+        }
+        approaches.extend(chains);
+        open.push(*g);
+    }
+    if open.is_empty() {
+        return Ok(Err(PathOutcome::BoxedIn));
+    }
+    match session.plan_with(&open, &approaches, cancel) {
+        Ok(raw) => {
+            Ok(finish(problem.attached, &raw, problem.planner).map_err(|_| PathOutcome::NoPath))
+        }
+        Err(PlanError::Cancelled { .. }) => Err(Cancelled),
+        Err(PlanError::KnownUnreachable { .. }) => Ok(Err(PathOutcome::JoinsUnreached)),
+        Err(_) => Ok(Err(PathOutcome::NoPath)),
+    }
 }
 
 /// One classified candidate of the region.

@@ -86,8 +86,21 @@ impl LaunchSetup {
         coverage: MapCoverage,
         start: Option<Joints>,
     ) -> Result<Self, LaunchSetupError> {
+        Self::in_environment(site, site.environment(map, coverage)?, start)
+    }
+
+    /// [`LaunchSetup::new`] in an environment already built from the map
+    /// at this site ([`Site::environment`]), which a caller that builds
+    /// other checkers there too builds once.
+    ///
+    /// # Errors
+    /// As [`LaunchSetup::new`].
+    pub fn in_environment(
+        site: &Site,
+        env: crate::collision::Environment,
+        start: Option<Joints>,
+    ) -> Result<Self, LaunchSetupError> {
         let (carrier, mission) = (site.carrier(), site.mission());
-        let env = site.environment(map, coverage)?;
         let attached = site.checker(env.clone(), Tool::ClosedWithMav, DockPlate::Included)?;
         let released = site.checker(env, Tool::OpenEmpty, DockPlate::Included)?;
 

@@ -32,7 +32,7 @@ use mavlaunch_hal::kinematics::Joints;
 
 use super::search::LaunchPlan;
 use super::setup::LaunchSetup;
-use crate::collision::{CollisionChecker, Part, UnknownPolicy};
+use crate::collision::{CollisionChecker, Part, UnknownPolicy, UnknownRule};
 use crate::map::{Aabb, OccupancyMap, VoxelKey, VoxelState};
 
 /// What the second opinion found.
@@ -60,18 +60,22 @@ fn vec3(p: &Point3<f64>) -> Vec3 {
 
 /// The obstacle voxels of `map` inside `region` clipped to `near`:
 /// occupied ones, and unknown ones where `unknown` makes them obstacles.
-fn obstacles(map: &OccupancyMap, unknown: &UnknownPolicy, near: &Aabb) -> HashSet<VoxelKey> {
+fn obstacles(map: &OccupancyMap, unknown: &UnknownRule, near: &Aabb) -> HashSet<VoxelKey> {
     let mut keys: HashSet<VoxelKey> = map
         .voxels_in_box(near, VoxelState::Occupied)
         .into_iter()
         .collect();
-    let unknown_box = match unknown {
+    let unknown_box = match unknown.policy {
         UnknownPolicy::Obstacle => Some(*near),
-        UnknownPolicy::ObstacleInside(b) => intersect(near, b),
+        UnknownPolicy::ObstacleInside(b) => intersect(near, &b),
         UnknownPolicy::Free => None,
     };
     if let Some(b) = unknown_box {
-        keys.extend(map.voxels_in_box(&b, VoxelState::Unknown));
+        keys.extend(
+            map.voxels_in_box(&b, VoxelState::Unknown)
+                .into_iter()
+                .filter(|k| unknown.blocks(&map.center_of(*k))),
+        );
     }
     keys
 }
@@ -258,7 +262,7 @@ fn robot_hits(
 pub fn verify_launch(
     setup: &LaunchSetup,
     map: &OccupancyMap,
-    unknown: &UnknownPolicy,
+    unknown: &UnknownRule,
     plan: &LaunchPlan,
 ) -> Verdict {
     let checker = &setup.attached;
@@ -393,7 +397,7 @@ mod tests {
     #[test]
     fn it_agrees_with_a_free_launch_and_finds_what_was_put_in_its_way() {
         let (setup, map, plan) = lab();
-        let unknown = UnknownPolicy::Free;
+        let unknown = UnknownRule::plain(UnknownPolicy::Free);
         let v = verify_launch(&setup, &map, &unknown, &plan);
         assert!(v.free, "{v:?}");
         assert_eq!(v.samples, plan.plan.trajectory.positions_rad.len());

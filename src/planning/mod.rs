@@ -23,10 +23,13 @@ use crate::collision::CollisionChecker;
 pub use bench::{Query, SetupError, SiteSetup, peer_problem, queries, site_setup};
 pub use escape::{EscapeError, plan_from_contact};
 pub(crate) use rrt::max_abs;
-pub use rrt::{PlanError, RrtParams, rrt_connect};
+pub use rrt::{PlanError, RrtParams, RrtSession, SessionStats, rrt_connect};
 pub use shortcut::{path_length, shortcut};
 pub use timing::{TimedTrajectory, TimingError, time_parameterize};
-pub use viewpoints::{Viewpoint, ViewpointPlan, ViewpointRequest, look_at, plan_viewpoints};
+pub use viewpoints::{
+    L515_FOV_RAD, Viewpoint, ViewpointPlan, ViewpointRequest, look_at, plan_viewpoints,
+    unknown_in_view,
+};
 
 /// Everything one query needs besides the checker.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,7 +83,16 @@ pub fn plan(
     cancel: Option<&AtomicBool>,
 ) -> Result<Plan, PlanningError> {
     let raw = rrt_connect(checker, start, goals, &params.rrt, cancel)?;
-    let waypoints = shortcut(checker, &raw, params.shortcut_attempts, params.rrt.seed);
+    finish(checker, &raw, params)
+}
+
+/// A raw planner path shortcut and timed.
+pub fn finish(
+    checker: &CollisionChecker,
+    raw: &[Joints],
+    params: &PlannerParams,
+) -> Result<Plan, PlanningError> {
+    let waypoints = shortcut(checker, raw, params.shortcut_attempts, params.rrt.seed);
     let trajectory = time_parameterize(
         &waypoints,
         &params.max_velocity_rad_s,

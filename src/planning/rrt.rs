@@ -59,6 +59,13 @@ pub enum PlanError {
     },
     #[error("planning cancelled after {iterations} iterations")]
     Cancelled { iterations: usize },
+    /// Every free goal joins, by a certified straight motion, a region an
+    /// earlier query of the same [`RrtSession`] grew its goal tree in and
+    /// did not reach from the start within its budget: the same verdict.
+    #[error(
+        "all {goals} goal configurations join a region an earlier query searched without reaching it"
+    )]
+    KnownUnreachable { goals: usize },
 }
 
 /// Blocked extensions in a row after which the larger tree gets a turn.
@@ -165,101 +172,241 @@ pub fn rrt_connect(
     params: &RrtParams,
     cancel: Option<&AtomicBool>,
 ) -> Result<Vec<Joints>, PlanError> {
-    if let Some(c) = checker.check(start) {
-        return Err(PlanError::StartInCollision(c));
+    RrtSession::new(checker, start, *params)?.plan(goals, cancel)
+}
+
+/// RRT-Connect queries from one start to one goal set after another (the
+/// launch search's check 4, candidate after candidate), keeping what each
+/// query learnt for the next:
+/// - the start tree: every configuration it holds is reached from the
+///   start by certified motions, so a later query starts from all of
+///   them instead of growing the same tree again;
+/// - the goal trees of the queries that failed: each is a region of
+///   configurations joined by certified motions that the start tree did
+///   not reach within a whole budget. A later goal that joins one of them
+///   by a certified straight motion gets that region's verdict at the
+///   cost of one motion check, as the components of
+///   `launch::reach` share theirs.
+///
+/// The first query of a session is exactly [`rrt_connect`]'s.
+pub struct RrtSession<'a> {
+    checker: &'a CollisionChecker,
+    start: Joints,
+    start_tree: Tree,
+    failed: Vec<Tree>,
+    params: RrtParams,
+    queries: u64,
+    known_unreachable: u64,
+}
+
+/// What a session's queries did, for the record.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SessionStats {
+    pub queries: u64,
+    /// Queries answered by a region a failed query had searched.
+    pub known_unreachable: u64,
+    pub start_tree_nodes: usize,
+    pub failed_regions: usize,
+}
+
+impl<'a> RrtSession<'a> {
+    /// A session from `start`, which must be free.
+    pub fn new(
+        checker: &'a CollisionChecker,
+        start: &Joints,
+        params: RrtParams,
+    ) -> Result<Self, PlanError> {
+        if let Some(c) = checker.check(start) {
+            return Err(PlanError::StartInCollision(c));
+        }
+        let mut start_tree = Tree::new();
+        start_tree.add(*start, ROOT);
+        Ok(Self {
+            checker,
+            start: *start,
+            start_tree,
+            failed: Vec::new(),
+            params,
+            queries: 0,
+            known_unreachable: 0,
+        })
     }
-    if goals.is_empty() {
-        return Err(PlanError::GoalUnreachable);
-    }
-    let mut first_goal_collision = None;
-    let mut goal_tree = Tree::new();
-    for g in goals {
-        match checker.check(g) {
-            None => {
-                goal_tree.add(*g, ROOT);
-            }
-            Some(c) => {
-                first_goal_collision.get_or_insert(c);
-            }
+
+    pub fn stats(&self) -> SessionStats {
+        SessionStats {
+            queries: self.queries,
+            known_unreachable: self.known_unreachable,
+            start_tree_nodes: self.start_tree.nodes.len(),
+            failed_regions: self.failed.len(),
         }
     }
-    if goal_tree.nodes.is_empty() {
-        return Err(PlanError::AllGoalsInCollision {
-            goals: goals.len(),
-            first: first_goal_collision.unwrap_or(Collision::Limits { joint: 0 }),
-        });
-    }
-    // A flag set before the call is honoured before any search.
-    if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-        return Err(PlanError::Cancelled { iterations: 0 });
-    }
-    let mut start_tree = Tree::new();
-    start_tree.add(*start, ROOT);
-    // A direct connection first: free space is common around a launch pose.
-    if let Some(g) = goal_tree
-        .nodes
-        .iter()
-        .find(|g| checker.motion_free(start, g))
-    {
-        return Ok(vec![*start, *g]);
-    }
-    let limits = checker.kinematics().limits;
-    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
-    let mut sample = || -> Joints {
-        std::array::from_fn(|j| {
-            let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-            limits.min_rad[j] + u * (limits.max_rad[j] - limits.min_rad[j])
+
+    /// Whether `g` joins a region a failed query searched: its nearest
+    /// configuration there within one extension step, by a certified
+    /// straight motion.
+    fn in_failed_region(&self, g: &Joints) -> bool {
+        self.failed.iter().any(|tree| {
+            let near = tree.nodes[tree.nearest(g)];
+            max_abs(&near, g) <= self.params.range_rad && self.checker.motion_free(&near, g)
         })
-    };
-    let mut blocked_in_a_row = 0usize;
-    for iteration in 0..params.max_iterations {
-        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-            return Err(PlanError::Cancelled {
-                iterations: iteration,
+    }
+
+    /// Plans from the start to any of `goals`: the raw waypoint path,
+    /// start first, ending on one of the goals.
+    pub fn plan(
+        &mut self,
+        goals: &[Joints],
+        cancel: Option<&AtomicBool>,
+    ) -> Result<Vec<Joints>, PlanError> {
+        self.plan_with(goals, &[], cancel)
+    }
+
+    /// [`RrtSession::plan`] with the goal tree seeded by `approaches`: each
+    /// a chain of configurations that starts on one of `goals` and leads
+    /// away from it, every motion between neighbours in the chain
+    /// certified free by the caller (a retreat of the tool out of a
+    /// pocket, say). A goal deep in a narrow passage then starts with a
+    /// tree that already leads out of it.
+    pub fn plan_with(
+        &mut self,
+        goals: &[Joints],
+        approaches: &[Vec<Joints>],
+        cancel: Option<&AtomicBool>,
+    ) -> Result<Vec<Joints>, PlanError> {
+        let checker = self.checker;
+        if goals.is_empty() {
+            return Err(PlanError::GoalUnreachable);
+        }
+        let query = self.queries;
+        self.queries += 1;
+        let mut first_goal_collision = None;
+        let mut free = Vec::with_capacity(goals.len());
+        for g in goals {
+            match checker.check(g) {
+                None => free.push(*g),
+                Some(c) => {
+                    first_goal_collision.get_or_insert(c);
+                }
+            }
+        }
+        if free.is_empty() {
+            return Err(PlanError::AllGoalsInCollision {
+                goals: goals.len(),
+                first: first_goal_collision.unwrap_or(Collision::Limits { joint: 0 }),
             });
         }
-        let start_is_smaller = start_tree.nodes.len() <= goal_tree.nodes.len();
-        let a_is_start = if blocked_in_a_row >= STARVED_AFTER {
-            blocked_in_a_row = 0;
-            !start_is_smaller
-        } else {
-            start_is_smaller
-        };
-        let q = sample();
-        let (a, b) = if a_is_start {
-            (&mut start_tree, &mut goal_tree)
-        } else {
-            (&mut goal_tree, &mut start_tree)
-        };
-        let new = match extend(a, checker, &q, params.range_rad) {
-            Extend::Trapped => {
-                blocked_in_a_row += 1;
-                None
-            }
-            Extend::Advanced(i) | Extend::Reached(i) => {
-                blocked_in_a_row = 0;
-                Some(i)
-            }
-        };
-        if let Some(i) = new {
-            let target = a.nodes[i];
-            if let Extend::Reached(j) = connect(b, checker, &target, params.range_rad) {
-                let (si, gj) = if a_is_start { (i, j) } else { (j, i) };
-                let mut path = start_tree.path_to(si);
-                let mut back = goal_tree.path_to(gj);
-                back.reverse();
-                // Both ends hold the meeting configuration: keep one.
-                path.pop();
-                path.extend(back);
-                return Ok(path);
+        // A flag set before the call is honoured before any search.
+        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return Err(PlanError::Cancelled { iterations: 0 });
+        }
+        let open: Vec<Joints> = free
+            .iter()
+            .copied()
+            .filter(|g| !self.in_failed_region(g))
+            .collect();
+        if open.is_empty() {
+            self.known_unreachable += 1;
+            return Err(PlanError::KnownUnreachable { goals: free.len() });
+        }
+        let mut goal_tree = Tree::new();
+        for g in &open {
+            goal_tree.add(*g, ROOT);
+        }
+        for chain in approaches {
+            let Some(root) = chain
+                .first()
+                .and_then(|first| open.iter().position(|g| g == first))
+            else {
+                continue;
+            };
+            let mut parent = root;
+            for q in &chain[1..] {
+                parent = goal_tree.add(*q, parent);
             }
         }
+        // A direct connection first: free space is common around a launch
+        // pose. From the start itself, then (in a later query) from the
+        // start tree's configuration nearest each goal.
+        if let Some(g) = open.iter().find(|g| checker.motion_free(&self.start, g)) {
+            return Ok(vec![self.start, *g]);
+        }
+        if self.start_tree.nodes.len() > 1 {
+            for g in &open {
+                let near = self.start_tree.nearest(g);
+                if checker.motion_free(&self.start_tree.nodes[near], g) {
+                    let mut path = self.start_tree.path_to(near);
+                    path.push(*g);
+                    return Ok(path);
+                }
+            }
+        }
+        let limits = checker.kinematics().limits;
+        let mut rng = ChaCha8Rng::seed_from_u64(self.params.seed);
+        // The first query draws the plain planner's samples; each later one
+        // a stream of its own.
+        if query > 0 {
+            rng.set_stream(query);
+        }
+        let mut sample = || -> Joints {
+            std::array::from_fn(|j| {
+                let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+                limits.min_rad[j] + u * (limits.max_rad[j] - limits.min_rad[j])
+            })
+        };
+        let start_tree = &mut self.start_tree;
+        let range = self.params.range_rad;
+        let mut blocked_in_a_row = 0usize;
+        for iteration in 0..self.params.max_iterations {
+            if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                return Err(PlanError::Cancelled {
+                    iterations: iteration,
+                });
+            }
+            let start_is_smaller = start_tree.nodes.len() <= goal_tree.nodes.len();
+            let a_is_start = if blocked_in_a_row >= STARVED_AFTER {
+                blocked_in_a_row = 0;
+                !start_is_smaller
+            } else {
+                start_is_smaller
+            };
+            let q = sample();
+            let (a, b) = if a_is_start {
+                (&mut *start_tree, &mut goal_tree)
+            } else {
+                (&mut goal_tree, &mut *start_tree)
+            };
+            let new = match extend(a, checker, &q, range) {
+                Extend::Trapped => {
+                    blocked_in_a_row += 1;
+                    None
+                }
+                Extend::Advanced(i) | Extend::Reached(i) => {
+                    blocked_in_a_row = 0;
+                    Some(i)
+                }
+            };
+            if let Some(i) = new {
+                let target = a.nodes[i];
+                if let Extend::Reached(j) = connect(b, checker, &target, range) {
+                    let (si, gj) = if a_is_start { (i, j) } else { (j, i) };
+                    let mut path = start_tree.path_to(si);
+                    let mut back = goal_tree.path_to(gj);
+                    back.reverse();
+                    // Both ends hold the meeting configuration: keep one.
+                    path.pop();
+                    path.extend(back);
+                    return Ok(path);
+                }
+            }
+        }
+        let err = PlanError::BudgetExhausted {
+            iterations: self.params.max_iterations,
+            start_nodes: start_tree.nodes.len(),
+            goal_nodes: goal_tree.nodes.len(),
+        };
+        self.failed.push(goal_tree);
+        Err(err)
     }
-    Err(PlanError::BudgetExhausted {
-        iterations: params.max_iterations,
-        start_nodes: start_tree.nodes.len(),
-        goal_nodes: goal_tree.nodes.len(),
-    })
 }
 
 #[cfg(test)]

@@ -195,18 +195,17 @@ fn unknown_space_is_an_obstacle_where_the_mission_says() {
         at(&everywhere).unknown_policy(MapCoverage::Whole),
         UnknownPolicy::Obstacle
     );
-    // The base-frame box turns with the base: half extents (0.15, 0.3, 0.2)
-    // in the world, plus the margin, capped at 0.045 m: the arm's base
-    // housing stands 0.07 m from the region, less half a voxel.
+    // The site-frame box turns with the site: half extents (0.15, 0.3, 0.2)
+    // in the world, plus the 0.1 m margin.
     let UnknownPolicy::ObstacleInside(b) = at(&launch).unknown_policy(MapCoverage::Whole) else {
         panic!("inside a box")
     };
     assert!(
-        (b.min - Point3::new(-0.195, 0.305, 0.255)).norm() < 1e-9,
+        (b.min - Point3::new(-0.25, 0.25, 0.2)).norm() < 1e-9,
         "{b:?}"
     );
     assert!(
-        (b.max - Point3::new(0.195, 0.995, 0.745)).norm() < 1e-9,
+        (b.max - Point3::new(0.25, 1.05, 0.8)).norm() < 1e-9,
         "{b:?}"
     );
 

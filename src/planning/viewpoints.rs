@@ -180,6 +180,63 @@ pub fn plan_viewpoints(
     })
 }
 
+/// The L515's depth field of view: 70° across, 55° up and down.
+pub const L515_FOV_RAD: (f64, f64) = (
+    70.0 * std::f64::consts::PI / 180.0,
+    55.0 * std::f64::consts::PI / 180.0,
+);
+
+/// Rays cast across the field of view per axis by [`unknown_in_view`].
+const GAIN_RAYS: (usize, usize) = (40, 30);
+
+/// How many unknown voxels inside `region` a depth frame taken at
+/// `world_from_camera` would observe at least: rays across the field of
+/// view (optical frame: z ahead, x right, y down), each walked in half
+/// voxels from `min_range_m` up to `max_range_m` through free space and
+/// unknown space outside `region`; it stops at an occupied voxel, and at
+/// the first unknown voxel of `region` it meets, which it counts (a
+/// surface there, or free space the ray goes on through: observed either
+/// way).
+/// Distinct voxels are counted once. A next-best-view gain, for choosing
+/// which views a map still needs.
+pub fn unknown_in_view(
+    map: &crate::map::OccupancyMap,
+    world_from_camera: &Pose,
+    region: &crate::map::Aabb,
+    min_range_m: f64,
+    max_range_m: f64,
+) -> usize {
+    use crate::map::VoxelState;
+    let step = 0.5 * map.resolution_m();
+    let origin = world_from_camera * Point3::origin();
+    let (hx, hy) = ((0.5 * L515_FOV_RAD.0).tan(), (0.5 * L515_FOV_RAD.1).tan());
+    let mut seen = std::collections::HashSet::new();
+    for i in 0..GAIN_RAYS.0 {
+        for j in 0..GAIN_RAYS.1 {
+            let u = (i as f64 + 0.5) / GAIN_RAYS.0 as f64 * 2.0 - 1.0;
+            let v = (j as f64 + 0.5) / GAIN_RAYS.1 as f64 * 2.0 - 1.0;
+            let dir = world_from_camera.rotation * Vector3::new(u * hx, v * hy, 1.0).normalize();
+            let mut t = min_range_m;
+            while t <= max_range_m {
+                let p = origin + dir * t;
+                let Some(key) = map.key_of(&p) else { break };
+                match map.state(key) {
+                    VoxelState::Free => {}
+                    VoxelState::Occupied => break,
+                    VoxelState::Unknown => {
+                        if (0..3).all(|k| p[k] >= region.min[k] && p[k] <= region.max[k]) {
+                            seen.insert(key);
+                            break;
+                        }
+                    }
+                }
+                t += step;
+            }
+        }
+    }
+    seen.len()
+}
+
 /// Nearest-neighbour tour in joint space from the rest configuration.
 fn order_by_travel(rest: &Joints, mut views: Vec<Viewpoint>) -> Vec<Viewpoint> {
     let mut out = Vec::with_capacity(views.len());

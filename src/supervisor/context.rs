@@ -211,6 +211,14 @@ pub struct Ctx {
     pub heartbeat: Arc<Heartbeat>,
     /// The run's recording (`run.mcap`); off unless the run has one.
     pub tape: crate::recording::Tape,
+    /// What the current state's computations cost so far (the runner takes
+    /// it at each transition).
+    pub compute_cost: super::runtime::ComputeCost,
+    /// The repositions made so far (the mission allows
+    /// `navigate.reposition_attempts`).
+    pub repositions: Vec<super::states::RepositionRecord>,
+    /// The last looks before the release, in order.
+    pub last_looks: Vec<super::states::LastLookRecord>,
     state: StateId,
     step: String,
 }
@@ -256,6 +264,9 @@ impl Ctx {
             pause: watch::channel(false).1,
             heartbeat: Arc::new(Heartbeat::default()),
             tape: crate::recording::Tape::off(),
+            compute_cost: Default::default(),
+            repositions: Vec::new(),
+            last_looks: Vec::new(),
             state: StateId::Init,
             step: String::new(),
         };
@@ -475,9 +486,19 @@ impl Ctx {
         T: Send + 'static,
         F: FnOnce(&std::sync::atomic::AtomicBool) -> T + Send + 'static,
     {
-        compute(work)
-            .await
-            .map_err(|e| self.fail(AbortCause::Internal, what, e.to_string()))
+        match compute(work).await {
+            Ok((value, cost)) => {
+                tracing::debug!(
+                    what,
+                    cpu_ms = cost.cpu_s * 1e3,
+                    wall_ms = cost.wall_s * 1e3,
+                    "computed"
+                );
+                self.compute_cost += cost;
+                Ok(value)
+            }
+            Err(e) => Err(self.fail(AbortCause::Internal, what, e.to_string())),
+        }
     }
 
     /// A fault of `cause` at the current state path, with one message.

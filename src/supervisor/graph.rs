@@ -14,6 +14,7 @@ pub enum StateId {
     Navigate,
     Reconstruct,
     PlanLaunch,
+    Reposition,
     PickUp,
     ExecuteLaunch,
     Release,
@@ -24,11 +25,12 @@ pub enum StateId {
 }
 
 impl StateId {
-    pub const ALL: [StateId; 11] = [
+    pub const ALL: [StateId; 12] = [
         StateId::Init,
         StateId::Navigate,
         StateId::Reconstruct,
         StateId::PlanLaunch,
+        StateId::Reposition,
         StateId::PickUp,
         StateId::ExecuteLaunch,
         StateId::Release,
@@ -44,6 +46,7 @@ impl StateId {
             StateId::Navigate => "Navigate",
             StateId::Reconstruct => "Reconstruct",
             StateId::PlanLaunch => "PlanLaunch",
+            StateId::Reposition => "Reposition",
             StateId::PickUp => "PickUp",
             StateId::ExecuteLaunch => "ExecuteLaunch",
             StateId::Release => "Release",
@@ -116,10 +119,22 @@ pub fn substeps(state: StateId) -> &'static [&'static str] {
     match state {
         StateId::Init => &["Connect", "Preflight"],
         StateId::Reconstruct => &["PlanViews", "MoveToView", "Capture", "Integrate"],
+        StateId::Reposition => &["SearchPoses", "Drive"],
         StateId::PickUp => &["ConfirmPickUp", "Approach", "Grasp", "Verify", "Lift"],
-        StateId::ExecuteLaunch => &["CheckPath", "Carry"],
+        StateId::ExecuteLaunch => &["CheckPath", "Carry", "LastLook", "FinalLeg"],
         StateId::Release => &["ConfirmRelease", "Takeoff", "Open"],
         StateId::Scout => &["Fly", "Land", "Retract"],
+        _ => &[],
+    }
+}
+
+/// Sub-step edges off the straight line of [`substeps`]: from, to, why.
+pub fn substep_branches(state: StateId) -> &'static [(&'static str, &'static str, &'static str)] {
+    match state {
+        StateId::ExecuteLaunch => &[
+            ("LastLook", "Replan", "way blocked"),
+            ("Replan", "Carry", "a new launch"),
+        ],
         _ => &[],
     }
 }
@@ -135,6 +150,9 @@ pub fn mermaid(transitions: &[(StateId, &[StateId])]) -> String {
             let _ = writeln!(out, "        [*] --> {}", steps[0]);
             for pair in steps.windows(2) {
                 let _ = writeln!(out, "        {} --> {}", pair[0], pair[1]);
+            }
+            for (a, b, why) in substep_branches(*from) {
+                let _ = writeln!(out, "        {a} --> {b}: {why}");
             }
             let _ = writeln!(out, "    }}");
         }

@@ -15,6 +15,7 @@ pub mod events;
 pub mod motion;
 pub mod poll_time;
 pub mod products;
+pub mod reposition;
 pub mod retract;
 pub mod runner;
 pub mod runtime;

@@ -7,9 +7,8 @@ use mavlaunch_hal::kinematics::Joints;
 
 use crate::collision::CollisionChecker;
 use crate::config::Carrier;
-use crate::map::OccupancyMap;
 use crate::planning::{TimedTrajectory, time_parameterize};
-use crate::site::{DockPlate, MapCoverage, Site, Tool};
+use crate::site::Site;
 
 /// Why a motion cannot be prepared.
 #[derive(Debug, thiserror::Error)]
@@ -84,24 +83,6 @@ pub fn pick_up_joints(
         }
     }
     Err(MotionError::Blocked("pick-up at the dock"))
-}
-
-/// [`Site::checker_in`] on a blocking thread: building the obstacle grid
-/// and its distance field takes milliseconds, which the supervisor's loop
-/// must not spend (an abort could not be served meanwhile).
-pub async fn checker_in_background(
-    site: &Site,
-    map: &std::sync::Arc<OccupancyMap>,
-    tool: Tool,
-    plate: DockPlate,
-) -> Result<CollisionChecker, MotionError> {
-    let (site, map) = (site.clone(), map.clone());
-    super::runtime::compute(move |_| {
-        site.checker_in(&map, MapCoverage::LaunchRegion, tool, plate)
-            .map_err(|e| MotionError::Model(e.to_string()))
-    })
-    .await
-    .map_err(|e| MotionError::Model(e.to_string()))?
 }
 
 /// A planner trajectory in the form the arm takes.

@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use mavlaunch_hal::device::VideoSink;
 
-use crate::launch::{Classified, LaunchPlan, LaunchSetup, RejectionCounts};
+use crate::launch::{Classified, LaunchPlan, LaunchSetup, PathCheck, PlanReport, RejectionCounts};
 use crate::map::OccupancyMap;
 
 /// The launch search's result and what explains it.
@@ -21,12 +21,41 @@ pub struct LaunchProducts {
     pub map: Arc<OccupancyMap>,
     /// The launch found, if any.
     pub plan: Option<LaunchPlan>,
+    /// The search's counts over the candidates it examined.
     pub rejected: RejectionCounts,
     pub examined: usize,
-    /// Every lattice candidate of the region, classified (checks 1–3).
+    /// The lattice candidates of the region, nearest first: the search's
+    /// verdicts on the examined ones; checks 1–3 on the rest once
+    /// [`LaunchProducts::classify_rest`] has run.
     pub classified: Vec<Classified>,
+    /// The candidates check 4 was run on, and what it found.
+    pub path_checked: Vec<PathCheck>,
     /// More for `plan.json` (the mission's and carrier's names).
     pub extra: serde_json::Value,
+}
+
+impl LaunchProducts {
+    /// The region's candidates beyond those the search examined,
+    /// classified by checks 1–3 (for the figure; the run folder's writer
+    /// does it, off the mission's way).
+    pub fn classify_rest(&mut self) {
+        crate::launch::classify_rest(&self.setup.problem(), &mut self.classified);
+    }
+
+    /// What the run folder writes of it.
+    pub fn report(&self) -> PlanReport<'_> {
+        PlanReport {
+            title: &self.title,
+            setup: &self.setup,
+            map: &self.map,
+            launch: self.plan.as_ref(),
+            rejected: &self.rejected,
+            examined: self.examined,
+            classified: &self.classified,
+            path_checked: &self.path_checked,
+            paths: false,
+        }
+    }
 }
 
 /// One product.

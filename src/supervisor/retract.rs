@@ -37,6 +37,28 @@ fn fmt_joints(q: &Joints) -> String {
     format!("[{}]°", deg.join(", "))
 }
 
+/// Brings the arm home when an operator releases a hold with the MAV on
+/// its dock: the same retract as after a mission, planned in the map the
+/// run left, recorded under the state the run ended in (`ended_in`), step
+/// `RetractAfterHold`.
+pub async fn retract_after_hold(
+    ctx: &mut Ctx,
+    ended_in: crate::supervisor::StateId,
+) -> Result<Retracted, Fault> {
+    ctx.enter_state(ended_in);
+    ctx.enter_step("RetractAfterHold").await?;
+    retract(ctx).await
+}
+
+/// What an operator is told of an arm this daemon cannot plan a way home
+/// for (it restarted since the run, so it has no map of the site).
+pub fn stays_without_a_map(q: &Joints) -> String {
+    format!(
+        "the arm is at {}, away from rest, and no map of the site is known to plan its way back in (the daemon has restarted since the run); {BY_HAND}",
+        fmt_joints(q)
+    )
+}
+
 /// Brings the arm, its gripper empty, back to rest.
 pub async fn retract(ctx: &mut Ctx) -> Result<Retracted, Fault> {
     let rest = rest_joints(ctx);

@@ -17,6 +17,7 @@ use super::custody::Custody;
 use super::events::EventKind;
 use super::graph::StateId;
 use super::retract::{Retracted, retract};
+use super::runtime::ComputeCost;
 use super::states::{Aborted, Done, HoverReport, Init, Stage};
 use crate::config::Timeouts;
 
@@ -45,6 +46,14 @@ pub struct Outcome {
     pub abort: Option<AbortPlan>,
     /// Each state's time, in the order run.
     pub durations_s: Vec<(StateId, f64)>,
+    /// What each state's computations cost (CPU and wall time off the
+    /// runtime), in the same order: on paused time a computation takes no
+    /// clock time, so this is what it really took.
+    pub compute: Vec<(StateId, ComputeCost)>,
+    /// The repositions the mission made, in order.
+    pub repositions: Vec<super::states::RepositionRecord>,
+    /// The last looks before the release, and what came of each.
+    pub last_looks: Vec<super::states::LastLookRecord>,
     pub hover: Option<HoverReport>,
     /// The launch pose chosen: position (m) and yaw (rad), world frame.
     pub launch_xyz_m: Option<[f64; 3]>,
@@ -74,6 +83,7 @@ pub fn timeout_for(t: &Timeouts, state: StateId) -> Duration {
         StateId::Navigate => t.navigate,
         StateId::Reconstruct => t.reconstruct,
         StateId::PlanLaunch => t.plan,
+        StateId::Reposition => t.reposition,
         StateId::PickUp => t.pick_up,
         StateId::ExecuteLaunch => t.execute,
         StateId::Release => t.release,
@@ -185,6 +195,7 @@ async fn hold_while_paused(
 pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<String>) -> Outcome {
     let mut stage = Stage::Init(Init);
     let mut durations_s = Vec::new();
+    let mut compute = Vec::new();
     loop {
         let id = stage.id();
         if id.is_terminal() {
@@ -222,6 +233,7 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
         };
         let duration_s = started.elapsed().as_secs_f64();
         durations_s.push((id, duration_s));
+        compute.push((id, std::mem::take(&mut ctx.compute_cost)));
         let (next, reason) = match result {
             Ok(next) => {
                 let reason = match &next {
@@ -250,7 +262,7 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
         stage = next;
     }
     match stage {
-        Stage::Done(done) => done_outcome(ctx, done, durations_s),
+        Stage::Done(done) => done_outcome(ctx, done, durations_s, compute),
         Stage::Aborted(aborted) => {
             ctx.enter_state(StateId::Aborted);
             let (plan, ladder_hold) = run_ladder(ctx, &aborted.fault, &mut aborts).await;
@@ -270,6 +282,9 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
                 fault: Some(aborted.fault),
                 abort: Some(plan),
                 durations_s,
+                compute,
+                repositions: ctx.repositions.clone(),
+                last_looks: ctx.last_looks.clone(),
                 hover: None,
                 launch_xyz_m: None,
                 launch_yaw_rad: None,
@@ -287,6 +302,9 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
             fault: None,
             abort: None,
             durations_s,
+            compute,
+            repositions: ctx.repositions.clone(),
+            last_looks: ctx.last_looks.clone(),
             hover: None,
             launch_xyz_m: None,
             launch_yaw_rad: None,
@@ -320,7 +338,12 @@ pub fn hold_reason(custody: Custody, left: Option<String>, state: StateId) -> Op
     }
 }
 
-fn done_outcome(ctx: &mut Ctx, done: Done, durations_s: Vec<(StateId, f64)>) -> Outcome {
+fn done_outcome(
+    ctx: &mut Ctx,
+    done: Done,
+    durations_s: Vec<(StateId, f64)>,
+    compute: Vec<(StateId, ComputeCost)>,
+) -> Outcome {
     ctx.enter_state(StateId::Done);
     if let Some(why) = &done.hold {
         ctx.status.send_modify(|s| s.holding = Some(why.clone()));
@@ -333,6 +356,9 @@ fn done_outcome(ctx: &mut Ctx, done: Done, durations_s: Vec<(StateId, f64)>) -> 
         fault: None,
         abort: None,
         durations_s,
+        compute,
+        repositions: ctx.repositions.clone(),
+        last_looks: ctx.last_looks.clone(),
         hover: done.hover,
         launch_xyz_m: pose.map(|p| {
             let t = p.translation.vector;

@@ -74,6 +74,25 @@ impl Heartbeat {
     }
 }
 
+/// What computations cost: the CPU time of the threads they ran on (the
+/// computation's own thread; threads it starts itself are not counted)
+/// and their wall time, whatever the tokio clock says (on paused time a
+/// computation takes none of it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct ComputeCost {
+    pub cpu_s: f64,
+    pub wall_s: f64,
+    pub calls: u32,
+}
+
+impl std::ops::AddAssign for ComputeCost {
+    fn add_assign(&mut self, other: Self) {
+        self.cpu_s += other.cpu_s;
+        self.wall_s += other.wall_s;
+        self.calls += other.calls;
+    }
+}
+
 /// Sets a flag when dropped: heavy computations on blocking threads poll
 /// it, so an abort (which drops the state's future) cancels them.
 pub struct CancelOnDrop(pub Arc<AtomicBool>);
@@ -100,7 +119,7 @@ pub fn lower_current_thread_priority() {
 /// abort drops the future and acts at once. The work runs at the lowest
 /// priority on a thread of its own (a pooled thread's priority would stay
 /// lowered for whatever runs on it next).
-pub async fn compute<T, F>(work: F) -> Result<T, tokio::task::JoinError>
+pub async fn compute<T, F>(work: F) -> Result<(T, ComputeCost), tokio::task::JoinError>
 where
     T: Send + 'static,
     F: FnOnce(&AtomicBool) -> T + Send + 'static,
@@ -111,7 +130,18 @@ where
         std::thread::scope(|scope| {
             let worker = scope.spawn(|| {
                 lower_current_thread_priority();
-                work(&flag)
+                let (cpu0, wall0) = (crate::cpu_time::thread_cpu(), std::time::Instant::now());
+                let value = work(&flag);
+                let cpu_s = match (cpu0, crate::cpu_time::thread_cpu()) {
+                    (Some(a), Some(b)) => b.saturating_sub(a).as_secs_f64(),
+                    _ => 0.0,
+                };
+                let cost = ComputeCost {
+                    cpu_s,
+                    wall_s: wall0.elapsed().as_secs_f64(),
+                    calls: 1,
+                };
+                (value, cost)
             });
             match worker.join() {
                 Ok(value) => value,

@@ -210,7 +210,7 @@ fn map_bag_maps_the_recording_at_its_poses() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(String::from_utf8_lossy(&o.stderr).contains("6 finite numbers, got 3"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("6 numbers (X Y Z ROLL PITCH YAW), got 3"));
     let o = run(&[
         "map",
         "--bag",

@@ -108,3 +108,75 @@ fn a_full_pocket_gives_no_feasible_launch_with_counts() {
         other => panic!("expected no feasible launch, got {other:?}"),
     }
 }
+
+/// Issue 23: Algorithm 1 returns the nearest *feasible* launch. Under the
+/// table, with the base stopped 10 cm and 5° off its goal, the nearest
+/// valid candidates have no path; the one returned is the first in the
+/// search's order that does, every candidate before it being invalid by
+/// checks 1–3 or path-checked without a path.
+#[test]
+fn the_nearest_feasible_launch_is_returned_when_nearer_valid_ones_have_no_path() {
+    use mavlaunch::launch::{PathOutcome, search};
+    use mavlaunch::site::{MapCoverage, Site};
+    use std::sync::Arc;
+    let carrier = Arc::new(Carrier::builtin());
+    let mission = Arc::new(config::load_mission("missions/under-table.toml").unwrap());
+    let scene = config::load_scene("missions/scenes/under-table.toml").unwrap();
+    let map = OccupancyMap::from_scene(&scene, mission.launch.voxel_m).unwrap();
+    let nominal = Site::nominal(carrier, mission);
+    let goal = *nominal.world_from_base();
+    let mut exercised = 0;
+    for k in 0..8 {
+        let bearing = f64::from(k) * std::f64::consts::FRAC_PI_4;
+        for turn_deg in [-5.0f64, 5.0] {
+            let offset = goal.rotation
+                * nalgebra::Vector3::new(0.1 * bearing.cos(), 0.1 * bearing.sin(), 0.0);
+            let reached = mavlaunch_hal::Pose::from_parts(
+                nalgebra::Translation3::from(goal.translation.vector + offset),
+                goal.rotation
+                    * nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, turn_deg.to_radians()),
+            );
+            let site = nominal.with_base(reached);
+            let env = site.environment(&map, MapCoverage::LaunchRegion).unwrap();
+            let Ok(setup) = LaunchSetup::in_environment(&site, env, None) else {
+                continue;
+            };
+            let p = setup.problem();
+            let s = search(&p, false, None);
+            let Ok(found) = s.found else { continue };
+            let winner = found.candidate;
+            let (last, before) = s.path_checked.split_last().unwrap();
+            assert_eq!(last.candidate, winner);
+            assert_eq!(last.outcome, PathOutcome::Reached);
+            assert!(before.iter().all(|c| c.outcome != PathOutcome::Reached));
+            if before.is_empty() {
+                continue;
+            }
+            exercised += 1;
+            // Every candidate nearer in the search's order than the winner:
+            // refused by checks 1-3, or path-checked without a path.
+            let all = candidates(&p);
+            let index = all.iter().position(|c| *c == winner).unwrap();
+            assert_eq!(found.examined, index + 1);
+            for earlier in &all[..index] {
+                let (class, _) = classify(&p, earlier);
+                let checked = before.iter().any(|c| c.candidate == *earlier);
+                assert_eq!(
+                    class == CandidateClass::Valid,
+                    checked,
+                    "{earlier:?}: {class:?}, path-checked {checked}"
+                );
+            }
+            // The order is the lattice's: nearest first.
+            assert!(
+                s.path_checked
+                    .windows(2)
+                    .all(|w| w[0].candidate.distance_m <= w[1].candidate.distance_m + 1e-12)
+            );
+        }
+    }
+    assert!(
+        exercised > 0,
+        "no base pose here has a nearer valid candidate without a path"
+    );
+}

@@ -88,6 +88,7 @@ fn the_lab_mockup_plans_a_launch_off_l0_inside_the_region() {
         "blocked",
         "takeoff_unsafe",
         "unreachable",
+        "held_collides",
         "path_infeasible",
     ]
     .iter()

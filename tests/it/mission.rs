@@ -114,6 +114,7 @@ async fn run_keeping_tello(
     let tello = simulators
         .tello
         .expect("the MAV's sim backend runs the Tello simulator");
+    let obstacles = carrier.sim.obstacles.clone();
     let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();
     // Aborts as the daemon sends an operator's: the arm's stop line first.
     let (abort_line, abort_rx) =
@@ -127,6 +128,7 @@ async fn run_keeping_tello(
         7,
     );
     let mut ctx = ctx.confirming_itself();
+    let appearing = devices::spawn_obstacles(obstacles, sim.world(), status.clone());
     // Where the arm held the MAV when the release began.
     let at_release = {
         let (mut status, world) = (status.clone(), sim.world());
@@ -153,6 +155,9 @@ async fn run_keeping_tello(
         a.abort();
     }
     at_release.abort();
+    if let Some(task) = appearing {
+        task.abort();
+    }
     let world_from_gripper_at_release = at_release.await.ok().flatten();
     let run = Run {
         outcome,
@@ -166,42 +171,64 @@ async fn run_keeping_tello(
     (run, tello)
 }
 
-/// A real base stops a few centimetres off its goal: the launch is planned
-/// where the base stopped, so the MAV is released where the plan says in
-/// the world, and the plan stands where the mission's L0 is relative to
-/// the base as it stopped.
+/// A real base stops a few centimetres off its goal. The launch is
+/// planned from where the base stopped, so the MAV is released where the
+/// plan says in the world; the plan stands on the lattice around the
+/// mission's L0, which stays in the world where the mission put it (the
+/// nominal site's), unless the mission says L0 moves with the base (then
+/// on the lattice of the base as it stopped).
 #[tokio::test(start_paused = true)]
 async fn an_arrival_error_leaves_the_launch_correct_in_the_world() {
-    let (mut carrier, mission) = lab();
-    carrier.sim.base.arrival_error_m = 0.03;
-    carrier.sim.base.arrival_yaw_error_rad = 2f64.to_radians();
-    let gripper_from_mav = carrier.mav.gripper_from_mav;
-    let base_from_l0 = mission.launch.base_from_l0;
-    let voxel_m = mission.launch.voxel_m;
-    let goal = mavlaunch::site::nominal_world_from_base(&mission);
-    let r = run(carrier, mission, None).await;
-    assert_eq!(r.outcome.state, StateId::Done, "{:?}", r.outcome.fault);
-    // The base did stop 3 cm and 2 degrees off its goal.
-    let off = r.world_from_base.translation.vector - goal.translation.vector;
-    assert!((off.norm() - 0.03).abs() < 1e-9, "{off:?}");
-    let turned = (goal.rotation.inverse() * r.world_from_base.rotation).angle();
-    assert!((turned - 2f64.to_radians()).abs() < 1e-9, "{turned}");
-    // The MAV in the hand at the release is at the planned launch pose.
-    let planned = nalgebra::Vector3::from(r.outcome.launch_xyz_m.unwrap());
-    let held = (r.world_from_gripper_at_release.unwrap() * gripper_from_mav)
-        .translation
-        .vector;
-    assert!(
-        (held - planned).norm() < 1e-3,
-        "released at {held:?}, planned at {planned:?}"
-    );
-    // And the plan is on the lattice around L0 of the base as it stopped
-    // (a plan at the nominal site would be 3 cm off it).
-    let base_from_mav = r.world_from_base.inverse_transform_point(&planned.into());
-    let offset = base_from_mav.coords - base_from_l0.translation.vector;
-    for v in offset.iter() {
-        let cells = v / voxel_m;
-        assert!((cells - cells.round()).abs() < 1e-6, "{offset:?}");
+    for moves_with_base in [false, true] {
+        let (mut carrier, mut mission) = lab();
+        carrier.sim.base.arrival_error_m = 0.03;
+        carrier.sim.base.arrival_yaw_error_rad = 2f64.to_radians();
+        mission.launch.l0_moves_with_base = moves_with_base;
+        let gripper_from_mav = carrier.mav.gripper_from_mav;
+        let base_from_l0 = mission.launch.base_from_l0;
+        let voxel_m = mission.launch.voxel_m;
+        let goal = mavlaunch::site::nominal_world_from_base(&mission);
+        let r = run(carrier, mission, None).await;
+        assert_eq!(r.outcome.state, StateId::Done, "{:?}", r.outcome.fault);
+        // The base did stop 3 cm and 2 degrees off its goal.
+        let off = r.world_from_base.translation.vector - goal.translation.vector;
+        assert!((off.norm() - 0.03).abs() < 1e-9, "{off:?}");
+        let turned = (goal.rotation.inverse() * r.world_from_base.rotation).angle();
+        assert!((turned - 2f64.to_radians()).abs() < 1e-9, "{turned}");
+        // The MAV in the hand at the release is at the planned launch pose.
+        let planned = nalgebra::Vector3::from(r.outcome.launch_xyz_m.unwrap());
+        let held = (r.world_from_gripper_at_release.unwrap() * gripper_from_mav)
+            .translation
+            .vector;
+        assert!(
+            (held - planned).norm() < 1e-3,
+            "released at {held:?}, planned at {planned:?}"
+        );
+        // The plan is on the lattice around L0 in the frame L0 hangs on.
+        let frame = if moves_with_base {
+            r.world_from_base
+        } else {
+            goal
+        };
+        let on = |frame: &Pose| {
+            let offset = frame.inverse_transform_point(&planned.into()).coords
+                - base_from_l0.translation.vector;
+            offset.iter().all(|v| {
+                let cells = v / voxel_m;
+                (cells - cells.round()).abs() < 1e-6
+            })
+        };
+        assert!(
+            on(&frame),
+            "{planned:?} off the lattice ({moves_with_base})"
+        );
+        // ... and not on the other one, which stands 3 cm off.
+        let other = if moves_with_base {
+            goal
+        } else {
+            r.world_from_base
+        };
+        assert!(!on(&other), "{planned:?} on both lattices");
     }
 }
 
@@ -747,4 +774,153 @@ async fn a_lost_durable_record_stops_the_mission_at_its_next_step() {
     assert_eq!(r.count(Device::Gripper, "close"), 0);
     assert!(!r.tello_ran("takeoff"));
     assert_eq!(r.outcome.custody, Custody::Docked);
+}
+
+/// A box put into the simulated world as the arm starts carrying the MAV.
+fn obstacle_at(center_m: [f64; 3], size_m: [f64; 3]) -> config::SimObstacle {
+    config::SimObstacle {
+        scene_box: mavlaunch_hal::SceneBox {
+            name: "a hand".into(),
+            center_m: center_m.into(),
+            size_m: size_m.into(),
+            yaw_rad: 0.0,
+        },
+        when: config::ObstacleWhen::State {
+            state: StateId::ExecuteLaunch,
+            step: Some("Carry".into()),
+        },
+    }
+}
+
+/// Issue 23: something that enters the takeoff volume while the MAV is
+/// carried there is seen by the last look; the MAV is not released into
+/// it, the launch is planned again from where the arm stands, and the
+/// MAV is released there instead.
+#[tokio::test(start_paused = true)]
+async fn an_obstacle_in_the_takeoff_volume_moves_the_launch() {
+    let (carrier, mission) = lab();
+    let clear = run(carrier.clone(), mission.clone(), None).await;
+    assert_eq!(
+        clear.outcome.state,
+        StateId::Done,
+        "{:?}",
+        clear.outcome.fault
+    );
+    let looks = &clear.outcome.last_looks;
+    assert_eq!(looks.len(), 1, "{looks:?}");
+    assert!(
+        looks[0].free && looks[0].action == "carried_on",
+        "{looks:?}"
+    );
+    assert!(looks[0].coverage > 0.5, "{looks:?}");
+    let planned = clear.outcome.launch_xyz_m.unwrap();
+
+    // A hand under the planned launch, where the MAV would dip.
+    let mut carrier = carrier;
+    let below = [planned[0], planned[1], planned[2] - 0.13];
+    carrier.sim.obstacles = vec![obstacle_at(below, [0.1, 0.1, 0.1])];
+    let r = run(carrier, mission, None).await;
+    assert_eq!(r.outcome.state, StateId::Done, "{:?}", r.outcome.fault);
+    let looks = &r.outcome.last_looks;
+    assert_eq!(looks.len(), 2, "{looks:?}");
+    assert!(!looks[0].free && looks[0].hits_in_volume > 0, "{looks:?}");
+    assert_eq!(looks[0].action, "replanned");
+    assert!(looks[1].free, "{looks:?}");
+    let moved = r.outcome.launch_xyz_m.unwrap();
+    assert_eq!(looks[0].replanned_launch_xyz_m, Some(moved));
+    let apart = nalgebra::Vector3::from(moved) - nalgebra::Vector3::from(planned);
+    assert!(apart.norm() >= 0.05, "{planned:?} -> {moved:?}");
+    // Released where the new plan says, one takeoff only.
+    let held = (r.world_from_gripper_at_release.unwrap() * Carrier::builtin().mav.gripper_from_mav)
+        .translation
+        .vector;
+    assert!((held - nalgebra::Vector3::from(moved)).norm() < 1e-3);
+    assert!(r.tello_ran("takeoff"));
+}
+
+/// Issue 23: when the last look finds the way blocked and nothing can be
+/// planned around it, the MAV is never released: no takeoff, the gripper
+/// stays closed, and the mission says why.
+#[tokio::test(start_paused = true)]
+async fn an_obstacle_that_leaves_no_launch_stops_the_release() {
+    let (mut carrier, mission) = lab();
+    // A box filling the launch region's lower part ahead of the arm.
+    carrier.sim.obstacles = vec![obstacle_at([2.7, 0.0, 0.55], [0.8, 0.6, 0.5])];
+    let r = run(carrier, mission, None).await;
+    assert_eq!(r.outcome.state, StateId::Aborted);
+    let fault = r.outcome.fault.as_ref().unwrap();
+    assert_eq!(
+        fault.cause,
+        mavlaunch::supervisor::AbortCause::NoFeasibleLaunch
+    );
+    assert!(fault.to_string().contains("the last look"), "{fault}");
+    let looks = &r.outcome.last_looks;
+    assert!(!looks.is_empty());
+    assert!(looks.iter().all(|l| !l.free), "{looks:?}");
+    assert_eq!(looks.last().unwrap().action, "aborted");
+    assert!(!r.tello_ran("takeoff"), "{:?}", r.tello);
+    assert!(!r.custody_history().iter().any(|c| c == "released"));
+    // No open after the grasp closed the fingers on the MAV.
+    let gripper = r.commands(Device::Gripper);
+    let closed = gripper.iter().position(|c| c.starts_with("close")).unwrap();
+    assert!(
+        !gripper[closed..].iter().any(|c| c.starts_with("open")),
+        "{gripper:?}"
+    );
+}
+
+/// Issue 23: a base that stops 10 cm and 5° off, at a site whose launch
+/// lies at the edge of the arm's reach, leaves no launch from where it
+/// stopped; the mission repositions the base, completes, and its summary
+/// says so (the reason, the poses). Beyond a wall, L0 1.33 m ahead of the
+/// site's goal, the search reaching 5 cm either way.
+#[tokio::test(start_paused = true)]
+async fn a_base_stopped_out_of_reach_repositions_and_says_so() {
+    let mut mission = config::load_mission("missions/over-the-wall.toml").unwrap();
+    mission.launch.base_from_l0.translation.vector.x = 1.33;
+    mission.launch.search = config::SearchRegion::Box {
+        half_extents_m: nalgebra::Vector3::new(0.05, 0.25, 0.15),
+    };
+    let scene = config::load_scene("missions/scenes/over-the-wall.toml").unwrap();
+    let mut repositioned = 0;
+    for seed in [2, 4] {
+        let mut carrier = Carrier::builtin();
+        carrier.sim.base.arrival_error_m = 0.10;
+        carrier.sim.base.arrival_yaw_error_rad = 5f64.to_radians();
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("run");
+        let outcome = mavlaunch::local_run::run_local(
+            carrier,
+            mission.clone(),
+            scene.clone(),
+            &out,
+            seed,
+            |_, _| {},
+        )
+        .await
+        .unwrap();
+        assert_eq!(
+            outcome.state,
+            StateId::Done,
+            "seed {seed}: {:?}",
+            outcome.fault
+        );
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["outcome"], "completed");
+        let list = summary["repositions"].as_array().unwrap();
+        assert_eq!(list.len(), outcome.repositions.len());
+        for r in list {
+            assert!(
+                r["reason"].as_str().unwrap().contains("no feasible launch")
+                    || r["reason"].as_str().unwrap().contains("pick-up"),
+                "{r}"
+            );
+            assert_eq!(r["goal"].as_array().unwrap().len(), 3);
+            assert_eq!(r["reached"].as_array().unwrap().len(), 3);
+        }
+        repositioned += usize::from(!list.is_empty());
+    }
+    // Both seeds stop the base where nothing is feasible.
+    assert_eq!(repositioned, 2, "a seed completed without a reposition");
 }

@@ -27,11 +27,13 @@ fn every_state_but_the_terminal_ones_has_successors() {
         let declared = TRANSITIONS.iter().find(|(s, _)| *s == state);
         assert_eq!(declared.is_some(), !state.is_terminal(), "{state}");
     }
-    // The flowchart is a path to Done with one planned way out.
+    // The flowchart is a path to Done with one planned way out, no
+    // feasible launch: where the base stopped (PlanLaunch) or from any base
+    // pose near the site (Reposition).
     let to_aborted: Vec<_> = TRANSITIONS
         .iter()
         .filter(|(_, to)| to.contains(&StateId::Aborted))
         .map(|(s, _)| *s)
         .collect();
-    assert_eq!(to_aborted, [StateId::PlanLaunch]);
+    assert_eq!(to_aborted, [StateId::PlanLaunch, StateId::Reposition]);
 }

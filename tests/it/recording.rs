@@ -27,7 +27,7 @@ fn decode(path: &Path) -> Decoded {
     out
 }
 
-async fn lab_run(out: &Path, seed: u64) {
+pub(crate) async fn lab_run(out: &Path, seed: u64) {
     let mission = config::load_mission("missions/lab-mockup.toml").unwrap();
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let outcome = run_local(Carrier::builtin(), mission, scene, out, seed, |_, _| {})
@@ -103,8 +103,17 @@ async fn a_run_is_recorded_whole_and_the_same_seed_records_the_same() {
         rate_hz >= 50.0,
         "/tf at {rate_hz:.1} Hz during the launch path"
     );
-    let widest_gap_ms = tf.windows(2).map(|w| w[1] - w[0]).max().unwrap() as f64 * 1e-6;
-    assert!(widest_gap_ms <= 20.0, "a {widest_gap_ms} ms gap in /tf");
+    // One pause: the arm stands still on the path for the last look's
+    // frame (one frame period of the camera, 33 ms at 30 Hz); otherwise no
+    // gap wider than 20 ms.
+    let mut gaps_ms: Vec<f64> = tf.windows(2).map(|w| (w[1] - w[0]) as f64 * 1e-6).collect();
+    gaps_ms.sort_by(|a, b| b.total_cmp(a));
+    assert!(gaps_ms[0] <= 50.0, "a {} ms gap in /tf", gaps_ms[0]);
+    assert!(
+        gaps_ms[1] <= 20.0,
+        "a second gap in /tf, of {} ms",
+        gaps_ms[1]
+    );
 
     // The same seed, the same recording: the same messages on every topic
     // with the same times and bytes.

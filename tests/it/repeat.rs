@@ -1,7 +1,8 @@
 //! Mission after mission on one carrier: three missions in a row through
 //! one daemon (its library loop, on paused time), each completing, the arm
-//! back at rest and the run folder complete; and three `run`s in one
-//! process.
+//! back at rest and the run folder complete; three `run`s in one
+//! process; and a hold with the arm away from rest and no map to plan in,
+//! which stays.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -76,7 +77,7 @@ async fn three_missions_in_a_row_in_one_daemon() {
         .unwrap();
     devices.mav.connect().await.unwrap();
     let listener = daemon::bind(&socket).await.unwrap();
-    let shared = Shared::new(Phase::Idle, &state_dir);
+    let shared = Shared::new(Phase::Idle, &state_dir).unwrap();
     let world = sim.world();
     *shared.on_release_hold.lock().unwrap() = Some(Box::new(move || {
         assert!(world.redock(), "the MAV is back on its dock");
@@ -179,4 +180,81 @@ async fn three_runs_in_one_process() {
         assert_eq!(outcome.state, StateId::Done, "run {n}: {:?}", outcome.fault);
         assert_complete(&out);
     }
+}
+
+/// Issue 24, section 6: a hold whose arm is away from rest, with no map
+/// of the site to plan in (as after a restart), is not released: the
+/// answer says to move the arm by hand, and the daemon keeps holding.
+#[tokio::test(start_paused = true)]
+async fn a_hold_with_the_arm_out_and_no_map_stays_and_says_what_to_do() {
+    use mavlaunch_hal::device::{JointTrajectory, Progress};
+    let dir = tempfile::tempdir().unwrap();
+    let state_dir = dir.path().join("state");
+    std::fs::create_dir_all(&state_dir).unwrap();
+    let socket = dir.path().join("control.sock");
+    let carrier = Carrier::builtin();
+    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
+    let CarrierDevices {
+        mut devices,
+        sim,
+        simulators,
+    } = devices::start(&carrier, scene, Pose::identity(), 3)
+        .await
+        .unwrap();
+    devices.mav.connect().await.unwrap();
+    // The arm turned 0.3 rad at its base, away from rest.
+    let rest = devices
+        .arm
+        .named_configuration("rest")
+        .unwrap_or(mavlaunch::launch::REST_JOINTS);
+    let samples: Vec<[f64; 6]> = (0..=500)
+        .map(|i| {
+            let mut q = rest;
+            q[0] += 0.3 * f64::from(i) / 500.0;
+            q
+        })
+        .collect();
+    let away = JointTrajectory::new(0.002, samples).unwrap();
+    devices.arm.execute(&away, &Progress::none()).await.unwrap();
+    let listener = daemon::bind(&socket).await.unwrap();
+    let held = Phase::Holding {
+        reason: "run 1 was cut off in ExecuteLaunch (crash, kill or power loss); the MAV was last gripped".into(),
+        custody: Some(mavlaunch::supervisor::Custody::Gripped),
+        run_dir: None,
+        damaged: None,
+    };
+    let shared = Shared::new(held, &state_dir).unwrap();
+    let (own_uid, own_gid) = own_ids();
+    let access = AccessPolicy {
+        carrier: carrier.daemon.clone(),
+        own_uid,
+        own_gid,
+    };
+    let core = Core::new(Arc::new(carrier), devices, shared.clone(), 3);
+    let (stop_tx, stops) = tokio::sync::mpsc::unbounded_channel();
+    let daemon = tokio::spawn(daemon::run(
+        listener,
+        core,
+        Options {
+            access,
+            notifier: None,
+            abort_listener: None,
+        },
+        stops,
+    ));
+    let release = Request::Confirm {
+        what: Some(ConfirmWhat::Hold),
+        custody: Some(mavlaunch::supervisor::Custody::Docked),
+    };
+    let refused = ask(&socket, &release).await;
+    assert_eq!(refused["error"]["code"], "arm_away", "{refused}");
+    let why = refused["error"]["message"].as_str().unwrap();
+    assert!(why.contains("away from rest"), "{why}");
+    assert!(why.contains("move the arm to rest by hand"), "{why}");
+    let s = ask(&socket, &Request::Status).await;
+    assert_eq!(s["phase"], "holding", "{s}");
+    assert!((sim.world().joints_rad()[0] - (rest[0] + 0.3)).abs() < 1e-6);
+    stop_tx.send("the test is done".into()).unwrap();
+    daemon.await.unwrap();
+    simulators.shutdown().await;
 }

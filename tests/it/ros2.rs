@@ -416,7 +416,12 @@ fn the_daemons_ros2_abort_is_journaled_as_the_sockets() {
         .block_on(client.async_call_service(TriggerRequest::default()))
         .unwrap();
     assert!(!idle.success);
-    assert_eq!(idle.message, "no mission is running");
+    assert!(
+        idle.message
+            .starts_with("nothing to abort: no mission is running"),
+        "{}",
+        idle.message
+    );
 
     assert_eq!(start(&d)["ok"], true);
     wait_status(&d, "the mission", Duration::from_secs(60), |s| {

@@ -13,6 +13,7 @@ mod pick_up;
 mod plan_launch;
 mod reconstruct;
 mod release;
+mod reposition;
 mod scout;
 
 use std::sync::Arc;
@@ -22,13 +23,14 @@ use mavlaunch_hal::device::{JointTrajectory, watch_grip};
 use mavlaunch_hal::kinematics::Joints;
 
 pub use confirm_hover::{ConfirmHover, HoverReport};
-pub use execute_launch::ExecuteLaunch;
+pub use execute_launch::{ExecuteLaunch, LastLookRecord};
 pub use init::Init;
 pub use navigate::Navigate;
 pub use pick_up::PickUp;
 pub use plan_launch::{LaunchChoice, PlanLaunch};
 pub use reconstruct::{MappingReport, Reconstruct};
 pub use release::Release;
+pub use reposition::{Reposition, RepositionRecord};
 pub use scout::Scout;
 
 use super::abort::AbortCause;
@@ -43,7 +45,8 @@ flowchart! {
     Init -> InitNext { Navigate }
     Navigate -> NavigateNext { Reconstruct }
     Reconstruct -> ReconstructNext { PlanLaunch }
-    PlanLaunch -> PlanLaunchNext { PickUp, Aborted }
+    PlanLaunch -> PlanLaunchNext { PickUp, Reposition, Aborted }
+    Reposition -> RepositionNext { Reconstruct, Aborted }
     PickUp -> PickUpNext { ExecuteLaunch }
     ExecuteLaunch -> ExecuteLaunchNext { Release }
     Release -> ReleaseNext { ConfirmHover }
@@ -58,6 +61,7 @@ pub enum Stage {
     Navigate(Navigate),
     Reconstruct(Reconstruct),
     PlanLaunch(PlanLaunch),
+    Reposition(Reposition),
     PickUp(PickUp),
     ExecuteLaunch(ExecuteLaunch),
     Release(Release),
@@ -74,6 +78,7 @@ impl Stage {
             Stage::Navigate(_) => StateId::Navigate,
             Stage::Reconstruct(_) => StateId::Reconstruct,
             Stage::PlanLaunch(_) => StateId::PlanLaunch,
+            Stage::Reposition(_) => StateId::Reposition,
             Stage::PickUp(_) => StateId::PickUp,
             Stage::ExecuteLaunch(_) => StateId::ExecuteLaunch,
             Stage::Release(_) => StateId::Release,
@@ -92,6 +97,7 @@ impl Stage {
             Stage::Navigate(s) => s.run(ctx).await?.into(),
             Stage::Reconstruct(s) => s.run(ctx).await?.into(),
             Stage::PlanLaunch(s) => s.run(ctx).await?.into(),
+            Stage::Reposition(s) => s.run(ctx).await?.into(),
             Stage::PickUp(s) => s.run(ctx).await?.into(),
             Stage::ExecuteLaunch(s) => s.run(ctx).await?.into(),
             Stage::Release(s) => s.run(ctx).await?.into(),
@@ -254,8 +260,8 @@ pub async fn move_arm(
     }
 }
 
-/// The collision model for `tool` in `map` at the mission's site, built off
-/// the runtime.
+/// The collision model for `tool` in `map` at the site, built off the
+/// runtime.
 pub async fn checker(
     ctx: &mut Ctx,
     site: &crate::site::Site,
@@ -263,7 +269,15 @@ pub async fn checker(
     tool: crate::site::Tool,
     plate: crate::site::DockPlate,
 ) -> Result<Arc<CollisionChecker>, Fault> {
-    let built = motion::checker_in_background(site, map, tool, plate).await;
+    // Off the runtime: building the obstacle grid and its distance field
+    // takes milliseconds, which the loop must not spend (an abort could
+    // not be served meanwhile).
+    let (site, map) = (site.clone(), map.clone());
+    let built = ctx
+        .compute("build the collision model", move |_| {
+            site.checker_in(&map, crate::site::MapCoverage::LaunchRegion, tool, plate)
+        })
+        .await?;
     built.map(Arc::new).map_err(|e| {
         ctx.fail(
             AbortCause::Internal,

@@ -5,8 +5,8 @@ use std::sync::Arc;
 
 use serde_json::json;
 
-use super::{Aborted, PickUp, PlanLaunchNext, rest_joints};
-use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, classify_region, find_launch};
+use super::{Aborted, PickUp, PlanLaunchNext, Reposition, rest_joints};
+use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, search};
 use crate::map::OccupancyMap;
 use crate::site::{DockPlate, MapCoverage, Site, Tool};
 use crate::supervisor::abort::AbortCause;
@@ -34,54 +34,86 @@ pub struct LaunchChoice {
 }
 
 impl PlanLaunch {
+    /// The way on when nothing is feasible from where the base stands:
+    /// a reposition, while the mission allows more (`None` otherwise).
+    fn reposition(&self, ctx: &mut Ctx, why: &str) -> Option<PlanLaunchNext> {
+        let done = ctx.repositions.len();
+        let allowed = usize::try_from(ctx.mission.navigate.reposition_attempts).unwrap_or(0);
+        if done >= allowed {
+            return None;
+        }
+        ctx.note(
+            format!(
+                "nothing feasible from where the base stands ({why}): reposition {} of at most {allowed}",
+                done + 1
+            ),
+            json!({ "reason": why }),
+        );
+        Some(PlanLaunchNext::Reposition(Reposition {
+            site: self.site.clone(),
+            map: self.map.clone(),
+            reason: why.to_owned(),
+        }))
+    }
+
     pub async fn run(self, ctx: &mut Ctx) -> Result<PlanLaunchNext, Fault> {
         let rest = rest_joints(ctx);
-        // The pick-up's checkers and joints, off the runtime.
+        // The pick-up's checkers and joints, off the runtime; the site's
+        // obstacle grid is built once for every checker of this state.
         let (site, map) = (self.site.clone(), self.map.clone());
         let found = ctx
             .compute("plan the pick-up", move |_| {
+                let env = site
+                    .environment(&map, MapCoverage::LaunchRegion)
+                    .map_err(|e| MotionError::Model(e.to_string()))?;
                 let build = |tool, plate| {
-                    site.checker_in(&map, MapCoverage::LaunchRegion, tool, plate)
+                    site.checker(env.clone(), tool, plate)
                         .map_err(|e| MotionError::Model(e.to_string()))
                 };
                 let open_plate = build(Tool::OpenEmpty, DockPlate::Included)?;
                 let open_free = build(Tool::OpenEmpty, DockPlate::Excluded)?;
                 let closed_free = build(Tool::ClosedWithMav, DockPlate::Excluded)?;
                 motion::pick_up_joints(&site, &open_plate, &open_free, &closed_free, &rest)
+                    .map(|joints| (joints, env))
             })
             .await?;
-        let pick_up = found.map_err(|e| {
-            let cause = match e {
-                MotionError::Model(_) | MotionError::Timing(_) => AbortCause::Internal,
-                MotionError::Unreachable(_) | MotionError::Blocked(_) => {
-                    AbortCause::NoFeasibleLaunch
+        let (pick_up, env) = match found {
+            Ok(found) => found,
+            Err(e @ (MotionError::Unreachable(_) | MotionError::Blocked(_))) => {
+                let why = format!("plan the pick-up: {e}");
+                if let Some(next) = self.reposition(ctx, &why) {
+                    return Ok(next);
                 }
-            };
-            ctx.fail(cause, "plan the pick-up", e.to_string())
-        })?;
+                return Err(ctx.fail(
+                    AbortCause::NoFeasibleLaunch,
+                    "plan the pick-up",
+                    e.to_string(),
+                ));
+            }
+            Err(e) => {
+                return Err(ctx.fail(AbortCause::Internal, "plan the pick-up", e.to_string()));
+            }
+        };
         ctx.recovery.pick_up = Some(pick_up);
 
-        let (site, map) = (self.site.clone(), self.map.clone());
+        let site = self.site.clone();
         let seed = ctx.seed;
         let explain = ctx.products.keeps();
         let searched = ctx
             .compute("search for a launch", move |cancel| {
-                let mut setup =
-                    LaunchSetup::new(&site, &map, MapCoverage::LaunchRegion, Some(pick_up.lift))?;
+                let t = std::time::Instant::now();
+                let mut setup = LaunchSetup::in_environment(&site, env, Some(pick_up.lift))?;
                 setup.planner.rrt.seed = seed;
-                let found = find_launch(&setup.problem(), Some(cancel));
-                // The whole region classified (checks 1-3), for the figure,
-                // when the run keeps it.
-                let classified = if explain {
-                    classify_region(&setup.problem(), false, Some(cancel), &mut |_, _| {})
-                        .map_err(|e| e.to_string())
-                } else {
-                    Ok(Vec::new())
-                };
-                Ok::<_, crate::launch::LaunchSetupError>((setup, found, classified))
+                let setup_s = t.elapsed().as_secs_f64();
+                // With the whole region classified for the figure when the
+                // run keeps it: the search's verdicts on what it examined,
+                // checks 1–3 beyond.
+                let searched = search(&setup.problem(), explain, Some(cancel));
+                let search_s = t.elapsed().as_secs_f64() - setup_s;
+                Ok::<_, crate::launch::LaunchSetupError>((setup, searched, setup_s, search_s))
             })
             .await?;
-        let (setup, found, classified) = searched.map_err(|e| {
+        let (setup, searched, setup_s, search_s) = searched.map_err(|e| {
             ctx.fault(
                 AbortCause::NoFeasibleLaunch,
                 "set up the launch search",
@@ -89,29 +121,39 @@ impl PlanLaunch {
                 error_chain(&e),
             )
         })?;
+        let crate::launch::Search {
+            found,
+            classified,
+            path_checked,
+            planner,
+        } = searched;
         let (launch, rejected, examined) = match &found {
             Ok(plan) => (Some(plan.clone()), plan.rejected, plan.examined),
             Err(LaunchError::NoFeasibleLaunch { examined, rejected })
             | Err(LaunchError::Cancelled { examined, rejected }) => (None, *rejected, *examined),
         };
         ctx.products.put(Product::Map(self.map.clone()));
-        match classified {
-            Ok(classified) if explain => {
-                let (m, c) = (&ctx.mission.name, &ctx.carrier.name);
-                ctx.products.put(Product::Launch(Box::new(LaunchProducts {
-                    title: format!("Launch region of mission “{m}” (carrier “{c}”), as mapped"),
-                    setup: setup.clone(),
-                    map: self.map.clone(),
-                    plan: launch,
-                    rejected,
-                    examined,
-                    classified,
-                    extra: json!({ "mission": m, "carrier": c, "map": "map.bt" }),
-                })));
-            }
-            Ok(_) => {}
-            Err(e) => tracing::error!("classifying the launch region for its figure: {e}"),
+        if explain {
+            let (m, c) = (&ctx.mission.name, &ctx.carrier.name);
+            ctx.products.put(Product::Launch(Box::new(LaunchProducts {
+                title: format!("Launch region of mission “{m}” (carrier “{c}”), as mapped"),
+                setup: setup.clone(),
+                map: self.map.clone(),
+                plan: launch,
+                rejected,
+                examined,
+                classified,
+                path_checked: path_checked.clone(),
+                extra: json!({ "mission": m, "carrier": c, "map": "map.bt" }),
+            })));
         }
+        tracing::debug!(setup_s, search_s, "the launch search's parts");
+        let check4 = json!({
+            "path_checked": path_checked.len(),
+            "joined_unreached": planner.known_unreachable,
+            "queries": planner.queries,
+            "start_tree_nodes": planner.start_tree_nodes,
+        });
         match found {
             Ok(plan) => {
                 let c = &plan.candidate;
@@ -124,7 +166,12 @@ impl PlanLaunch {
                         t.z,
                         c.yaw_rad.to_degrees()
                     ),
-                    json!({ "examined": plan.examined, "predicted_dip_m": setup.takeoff.dip_m }),
+                    json!({
+                        "examined": plan.examined,
+                        "distance_from_l0_m": c.distance_m,
+                        "predicted_dip_m": setup.takeoff.dip_m,
+                        "check4": check4,
+                    }),
                 );
                 Ok(PlanLaunchNext::PickUp(PickUp {
                     choice: LaunchChoice {
@@ -137,13 +184,15 @@ impl PlanLaunch {
                 }))
             }
             Err(LaunchError::NoFeasibleLaunch { examined, rejected }) => {
-                let message = format!(
-                    "no feasible launch among {examined} candidates ({} blocked, {} takeoff-unsafe, {} unreachable, {} without a path)",
-                    rejected.blocked,
-                    rejected.takeoff_unsafe,
-                    rejected.unreachable,
-                    rejected.path_infeasible
-                );
+                let message =
+                    format!("no feasible launch among {examined} candidates ({rejected})");
+                if let Some(next) = self.reposition(ctx, &message) {
+                    return Ok(next);
+                }
+                let message = match ctx.repositions.len() {
+                    0 => message,
+                    n => format!("{message}, after {n} repositions"),
+                };
                 let fault = ctx.fail(AbortCause::NoFeasibleLaunch, "search for a launch", message);
                 Ok(PlanLaunchNext::Aborted(Aborted { fault }))
             }

@@ -1,6 +1,8 @@
 //! Reconstruct: map the launch region from the planned viewpoints (the
 //! paper's Figure 5), starting with a capture from rest, then back to
-//! rest.
+//! rest. After a reposition the map already holds the region (it is fixed
+//! in the world): only the views that would still observe unknown voxels
+//! of it are taken again.
 
 use std::sync::Arc;
 
@@ -12,7 +14,7 @@ use super::{
     PlanLaunch, ReconstructNext, at_joints, checker, move_arm, planner_params, rest_joints,
 };
 use crate::map::OccupancyMap;
-use crate::planning::{ViewpointRequest, plan_viewpoints};
+use crate::planning::{ViewpointRequest, plan_viewpoints, unknown_in_view};
 use crate::site::{DockPlate, Site, Tool};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault};
@@ -26,7 +28,15 @@ const MIN_RANGE_M: f64 = 0.25;
 #[derive(Debug)]
 pub struct Reconstruct {
     pub site: Site,
+    /// The map built before a reposition, which this mapping adds to.
+    pub map: Option<Arc<OccupancyMap>>,
 }
+
+/// After a reposition, a view is taken again when it would observe at
+/// least this share of the launch region's unknown voxels ...
+const RESCAN_SHARE: f64 = 0.01;
+/// ... and at least this many of them.
+const RESCAN_MIN_VOXELS: usize = 8;
 
 /// What the mapping did, for the record.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -35,34 +45,70 @@ pub struct MappingReport {
     pub views_captured: usize,
     pub skipped: Vec<String>,
     pub frames_dropped: u32,
+    /// After a reposition: the views passed over, which would have
+    /// observed too few unknown voxels of the region.
+    pub views_not_needed: usize,
 }
 
 impl Reconstruct {
     pub async fn run(self, ctx: &mut Ctx) -> Result<ReconstructNext, Fault> {
         let mission = ctx.mission.clone();
-        let mut map = OccupancyMap::new(mission.launch.voxel_m)
-            .map_err(|e| ctx.fail(AbortCause::Internal, "create the map", e.to_string()))?;
-        // Frames are integrated off the runtime, at the lowest priority;
-        // two walking threads give the same map in about half the time.
-        map.set_insert_threads(std::thread::available_parallelism().map_or(1, |n| n.get().min(2)));
-        let mut map = Arc::new(map);
+        let rescan = self.map.is_some();
+        let mut map = match &self.map {
+            Some(map) => map.clone(),
+            None => {
+                let mut map = OccupancyMap::new(mission.launch.voxel_m)
+                    .map_err(|e| ctx.fail(AbortCause::Internal, "create the map", e.to_string()))?;
+                // Frames are integrated off the runtime, at the lowest
+                // priority; two walking threads give the same map in about
+                // half the time.
+                map.set_insert_threads(
+                    std::thread::available_parallelism().map_or(1, |n| n.get().min(2)),
+                );
+                Arc::new(map)
+            }
+        };
         let mut report = MappingReport::default();
         let dropped_before = ctx.devices.camera.frames_dropped();
+        let rest = rest_joints(ctx);
+        let kin = ctx.carrier.arm_kinematics();
+        let tool_from_camera = ctx.carrier.camera.gripper_from_camera;
+        let world_from_rest_camera =
+            self.site.world_from_arm() * kin.base_from_tool(&rest) * tool_from_camera;
+        // What a view must still observe after a reposition to be taken.
+        let region = self.site.launch_region(0.0);
+        let needed = {
+            let unknown = map
+                .voxels_in_box(&region, crate::map::VoxelState::Unknown)
+                .len();
+            let share = (unknown as f64 * RESCAN_SHARE).ceil() as usize;
+            share.max(RESCAN_MIN_VOXELS)
+        };
+        let max_range_m = mission.mapping.max_range_m;
+        let gain = move |map: &OccupancyMap, world_from_camera: &mavlaunch_hal::Pose| {
+            unknown_in_view(map, world_from_camera, &region, MIN_RANGE_M, max_range_m)
+        };
         // From the rest pose first: it sees the launch region from the
         // carrier's side.
-        let rest = rest_joints(ctx);
-        self.capture_into(ctx, &mut map, &mut report, "rest")
-            .await?;
+        let rest_needed = !rescan || {
+            let owned = map.clone();
+            ctx.compute("judge the view from rest", move |_| {
+                gain(&owned, &world_from_rest_camera) >= needed
+            })
+            .await?
+        };
+        if rest_needed {
+            self.capture_into(ctx, &mut map, &mut report, "rest")
+                .await?;
+        } else {
+            report.views_not_needed += 1;
+        }
 
         ctx.enter_step("PlanViews").await?;
         // Before the launch region is mapped, the only unknown space the
         // arm must not enter is that region itself.
         let views_checker =
             checker(ctx, &self.site, &map, Tool::OpenEmpty, DockPlate::Included).await?;
-        let kin = ctx.carrier.arm_kinematics();
-        let tool_from_camera = ctx.carrier.camera.gripper_from_camera;
-        let world_from_rest_camera =
-            views_checker.world_from_arm() * kin.base_from_tool(&rest) * tool_from_camera;
         let request = ViewpointRequest {
             l0_in_world: self.site.world_from_l0() * Point3::origin(),
             base_yaw_rad: mavlaunch_hal::math::yaw_of(&self.site.world_from_base().rotation),
@@ -81,7 +127,7 @@ impl Reconstruct {
                 plan_viewpoints(&views_checker, &request, &params, Some(cancel))
             })
             .await?;
-        let views = planned
+        let mut views = planned
             .map_err(|e| ctx.fail(AbortCause::NoPath, "plan the viewpoints", e.to_string()))?;
         report.views_planned = views.views.len();
         for (az, el) in &views.unreachable {
@@ -91,11 +137,33 @@ impl Reconstruct {
                 el.to_degrees()
             ));
         }
+        if rescan {
+            let before = views.views.len();
+            let owned = map.clone();
+            views.views = ctx
+                .compute("choose the views still needed", move |_| {
+                    views
+                        .views
+                        .into_iter()
+                        .filter(|v| gain(&owned, &v.world_from_camera) >= needed)
+                        .collect()
+                })
+                .await?;
+            report.views_not_needed += before - views.views.len();
+        }
         ctx.note(
             format!(
-                "{} viewpoints planned, {} unreachable",
-                views.views.len(),
-                views.unreachable.len()
+                "{} viewpoints planned, {} unreachable{}",
+                report.views_planned,
+                views.unreachable.len(),
+                if rescan {
+                    format!(
+                        "; after the reposition {} of them still needed (each observing at least {needed} unknown voxels of the launch region)",
+                        views.views.len()
+                    )
+                } else {
+                    String::new()
+                }
             ),
             json!({}),
         );
