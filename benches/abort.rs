@@ -10,6 +10,15 @@
 //! commands the stop), and while the state itself runs the launch search
 //! on a `compute` thread, as PlanLaunch does (`guarded` drops it, and the
 //! runner stops the arm before it records anything).
+//!
+//! The search the state runs is the whole region classified with paths
+//! (`plan --paths`: checks 1-4 on every candidate, tens of seconds), not
+//! Algorithm 1's first launch, which now ends in about as long as the
+//! abort takes to arrive (1-4 ms in). Each abort asserts that the search
+//! it interrupts has not finished when the abort is sent.
+//!
+//! `cargo bench --bench abort -- --test`: the short mode (CI), a few
+//! aborts per path, no timing bound but the hold's.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -19,7 +28,7 @@ use std::time::Duration;
 
 use mavlaunch::config::{self, Carrier};
 use mavlaunch::devices::sim_config;
-use mavlaunch::launch::{LaunchSetup, find_launch};
+use mavlaunch::launch::{LaunchError, LaunchSetup, classify_region, find_launch};
 use mavlaunch::map::{Aabb, OccupancyMap};
 use mavlaunch::recording::{Recording, Sample};
 use mavlaunch::supervisor::context::{
@@ -30,9 +39,18 @@ use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
 use mavlaunch_hal::sim::{CommandLog, SimCarrier};
 use mavlaunch_hal::{Device, Pose};
 
+/// Aborts per path; [`SHORT_ABORTS`] in the short mode.
 const ABORTS: usize = 1000;
+const SHORT_ABORTS: usize = 5;
 
 fn main() {
+    // `-- --test`, as criterion's benches take it: a few aborts, to show
+    // that every path still ends in an abort, with no timing bound.
+    let short = std::env::args().any(|a| a == "--test");
+    let aborts = if short { SHORT_ABORTS } else { ABORTS };
+    // Waits that bound nothing measured: generous in the short mode, where
+    // the machine may be busy with anything.
+    let stop_wait = Duration::from_secs(if short { 60 } else { 2 });
     let carrier = Carrier::builtin();
     let mission = config::load_mission("missions/lab-mockup.toml").expect("mission");
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").expect("scene");
@@ -100,48 +118,43 @@ fn main() {
         let sim = SimCarrier::new(sim_config(&carrier, scene, Pose::identity(), 1)).expect("sim");
         let log = sim.log();
         let mut arm = sim.arm;
-        let mut latencies_us = Vec::with_capacity(ABORTS);
-        let mut planning_us = Vec::with_capacity(ABORTS);
-        for i in 0..ABORTS {
+        let mut latencies_us = Vec::with_capacity(aborts);
+        let mut planning_us = Vec::with_capacity(aborts);
+        for i in 0..aborts {
             let q = arm.state().await.expect("state").positions_rad;
             let trajectory = JointTrajectory::new(0.002, vec![q; 5000]).expect("trajectory");
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
             let clock = HoldClock::default();
             let heartbeat = Heartbeat::default();
-            let sender = abort_later(i, tx);
+            let sender = abort_later(i, tx, None);
             let work = async {
                 arm.execute(&trajectory, &Progress::none())
                     .await
-                    .map_err(|_| unreachable_fault())
+                    .map_err(|e| unreachable_fault(e.to_string()))
             };
             let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
             assert!(
                 matches!(r, Err(Interrupt::Abort(_))),
-                "the abort ends the motion"
+                "the abort ends the motion: {r:?}"
             );
             latencies_us.push(stop_latency_us(&log, sender.await.unwrap()));
             arm.stop().await.expect("stop");
             log.clear();
         }
         // The state runs the launch search itself, as PlanLaunch does.
-        for i in 0..ABORTS {
+        for i in 0..aborts {
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
             let clock = HoldClock::default();
             let heartbeat = Heartbeat::default();
-            let sender = abort_later(i, tx);
-            let search = setup.clone();
-            let work = async {
-                compute(move |cancel| find_launch(&search.problem(), Some(cancel)).is_ok())
-                    .await
-                    .map_err(|_| unreachable_fault())
-            };
+            let (finished, work) = long_search(&setup);
+            let sender = abort_later(i, tx, Some(finished));
             let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
             assert!(
                 matches!(r, Err(Interrupt::Abort(_))),
-                "the abort ends the search"
+                "the abort ends the search: {r:?}"
             );
             // The runner's first act on an interrupt, before any record.
-            tokio::time::timeout(Duration::from_secs(2), arm.stop())
+            tokio::time::timeout(stop_wait, arm.stop())
                 .await
                 .expect("in time")
                 .expect("stop");
@@ -151,24 +164,19 @@ fn main() {
         // The same, the abort sent as the daemon sends an operator's: down
         // the abort line, whose arm stop line stops the arm on the
         // sender's own thread.
-        let mut line_us = Vec::with_capacity(ABORTS);
-        for i in 0..ABORTS {
+        let mut line_us = Vec::with_capacity(aborts);
+        for i in 0..aborts {
             let (line, mut rx) = AbortLine::channel(arm.stop_line().into_iter().collect());
             let clock = HoldClock::default();
             let heartbeat = Heartbeat::default();
-            let sender = abort_line_later(i, line);
-            let search = setup.clone();
-            let work = async {
-                compute(move |cancel| find_launch(&search.problem(), Some(cancel)).is_ok())
-                    .await
-                    .map_err(|_| unreachable_fault())
-            };
+            let (finished, work) = long_search(&setup);
+            let sender = abort_line_later(i, line, finished);
             let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
             assert!(
                 matches!(r, Err(Interrupt::Abort(_))),
-                "the abort ends the search"
+                "the abort ends the search: {r:?}"
             );
-            tokio::time::timeout(Duration::from_secs(2), arm.stop())
+            tokio::time::timeout(stop_wait, arm.stop())
                 .await
                 .expect("in time")
                 .expect("stop");
@@ -182,8 +190,8 @@ fn main() {
         let ros2_us = {
             let (link, client, caller) = ros2_abort_client().await;
             let client = Arc::new(client);
-            let mut ros2_us = Vec::with_capacity(ABORTS);
-            for i in 0..ABORTS {
+            let mut ros2_us = Vec::with_capacity(aborts);
+            for i in 0..aborts {
                 let (line, mut rx) = AbortLine::channel(arm.stop_line().into_iter().collect());
                 let target = line.clone();
                 link.set_abort(Arc::new(move |_caller: &str| {
@@ -195,19 +203,14 @@ fn main() {
                 }));
                 let clock = HoldClock::default();
                 let heartbeat = Heartbeat::default();
-                let sender = ros2_abort_later(i, client.clone());
-                let search = setup.clone();
-                let work = async {
-                    compute(move |cancel| find_launch(&search.problem(), Some(cancel)).is_ok())
-                        .await
-                        .map_err(|_| unreachable_fault())
-                };
+                let (finished, work) = long_search(&setup);
+                let sender = ros2_abort_later(i, client.clone(), finished);
                 let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
                 assert!(
                     matches!(r, Err(Interrupt::Abort(_))),
-                    "the abort ends the search"
+                    "the abort ends the search: {r:?}"
                 );
-                tokio::time::timeout(Duration::from_secs(2), arm.stop())
+                tokio::time::timeout(stop_wait, arm.stop())
                     .await
                     .expect("in time")
                     .expect("stop");
@@ -297,10 +300,12 @@ async fn ros2_abort_client() -> (
 fn ros2_abort_later(
     i: usize,
     client: Arc<TriggerClient>,
+    finished: Arc<AtomicBool>,
 ) -> tokio::task::JoinHandle<tokio::time::Instant> {
     let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
     tokio::spawn(async move {
         tokio::time::sleep(delay).await;
+        assert_running(&finished);
         let t0 = tokio::time::Instant::now();
         let reply = client
             .async_call_service(mavlaunch_hal::ros2::msgs::TriggerRequest::default())
@@ -311,15 +316,20 @@ fn ros2_abort_later(
     })
 }
 
-/// Sends the `i`th abort 1-4 ms from now; the task ends with the instant
-/// it was sent.
+/// Sends the `i`th abort 1-4 ms from now, after asserting that the search
+/// it is meant to interrupt (`finished`, when there is one) still runs;
+/// the task ends with the instant it was sent.
 fn abort_later(
     i: usize,
     tx: tokio::sync::mpsc::UnboundedSender<String>,
+    finished: Option<Arc<AtomicBool>>,
 ) -> tokio::task::JoinHandle<tokio::time::Instant> {
     let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
     tokio::spawn(async move {
         tokio::time::sleep(delay).await;
+        if let Some(finished) = &finished {
+            assert_running(finished);
+        }
         let t0 = tokio::time::Instant::now();
         tx.send("bench".to_owned()).unwrap();
         t0
@@ -327,14 +337,57 @@ fn abort_later(
 }
 
 /// As [`abort_later`], down an abort line.
-fn abort_line_later(i: usize, line: AbortLine) -> tokio::task::JoinHandle<tokio::time::Instant> {
+fn abort_line_later(
+    i: usize,
+    line: AbortLine,
+    finished: Arc<AtomicBool>,
+) -> tokio::task::JoinHandle<tokio::time::Instant> {
     let delay = Duration::from_micros(1000 + (i as u64 * 7919) % 3000);
     tokio::spawn(async move {
         tokio::time::sleep(delay).await;
+        assert_running(&finished);
         let t0 = tokio::time::Instant::now();
         assert!(line.abort("bench"), "the mission listens");
         t0
     })
+}
+
+/// The search the state runs while an abort arrives, as PlanLaunch runs
+/// its computations (`compute`): the whole region classified with paths,
+/// which lasts tens of seconds, so that an abort 1-4 ms in interrupts it.
+/// The flag is raised if the search ever ends by itself.
+fn long_search(
+    setup: &Arc<LaunchSetup>,
+) -> (
+    Arc<AtomicBool>,
+    impl Future<Output = Result<bool, mavlaunch::supervisor::context::Fault>>,
+) {
+    let finished = Arc::new(AtomicBool::new(false));
+    let (search, done) = (setup.clone(), finished.clone());
+    let work = async move {
+        compute(move |cancel| {
+            let r = classify_region(&search.problem(), true, Some(cancel), &mut |_, _| {});
+            // Cancelled is how an interrupted search ends; anything else
+            // means it finished before the abort.
+            if !matches!(r, Err(LaunchError::Cancelled { .. })) {
+                done.store(true, Ordering::SeqCst);
+            }
+            r.is_ok()
+        })
+        .await
+        .map(|(completed, _cost)| completed)
+        .map_err(|e| unreachable_fault(e.to_string()))
+    };
+    (finished, work)
+}
+
+/// The abort is about to be sent: the search it is to interrupt must not
+/// have ended by itself.
+fn assert_running(finished: &AtomicBool) {
+    assert!(
+        !finished.load(Ordering::SeqCst),
+        "the search still runs when the abort is sent"
+    );
 }
 
 /// From `t0` to the first arm stop in `log`, microseconds.
@@ -359,12 +412,12 @@ fn report(what: &str, mut latencies_us: Vec<f64>) {
     );
 }
 
-fn unreachable_fault() -> mavlaunch::supervisor::context::Fault {
+fn unreachable_fault(error: String) -> mavlaunch::supervisor::context::Fault {
     mavlaunch::supervisor::context::Fault {
         cause: mavlaunch::supervisor::AbortCause::DeviceFault { arm_stopped: false },
         state_path: "bench".into(),
         action: "execute".into(),
         attempt: 1,
-        chain: vec!["the benchmark's trajectory failed".into()],
+        chain: vec!["the benchmark's work failed".into(), error],
     }
 }

@@ -7,6 +7,9 @@
 //! Run: `cargo bench --bench robotiq_release`. Each open follows a close
 //! that was started and dropped 20 ms before, so the fingers are moving
 //! and the link is idle (the dropped close's last read has finished).
+//!
+//! `cargo bench --bench robotiq_release -- --test`: the short mode (CI),
+//! 10 opens each, waiting up to 1 s for each write instead of 15 ms.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -23,13 +26,21 @@ use mavlaunch_hal::sim::SimCarrier;
 use mavlaunch_hal::{Device, Pose};
 
 const OPENS: usize = 1000;
+const SHORT_OPENS: usize = 10;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
     sorted[i]
 }
 
-async fn measure(urcap: bool) -> Vec<f64> {
+/// How many opens, and how long each may take to reach the gripper.
+#[derive(Clone, Copy)]
+struct Mode {
+    opens: usize,
+    open_wait: Duration,
+}
+
+async fn measure(urcap: bool, mode: Mode) -> Vec<f64> {
     let carrier = Carrier::builtin();
     let scene = mavlaunch::config::load_scene("missions/scenes/lab-mockup.toml").expect("scene");
     let sim = SimCarrier::new(sim_config(&carrier, scene, Pose::identity(), 1)).expect("sim");
@@ -55,19 +66,19 @@ async fn measure(urcap: bool) -> Vec<f64> {
         .await
         .expect("connect");
     gripper.activate().await.expect("activate");
-    let mut latencies = Vec::with_capacity(OPENS);
-    for _ in 0..OPENS {
+    let mut latencies = Vec::with_capacity(mode.opens);
+    for _ in 0..mode.opens {
         let _ = tokio::time::timeout(Duration::from_millis(20), gripper.close(40.0, 0.25)).await;
         tokio::time::sleep(Duration::from_millis(5)).await;
         let opens_before = log.count(Device::Gripper, "open");
         let t0 = tokio::time::Instant::now();
-        let _ = tokio::time::timeout(Duration::from_millis(15), gripper.open()).await;
+        let _ = tokio::time::timeout(mode.open_wait, gripper.open()).await;
         let records = log.of(Device::Gripper);
         let open = records
             .iter()
             .filter(|r| r.command == "open")
             .nth(opens_before)
-            .expect("the open reached the gripper within 15 ms");
+            .expect("the open reached the gripper in time");
         latencies.push(open.at.duration_since(t0).as_secs_f64() * 1e6);
     }
     drop(handle);
@@ -75,6 +86,17 @@ async fn measure(urcap: bool) -> Vec<f64> {
 }
 
 fn main() {
+    let mode = if std::env::args().any(|a| a == "--test") {
+        Mode {
+            opens: SHORT_OPENS,
+            open_wait: Duration::from_secs(1),
+        }
+    } else {
+        Mode {
+            opens: OPENS,
+            open_wait: Duration::from_millis(15),
+        }
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -84,10 +106,11 @@ fn main() {
         ("URCap socket (SET line)", true),
         ("Modbus RTU over TCP (FC16)", false),
     ] {
-        let mut us = runtime.block_on(measure(urcap));
+        let mut us = runtime.block_on(measure(urcap, mode));
         us.sort_by(f64::total_cmp);
         println!(
-            "release open -> register write, {name}: {OPENS} opens, p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+            "release open -> register write, {name}: {} opens, p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+            us.len(),
             percentile(&us, 0.5),
             percentile(&us, 0.99),
             us[us.len() - 1]

@@ -10,7 +10,8 @@
 //! - tracking error: the largest joint distance between a set point and
 //!   where the simulated arm stood at the end of the cycle that took it.
 //!
-//! Run: `cargo bench --bench ur_stream`.
+//! Run: `cargo bench --bench ur_stream`. `-- --test`: the short mode
+//! (CI), one trajectory and five aborts, no timing bound.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -45,6 +46,12 @@ fn swing(from: [f64; 6], delta_rad: f64, duration_s: f64) -> JointTrajectory {
 }
 
 fn main() {
+    let short = std::env::args().any(|a| a == "--test");
+    let (trajectories, aborts) = if short {
+        (1, 5)
+    } else {
+        (TRAJECTORIES, ABORTS)
+    };
     let carrier = Carrier::builtin();
     let mission = config::load_mission("missions/lab-mockup.toml").expect("mission");
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").expect("scene");
@@ -92,7 +99,7 @@ fn main() {
         let mut setpoints = 0usize;
         let mut late = 0usize;
         let mut failed = 0usize;
-        for i in 0..TRAJECTORIES {
+        for i in 0..trajectories {
             let q = arm.state().await.expect("state").positions_rad;
             let delta = if i % 2 == 0 { 0.6 } else { -0.6 };
             let t = swing(q, delta, 3.0);
@@ -116,8 +123,8 @@ fn main() {
             }
             setpoints += taken.len() - before;
         }
-        let mut abort_us = Vec::with_capacity(ABORTS);
-        for i in 0..ABORTS {
+        let mut abort_us = Vec::with_capacity(aborts);
+        for i in 0..aborts {
             let q = arm.state().await.expect("state").positions_rad;
             let t = swing(q, if i % 2 == 0 { 0.2 } else { -0.2 }, 1.0);
             let cut_after = Duration::from_micros(50_000 + (i as u64 * 7919) % 100_000);

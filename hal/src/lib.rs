@@ -5,8 +5,11 @@
 //! kinematics, the MAV's takeoff model (`takeoff`), the device traits
 //! (`device`) with their one error type (`error`), the simulated carrier
 //! (`sim`), the Tello SDK driver and simulator (`tello`), the Robotiq
-//! gripper's drivers and simulator (`robotiq`) and the RealSense L515's
-//! recordings and live camera (`realsense`).
+//! gripper's drivers and simulator (`robotiq`), the RealSense L515's
+//! recordings and live camera (`realsense`), the UR arm's RTDE and
+//! dashboard driver and simulator (`ur`), the mobile base through Nav2 and
+//! its simulator (`nav2`), and the ROS 2 layer they and the executive's
+//! bridge share (`ros2`).
 //! It never depends on the mission executive (`mavlaunch`): dependencies point
 //! one way, from the executive to here.
 

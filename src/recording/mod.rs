@@ -19,7 +19,7 @@ mod messages;
 mod video;
 pub(crate) mod writer;
 
-pub use live::{Live, LiveError};
+pub use live::{Live, LiveError, LiveOptions};
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -339,12 +339,29 @@ impl Elbow {
     }
 }
 
+/// The elbow joint's index: at ±π (and every odd multiple) the forearm
+/// folds back through the upper arm, so no motion crosses it.
+const ELBOW: usize = 2;
+
 /// `q` with each joint moved by whole turns to the representative within
-/// the limits nearest the seed's value; `None` if a joint has none.
+/// the limits nearest the seed's value; `None` if a joint has none. The
+/// elbow keeps to the seed's side of its fold: its representative lies
+/// between the same odd multiples of π as the seed's elbow when the limits
+/// allow one there (the one nearest the seed could lie across the fold,
+/// where no path from the seed leads), else the nearest as for the others.
 pub(crate) fn wrap_into_limits(q: &Joints, limits: &JointLimits, seed: &Joints) -> Option<Joints> {
     let mut out = [0.0; 6];
     for j in 0..6 {
         let (lo, hi) = (limits.min_rad[j], limits.max_rad[j]);
+        if j == ELBOW {
+            // Band k holds ((2k-1)π, (2k+1)π].
+            let band = |v: f64| (v / std::f64::consts::TAU).round();
+            let v = q[j] + (band(seed[j]) - band(q[j])) * std::f64::consts::TAU;
+            if lo <= v && v <= hi {
+                out[j] = v;
+                continue;
+            }
+        }
         // The nearest in-limit value to the seed is the nearest to the
         // seed clamped into the limits.
         let target = seed[j].max(lo).min(hi);

@@ -405,6 +405,44 @@ fn wrapping_picks_the_nearest_turn_within_the_limits() {
     assert!(wrap_into_limits(&[2.0; 6], &narrow, &[0.0; 6]).is_none());
 }
 
+/// The elbow never crosses its fold at ±π: from a seed's elbow at 2.7 rad,
+/// an elbow of −2.77 rad stays there (5.5 rad away, through the straight
+/// arm) rather than becoming 3.51 rad (0.8 rad away, but across the fold,
+/// where the forearm would pass through the upper arm). The other joints
+/// still take the nearest turn.
+#[test]
+fn the_elbow_keeps_to_the_seeds_side_of_its_fold() {
+    let limits = JointLimits::ur_default();
+    let seed = [2.7; 6];
+    let q = [-2.77; 6];
+    let Some(w) = wrap_into_limits(&q, &limits, &seed) else {
+        panic!("fits")
+    };
+    assert!((w[2] - -2.77).abs() < 1e-12, "{w:?}");
+    assert!((w[0] - (-2.77 + TAU)).abs() < 1e-12, "{w:?}");
+    // A seed just beyond the fold (3.3 rad) keeps its elbows there where
+    // the limits allow (±3π): 2.9 rad becomes 2.9 + 2π, not 2.9 (0.4 rad
+    // away, across the fold).
+    let wide = JointLimits {
+        min_rad: [-3.0 * PI; 6],
+        max_rad: [3.0 * PI; 6],
+    };
+    let Some(w) = wrap_into_limits(&[2.9; 6], &wide, &[3.3; 6]) else {
+        panic!("fits")
+    };
+    assert!((w[2] - (2.9 + TAU)).abs() < 1e-12, "{w:?}");
+    assert!((w[0] - 2.9).abs() < 1e-12, "{w:?}");
+    // No representative on the seed's side within the limits: the nearest.
+    let narrow = JointLimits {
+        min_rad: [-4.0; 6],
+        max_rad: [4.0; 6],
+    };
+    let Some(w) = wrap_into_limits(&[0.5; 6], &narrow, &[4.0; 6]) else {
+        panic!("fits")
+    };
+    assert!((w[2] - 0.5).abs() < 1e-12, "{w:?}");
+}
+
 fn model() -> impl Strategy<Value = DhParams> {
     prop_oneof![
         Just(DhParams::ur3e()),

@@ -20,6 +20,9 @@ use super::world::Shared;
 pub const BASE_STEP: Duration = Duration::from_millis(50);
 
 /// The heights above the ground (m) at which the footprint is checked.
+/// Directions drawn for an arrival error before the base stops on its goal.
+const ARRIVAL_DRAWS: usize = 16;
+
 pub const FOOTPRINT_HEIGHTS_M: [f64; 4] = [0.05, 0.15, 0.25, 0.4];
 
 /// The simulated mobile base.
@@ -85,12 +88,16 @@ impl SimBase {
 
     /// Whether a base standing at (x, y) on ground height `ground_z` has
     /// its footprint inside something solid (the floor itself excepted).
+    /// Whether the footprint at (x, y) touches the scene: its centre and two
+    /// rings of points (the rim and half way in) at a few heights.
     fn footprint_blocked(&self, x: f64, y: f64, ground_z: f64) -> bool {
-        let scene = &self.shared.config.scene;
+        let scene = self.shared.scene();
         let r = self.shared.config.base.footprint_radius_m;
-        let rim = (0..16).map(|k| {
-            let a = TAU * k as f64 / 16.0;
-            (x + r * a.cos(), y + r * a.sin())
+        let rim = [r, 0.5 * r].into_iter().flat_map(|r| {
+            (0..16).map(move |k| {
+                let a = TAU * k as f64 / 16.0;
+                (x + r * a.cos(), y + r * a.sin())
+            })
         });
         std::iter::once((x, y)).chain(rim).any(|(px, py)| {
             FOOTPRINT_HEIGHTS_M.iter().any(|h| {
@@ -123,7 +130,7 @@ impl MobileBase for SimBase {
         }
         let start = lock(&self.shared.world).world_from_base;
         let ground_z = start.translation.vector.z;
-        let scene = &self.shared.config.scene;
+        let scene = self.shared.scene();
         let in_bounds = |x: f64, y: f64| {
             x >= scene.bounds_min_m.x
                 && x <= scene.bounds_max_m.x
@@ -149,7 +156,11 @@ impl MobileBase for SimBase {
             ));
         }
 
-        // Where it really stops: the goal moved by the arrival error.
+        // Where it really stops: the goal moved by the arrival error, in a
+        // direction drawn from the seed. A real base never stops inside an
+        // obstacle: a direction whose footprint is blocked is drawn again,
+        // and where none of a few draws is free the base stops on its goal
+        // (whose footprint was checked free).
         self.drives += 1;
         let config = &self.shared.config.base;
         let (goal, goal_yaw) = if config.arrival_error_m > 0.0 || config.arrival_yaw_error_rad > 0.0
@@ -157,17 +168,20 @@ impl MobileBase for SimBase {
             let mut rng = ChaCha8Rng::seed_from_u64(self.shared.config.seed);
             rng.set_stream(self.drives);
             let unit = |rng: &mut ChaCha8Rng| (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-            let direction = unit(&mut rng) * TAU;
-            let side = if unit(&mut rng) < 0.5 { -1.0 } else { 1.0 };
             let e = config.arrival_error_m;
-            (
-                Vector3::new(
-                    goal.x + e * direction.cos(),
-                    goal.y + e * direction.sin(),
-                    goal.z,
-                ),
-                goal_yaw + side * config.arrival_yaw_error_rad,
-            )
+            let stop = (0..ARRIVAL_DRAWS)
+                .map(|_| {
+                    let direction = unit(&mut rng) * TAU;
+                    Vector3::new(
+                        goal.x + e * direction.cos(),
+                        goal.y + e * direction.sin(),
+                        goal.z,
+                    )
+                })
+                .find(|p| in_bounds(p.x, p.y) && !self.footprint_blocked(p.x, p.y, ground_z))
+                .unwrap_or(goal);
+            let side = if unit(&mut rng) < 0.5 { -1.0 } else { 1.0 };
+            (stop, goal_yaw + side * config.arrival_yaw_error_rad)
         } else {
             (goal, goal_yaw)
         };

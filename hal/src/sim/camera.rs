@@ -130,7 +130,7 @@ impl DepthCamera for SimCamera {
             self.shared.world_from_camera(&w)
         };
         let points = render(
-            &self.shared.config.scene,
+            &self.shared.scene(),
             &world_from_camera,
             self.camera_config(),
             &self.intrinsics(),

@@ -50,7 +50,8 @@ pub struct SimBaseConfig {
     pub footprint_radius_m: f64,
     /// How far from its goal the base stops (a real base's localisation
     /// and control error): exactly this far, in a direction drawn from the
-    /// seed for each drive.
+    /// seed for each drive among those whose footprint is free (on the
+    /// goal when none of 16 draws is).
     pub arrival_error_m: f64,
     /// How far from the goal's heading it stops: exactly this much, to a
     /// side drawn from the seed.

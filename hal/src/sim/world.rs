@@ -53,6 +53,9 @@ pub(crate) struct WorldState {
 #[derive(Debug)]
 pub(crate) struct Shared {
     pub config: SimCarrierConfig,
+    /// The world as it is now: the configuration's scene and the boxes that
+    /// appeared since ([`Shared::add_box`]).
+    scene: Mutex<Arc<Scene>>,
     pub world: Mutex<WorldState>,
     pub faults: Mutex<Faults>,
     pub log: CommandLog,
@@ -87,6 +90,7 @@ impl Shared {
         let (arm_state, _) = watch::channel(arm_state_of(&state));
         Self {
             faults: Mutex::new(Faults::new(&config.faults)),
+            scene: Mutex::new(Arc::new(config.scene.clone())),
             config,
             world: Mutex::new(state),
             log: CommandLog::new(),
@@ -117,6 +121,20 @@ impl Shared {
             ));
         }
         Ok(effect)
+    }
+
+    /// The scene as it is now.
+    pub(crate) fn scene(&self) -> Arc<Scene> {
+        lock(&self.scene).clone()
+    }
+
+    /// A box appears in the world (an obstacle that was not there: a hand,
+    /// a box moved into the way); every sensor sees it from now on.
+    pub(crate) fn add_box(&self, b: crate::SceneBox) {
+        let mut scene = lock(&self.scene);
+        let mut next = scene.as_ref().clone();
+        next.boxes.push(b);
+        *scene = Arc::new(next);
     }
 
     pub(crate) fn world_from_gripper(&self, w: &WorldState) -> Pose {
@@ -180,8 +198,14 @@ impl SimWorld {
         f(&self.shared, &w)
     }
 
-    pub fn scene(&self) -> &Scene {
-        &self.shared.config.scene
+    /// The scene as it is now (boxes that appeared included).
+    pub fn scene(&self) -> Arc<Scene> {
+        self.shared.scene()
+    }
+
+    /// A box appears in the world now: every sensor sees it from here on.
+    pub fn add_box(&self, b: crate::SceneBox) {
+        self.shared.add_box(b);
     }
 
     pub fn config(&self) -> &SimCarrierConfig {
@@ -264,6 +288,25 @@ impl SimWorld {
         }
         w.mav = MavLocation::Docked;
         true
+    }
+
+    /// A person takes the MAV out of the hand (opening the fingers by
+    /// hand, as the teach pendant's gripper control does) and sets it on
+    /// its dock; wherever else it is, puts it back on the dock. What an
+    /// operator asserts with `confirm --hold --custody docked`.
+    pub fn hand_back_to_dock(&self) {
+        let was_held = {
+            let mut w = lock(&self.shared.world);
+            let held = w.mav == MavLocation::Held;
+            if held {
+                w.gripper_opening_m = self.shared.config.gripper_stroke_m;
+            }
+            w.mav = MavLocation::Docked;
+            held
+        };
+        if was_held {
+            self.shared.publish_held(false);
+        }
     }
 
     /// Puts the MAV somewhere in the world (the drone simulator, once it

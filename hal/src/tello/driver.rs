@@ -537,6 +537,9 @@ impl TelloDriver {
         accept: impl Fn(&str) -> Option<T>,
     ) -> Result<T> {
         let attempts = 1 + self.config.read_retries;
+        // Answers that came but were not one (garbage, or stale).
+        let mut unusable = 0u64;
+        let mut last_unusable = None;
         for attempt in 1..=attempts {
             if check_link {
                 self.ensure_link(&format!("`{command}`"))?;
@@ -550,16 +553,28 @@ impl TelloDriver {
                 if is_error_reply(&reply) {
                     return Err(Error::rejected(
                         Device::Mav,
-                        format!("`{command}`: the drone answered `{reply}`"),
+                        format!(
+                            "`{command}`: the drone answered `{}`",
+                            crate::text::Escaped(&reply)
+                        ),
                     ));
                 }
+                unusable += 1;
+                last_unusable = Some(reply);
             }
             tracing::debug!("tello: `{command}`: no answer (attempt {attempt} of {attempts})");
         }
+        let what = match last_unusable {
+            None => "no answer".to_owned(),
+            Some(last) => format!(
+                "{unusable} answers came but none was one (the last: `{}`)",
+                crate::text::Escaped(&last)
+            ),
+        };
         Err(Error::timeout(
             Device::Mav,
             format!(
-                "`{command}`: no answer in {attempts} attempts of {:?}",
+                "`{command}`: {what} in {attempts} attempts of {:?}",
                 self.config.command_timeout
             ),
         ))
@@ -749,6 +764,7 @@ impl Mav for TelloDriver {
     /// `command_timeout`.
     async fn connect(&mut self) -> Result<()> {
         self.spawn_state_task();
+        let garbage_before = self.counters.parse_errors.load(Ordering::Relaxed);
         self.request_ok("command", false).await?;
         let mut link = self.link_rx.clone();
         let first = tokio::time::timeout(
@@ -761,13 +777,27 @@ impl Mav for TelloDriver {
                 self.connected = true;
                 Ok(())
             }
-            _ => Err(Error::disconnected(
-                Device::Mav,
-                format!(
-                    "connect: `command` answered but no state arrived on port {} in {:?}",
-                    self.state_port, self.config.command_timeout
-                ),
-            )),
+            _ => {
+                let garbage = self
+                    .counters
+                    .parse_errors
+                    .load(Ordering::Relaxed)
+                    .saturating_sub(garbage_before);
+                let what = if garbage == 0 {
+                    "no state arrived".to_owned()
+                } else {
+                    format!(
+                        "{garbage} state datagrams arrived but none was a valid state (garbage; see the debug log)"
+                    )
+                };
+                Err(Error::disconnected(
+                    Device::Mav,
+                    format!(
+                        "connect: `command` answered but {what} on port {} in {:?}",
+                        self.state_port, self.config.command_timeout
+                    ),
+                ))
+            }
         }
     }
 

@@ -1011,3 +1011,76 @@ async fn a_dropped_motion_leaves_the_drone_commanded_to_stop() {
     assert!(!sim.state().motors_on);
     assert_eq!(count(&sim, "stop"), 3);
 }
+
+/// A drone that answers `command` with `ok` and anything else with
+/// garbage, and sends the state port garbage (or, with `valid_state`, a
+/// good state) every 100 ms.
+async fn garbage_drone(state_port: u16, valid_state: bool) -> SocketAddr {
+    let socket = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
+    let addr = socket.local_addr().unwrap();
+    tokio::spawn(async move {
+        let state_to = SocketAddr::from(([127, 0, 0, 1], state_port));
+        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        let mut buf = [0u8; 256];
+        loop {
+            tokio::select! {
+                received = socket.recv_from(&mut buf) => {
+                    let (len, from) = received.unwrap();
+                    let reply: &[u8] = if &buf[..len] == b"command" { b"ok" } else { b"banana\x1b[2J" };
+                    socket.send_to(reply, from).await.unwrap();
+                }
+                _ = tick.tick() => {
+                    let state = TelloState {
+                        pad: None,
+                        pitch_deg: 0, roll_deg: 0, yaw_deg: 0,
+                        vgx_dm_s: 0, vgy_dm_s: 0, vgz_dm_s: 0,
+                        templ_c: 60, temph_c: 62,
+                        tof_cm: 10, h_cm: 0,
+                        bat_pct: 80, baro_m: 100.0,
+                        time_s: 0,
+                        agx_mg: 0.0, agy_mg: 0.0, agz_mg: -1000.0,
+                    }
+                    .to_string();
+                    let datagram = if valid_state { state.as_bytes() } else { b"pitch:x;roll:;;garbage".as_slice() };
+                    let _ = socket.send_to(datagram, state_to).await;
+                }
+            }
+        }
+    });
+    addr
+}
+
+/// State datagrams that arrive but do not parse are not "no state"; nor
+/// are answers that come but are garbage "no answer".
+#[tokio::test(start_paused = true)]
+async fn garbage_is_named_as_garbage_not_as_silence() {
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let drone = garbage_drone(driver.state_port(), false).await;
+    driver.set_drone_addr(drone);
+    let e = driver.connect().await.unwrap_err();
+    let shown = e.to_string();
+    assert_eq!(e.kind(), ErrorKind::Disconnected, "{shown}");
+    assert!(!shown.contains("no state arrived"), "{shown}");
+    assert!(
+        shown.contains("state datagrams arrived but none was a valid state"),
+        "{shown}"
+    );
+
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let drone = scripted_drone(driver.state_port(), true, false).await;
+    driver.set_drone_addr(drone);
+    driver.connect().await.unwrap();
+    // The scripted drone loses `battery?`: silence is "no answer".
+    let e = driver.battery_pct().await.unwrap_err();
+    assert!(e.to_string().contains("no answer in"), "{e}");
+
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let drone = garbage_drone(driver.state_port(), true).await;
+    driver.set_drone_addr(drone);
+    driver.connect().await.unwrap();
+    let e = driver.battery_pct().await.unwrap_err();
+    let shown = e.to_string();
+    assert!(!shown.contains("no answer"), "{shown}");
+    assert!(shown.contains("answers came but none was one"), "{shown}");
+    assert!(shown.contains("banana\\u{1b}[2J"), "{shown}");
+}

@@ -43,7 +43,10 @@ impl Dashboard {
         if !greeting.contains("Dashboard Server") {
             return Err(Error::rejected(
                 Device::Arm,
-                format!("dashboard {addr}: not a UR dashboard server: greeting `{greeting}`"),
+                format!(
+                    "dashboard {addr}: not a UR dashboard server: greeting `{}`",
+                    crate::text::Escaped(&greeting)
+                ),
             ));
         }
         Ok(dashboard)
@@ -109,7 +112,10 @@ impl Dashboard {
         } else {
             Err(Error::rejected(
                 Device::Arm,
-                format!("dashboard: `{command}` answered `{reply}`"),
+                format!(
+                    "dashboard: `{command}` answered `{}`",
+                    crate::text::Escaped(&reply)
+                ),
             ))
         }
     }
@@ -120,7 +126,10 @@ impl Dashboard {
         parse_version(&reply).ok_or_else(|| {
             Error::rejected(
                 Device::Arm,
-                format!("dashboard: `PolyscopeVersion` answered `{reply}`, no version in it"),
+                format!(
+                    "dashboard: `PolyscopeVersion` answered `{}`, no version in it",
+                    crate::text::Escaped(&reply)
+                ),
             )
         })
     }
@@ -134,7 +143,10 @@ impl Dashboard {
             .ok_or_else(|| {
                 Error::rejected(
                     Device::Arm,
-                    format!("dashboard: `robotmode` answered `{reply}`"),
+                    format!(
+                        "dashboard: `robotmode` answered `{}`",
+                        crate::text::Escaped(&reply)
+                    ),
                 )
             })
     }
@@ -148,7 +160,10 @@ impl Dashboard {
             .ok_or_else(|| {
                 Error::rejected(
                     Device::Arm,
-                    format!("dashboard: `safetystatus` answered `{reply}`"),
+                    format!(
+                        "dashboard: `safetystatus` answered `{}`",
+                        crate::text::Escaped(&reply)
+                    ),
                 )
             })
     }
@@ -161,7 +176,10 @@ impl Dashboard {
             "false" => Ok(false),
             _ => Err(Error::rejected(
                 Device::Arm,
-                format!("dashboard: `is in remote control` answered `{reply}`"),
+                format!(
+                    "dashboard: `is in remote control` answered `{}`",
+                    crate::text::Escaped(&reply)
+                ),
             )),
         }
     }

@@ -567,3 +567,91 @@ async fn a_watchdog_stop_left_from_an_earlier_motion_does_not_fail_the_next() {
         .await
         .expect("moves after a watchdog stop");
 }
+
+/// A "dashboard" whose greeting carries ESC and NUL bytes: refused, and
+/// the greeting named with its control characters escaped, so printing
+/// the error drives no terminal.
+#[tokio::test]
+async fn a_greeting_with_control_bytes_is_refused_escaped() {
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    tokio::spawn(async move {
+        if let Ok((mut s, _)) = listener.accept().await {
+            let _ = s.write_all(b"\x1b[2J\x00evil\x1b]0;title\x07\n").await;
+            tokio::time::sleep(Duration::from_secs(2)).await;
+        }
+    });
+    let e = dashboard::Dashboard::connect(addr, Duration::from_secs(2))
+        .await
+        .expect_err("not a dashboard");
+    let shown = e.to_string();
+    assert!(!shown.chars().any(char::is_control), "{shown:?}");
+    assert!(shown.contains("\\u{1b}[2J\\u{0}evil"), "{shown}");
+}
+
+/// The simulator stalled (its cycle task held off the model, as when the
+/// process is descheduled) catches the late cycles up, and every one of
+/// them reaches an RTDE client as a data package, not only the last.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cycles_caught_up_after_a_stall_each_reach_the_rtde_client() {
+    let (sim, _world) = simulator(UrFaults::default(), 3).await;
+    let mut stream = tokio::net::TcpStream::connect(sim.rtde)
+        .await
+        .expect("rtde");
+    for p in [
+        Package::RequestProtocolVersion {
+            version: rtde::PROTOCOL_VERSION,
+        },
+        Package::SetupOutputs {
+            frequency_hz: 500.0,
+            names: vec!["timestamp".into()],
+        },
+        Package::Start,
+    ] {
+        stream
+            .write_all(&p.encode().expect("encodes"))
+            .await
+            .expect("send");
+    }
+    let mut data = 0usize;
+    let mut first_cycle = None;
+    let mut stalls = 0;
+    let counted = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            match rtde::read_package(&mut stream, Sender::Controller).await {
+                Ok(Package::Data { .. }) => {
+                    if first_cycle.is_none() {
+                        // Counting from the cycle of the first package.
+                        first_cycle = Some(sim.model.cycle());
+                        continue;
+                    }
+                    data += 1;
+                    // Every 100 packages, hold the model 40 ms (20 cycles).
+                    if data.is_multiple_of(100) && stalls < 5 {
+                        stalls += 1;
+                        let model = sim.model.clone();
+                        tokio::task::spawn_blocking(move || {
+                            let _held = model.lock();
+                            std::thread::sleep(Duration::from_millis(40));
+                        });
+                    }
+                    if data >= 1000 {
+                        return;
+                    }
+                }
+                Ok(_) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+    })
+    .await;
+    assert!(counted.is_ok(), "1,000 packages within 10 s");
+    let cycles = sim.model.cycle() - first_cycle.expect("a first package");
+    assert_eq!(stalls, 5);
+    // A package or two may be on the way at either end; each lost burst
+    // would be about 20.
+    assert!(
+        cycles.abs_diff(data as u64) <= 3,
+        "{cycles} cycles ran, {data} packages arrived"
+    );
+}

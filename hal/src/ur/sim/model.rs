@@ -20,6 +20,9 @@ use super::stock::StockProgram;
 
 /// The controller's cycle: 500 Hz.
 pub const CYCLE: Duration = Duration::from_millis(2);
+/// Cycles a client's connection may fall behind before it loses any: the
+/// model's catch-up limit (50 cycles) and as many again.
+const SNAPSHOT_BACKLOG: usize = 128;
 pub(crate) const CYCLE_S: f64 = 0.002;
 
 /// UR robot modes (`robot_mode`).
@@ -189,7 +192,11 @@ pub struct UrModel {
     pub(crate) inner: Arc<Mutex<Controller>>,
     pub(crate) world: SimWorld,
     pub(crate) kinematics: ArmKinematics,
-    pub(crate) snapshots: watch::Sender<Arc<Snapshot>>,
+    /// Every cycle's snapshot, each one (not the latest only, as a watch
+    /// channel would give): a burst of cycles run to catch up after the
+    /// simulator was descheduled reaches every client as that many data
+    /// packages, so the rate counted at the socket is the cycle's.
+    pub(crate) snapshots: broadcast::Sender<Arc<Snapshot>>,
     pub(crate) messages: broadcast::Sender<(String, u8)>,
     pub(crate) generation: watch::Sender<u64>,
 }
@@ -439,17 +446,14 @@ impl UrModel {
             protective_stop_hold: crate::sim::PROTECTIVE_STOP_HOLD,
         };
         let kinematics = config.kinematics.clone();
-        let model = Self {
+        Self {
             inner: Arc::new(Mutex::new(controller)),
             world,
             kinematics,
-            snapshots: watch::channel(Arc::new(Snapshot::empty())).0,
+            snapshots: broadcast::channel(SNAPSHOT_BACKLOG).0,
             messages: broadcast::channel(64).0,
             generation: watch::channel(0).0,
-        };
-        let snapshot = model.snapshot(&lock(&model.inner));
-        model.snapshots.send_replace(Arc::new(snapshot));
-        model
+        }
     }
 
     pub(crate) fn lock(&self) -> MutexGuard<'_, Controller> {
@@ -652,7 +656,8 @@ impl UrModel {
             c.published_at = Instant::now();
         }
         drop(c);
-        self.snapshots.send_replace(Arc::new(snapshot));
+        // No client listening is no error.
+        let _ = self.snapshots.send(Arc::new(snapshot));
     }
 
     fn play_faults(&self, c: &mut Controller) {
@@ -751,28 +756,6 @@ impl UrModel {
             if now > next + CYCLE * 50 {
                 next = now;
             }
-        }
-    }
-}
-
-impl Snapshot {
-    fn empty() -> Self {
-        Self {
-            cycle: 0,
-            q: [0.0; 6],
-            qd: [0.0; 6],
-            target_q: [0.0; 6],
-            target_qd: [0.0; 6],
-            robot_mode: robot_mode::POWER_OFF,
-            safety_mode: safety_mode::NORMAL,
-            safety_status_bits: safety_bits::NORMAL,
-            robot_status_bits: 0,
-            runtime_state: runtime::STOPPED,
-            output_int: [0; REGISTERS as usize],
-            output_double: [0.0; REGISTERS as usize],
-            input_int: [0; REGISTERS as usize],
-            input_double: [0.0; REGISTERS as usize],
-            tcp_pose: [0.0; 6],
         }
     }
 }

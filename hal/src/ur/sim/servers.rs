@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::mpsc;
+use tokio::sync::{broadcast, mpsc};
 use tokio::task::JoinSet;
 
 use crate::ur::rtde::{
@@ -225,6 +225,8 @@ async fn rtde_connection(stream: TcpStream, model: UrModel, held: Held) {
                         push(&mut out, Package::SetupReply { direction: Direction::Input, recipe_id, answers });
                     }
                     Package::Start => {
+                        // From the next cycle on, not the ones before.
+                        snapshots = snapshots.resubscribe();
                         started = !outputs.is_empty() || !inputs.is_empty();
                         push(&mut out, Package::Accepted { kind: rtde::kind::START, accepted: started });
                     }
@@ -248,21 +250,29 @@ async fn rtde_connection(stream: TcpStream, model: UrModel, held: Held) {
                     other => push(&mut out, text(format!("unexpected package `{}`", other.kind() as char), 1)),
                 }
             }
-            changed = snapshots.changed(), if started => {
-                if changed.is_err() {
-                    break;
+            received = snapshots.recv(), if started => {
+                // Every cycle since the last one sent, in order: a burst the
+                // model ran to catch up goes out as that many packages.
+                let mut next = Some(received);
+                let mut closed = false;
+                while let Some(received) = next.take() {
+                    match received {
+                        Ok(s) => data_packages(&mut out, &outputs, &s),
+                        // Over the backlog behind: those cycles are lost to
+                        // this client, as to a real controller's.
+                        Err(broadcast::error::RecvError::Lagged(n)) => {
+                            tracing::debug!(target: "ur_sim", "an RTDE client fell {n} cycles behind");
+                        }
+                        Err(broadcast::error::RecvError::Closed) => closed = true,
+                    }
+                    next = match snapshots.try_recv() {
+                        Ok(s) => Some(Ok(s)),
+                        Err(broadcast::error::TryRecvError::Lagged(n)) => Some(Err(broadcast::error::RecvError::Lagged(n))),
+                        Err(_) => None,
+                    };
                 }
-                let s = snapshots.borrow_and_update().clone();
-                for o in &outputs {
-                    if !s.cycle.is_multiple_of(o.every_cycles) {
-                        continue;
-                    }
-                    let values: Vec<Value> = o.names.iter().zip(&o.recipe.types)
-                        .map(|(n, t)| output_value(&s, n, *t))
-                        .collect();
-                    if let Ok(p) = o.recipe.encode(&values) {
-                        push(&mut out, p);
-                    }
+                if closed {
+                    break;
                 }
             }
             m = messages.recv() => {
@@ -279,6 +289,24 @@ async fn rtde_connection(stream: TcpStream, model: UrModel, held: Held) {
     let mut h = held.lock().unwrap_or_else(PoisonError::into_inner);
     for n in mine {
         h.remove(&n);
+    }
+}
+
+/// The data packages of the outputs due at snapshot `s`'s cycle.
+fn data_packages(out: &mut Vec<u8>, outputs: &[OutputRecipe], s: &Snapshot) {
+    for o in outputs {
+        if !s.cycle.is_multiple_of(o.every_cycles) {
+            continue;
+        }
+        let values: Vec<Value> = o
+            .names
+            .iter()
+            .zip(&o.recipe.types)
+            .map(|(n, t)| output_value(s, n, *t))
+            .collect();
+        if let Ok(p) = o.recipe.encode(&values) {
+            push(out, p);
+        }
     }
 }
 
