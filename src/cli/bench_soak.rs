@@ -6,11 +6,12 @@
 //! state directory. With `--real-time` the daemon is this binary's
 //! `mavlaunch daemon` as a child, on real time and its multi-threaded
 //! runtime, as the service runs it, and the figures are the child's. One
-//! JSON line per mission, then a summary line; exit 1 when resident
-//! memory grew more than 10 % from the fifth mission to the last, or
-//! descriptors or threads changed after the first (on real time by more
-//! than one: a status client's connection or a planner's thread may be
-//! there as a figure is read).
+//! JSON line per mission, then a summary line; exit 1 when, from the
+//! fifth mission on, the median of the later half's resident memory is
+//! more than 10 % above the median of the earlier half's, or
+//! descriptors changed after the first (on real time by more than one: a
+//! status client's connection may be open as a figure is read), or
+//! threads by more than one (a planner's blocking thread may be there).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -29,10 +30,15 @@ use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
 use mavlaunch::devices::{self, CarrierDevices};
 use mavlaunch::supervisor::Custody;
 
-/// The mission from which resident memory must stay flat.
-const FLAT_FROM: u32 = 5;
-/// How much it may grow from there, in percent.
+/// The first mission compared: resident memory rises over the first
+/// four as the allocator's arenas and the binary's pages fill, then levels
+/// off.
+const FLAT_FROM: usize = 5;
+/// How much the later missions' median resident memory may exceed the
+/// earlier ones', in percent.
 const FLAT_WITHIN_PCT: f64 = 10.0;
+/// How far the thread count may move after the first mission.
+const THREAD_SPREAD: u64 = 1;
 
 #[derive(Debug, Args)]
 pub struct SoakArgs {
@@ -152,12 +158,31 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
             .context("starting the runtime")?;
         runtime.block_on(soak(args, carrier, scene, &mission))?
     };
-    let at = |n: u32| rows.iter().find(|r| r["mission"] == n);
-    let rss = |r: Option<&Value>| r.and_then(|r| r["rss_kib"].as_u64()).unwrap_or(0);
-    let from = at(FLAT_FROM.min(args.missions));
-    let last = rows.last();
-    let growth_pct = if rss(from) > 0 {
-        (rss(last) as f64 - rss(from) as f64) * 100.0 / rss(from) as f64
+    // Resident memory read once after a mission swings by a quarter
+    // between missions that did the same (what the last mission left
+    // allocated when it ended: 22 to 37 MB on the paused clock), so one
+    // reading against another says nothing. A leak lifts every later
+    // mission: the median of the later half against the median of the
+    // earlier, from the fifth mission (the first four warm up).
+    let rss: Vec<u64> = rows.iter().filter_map(|r| r["rss_kib"].as_u64()).collect();
+    let median = |v: &[u64]| -> f64 {
+        let mut v = v.to_vec();
+        v.sort_unstable();
+        match v.len() {
+            0 => 0.0,
+            n if n % 2 == 1 => v[n / 2] as f64,
+            n => (v[n / 2 - 1] + v[n / 2]) as f64 / 2.0,
+        }
+    };
+    let from = FLAT_FROM - 1;
+    let half = from + rss.len().saturating_sub(from) / 2;
+    let (earlier, later) = if rss.len() >= from + 2 {
+        (median(&rss[from..half]), median(&rss[half..]))
+    } else {
+        (0.0, 0.0)
+    };
+    let growth_pct = if earlier > 0.0 {
+        (later - earlier) * 100.0 / earlier
     } else {
         0.0
     };
@@ -173,16 +198,21 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
         )
     };
     let (fds, threads) = (after_first("fds"), after_first("threads"));
-    let spread = u64::from(args.real_time);
-    let flat =
-        growth_pct <= FLAT_WITHIN_PCT && fds.1 - fds.0 <= spread && threads.1 - threads.0 <= spread;
+    // On real time a status client's connection may be open as a figure
+    // is read. Threads: a planner's blocking thread may still be there
+    // (tokio keeps an idle one for 10 s), and how many a mission needed at
+    // once depends on timing; a leak grows by one or more every mission.
+    let fd_spread = u64::from(args.real_time);
+    let flat = growth_pct <= FLAT_WITHIN_PCT
+        && fds.1 - fds.0 <= fd_spread
+        && threads.1 - threads.0 <= THREAD_SPREAD;
     println!(
         "{}",
         json!({
             "summary": {
                 "missions": rows.len(),
-                "rss_kib_at": { "from": FLAT_FROM.min(args.missions), "kib": rss(from) },
-                "rss_kib_last": rss(last),
+                "rss_kib_median_earlier": { "missions": [FLAT_FROM, half], "kib": earlier },
+                "rss_kib_median_later": { "missions": [half + 1, rss.len()], "kib": later },
                 "rss_growth_pct": (growth_pct * 10.0).round() / 10.0,
                 "fds_after_first": [fds.0, fds.1],
                 "threads_after_first": [threads.0, threads.1],
@@ -294,6 +324,13 @@ async fn drive(
             .ok()
             .and_then(|b| serde_json::from_slice::<Value>(&b).ok())
             .map_or(Value::Null, |s| s["outcome"].clone());
+        if pid == "self" {
+            // The run's own threads (its writers, the recording's) may
+            // free what they held after the daemon's trim at the mission's
+            // end: what is measured is what is live, not what the
+            // allocator has yet to give back.
+            mavlaunch::resources::return_free_memory();
+        }
         let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count());
         let row = json!({
             "mission": n,
@@ -309,6 +346,11 @@ async fn drive(
             "state_bytes": bytes_under(state_dir),
             "runs_kept": mavlaunch::daemon::retention::runs_on_disk(state_dir).map_or(0, |r| r.len()),
         });
+        // The next mission's peak is its own: the kernel's high-water
+        // mark starts again from what is resident now.
+        if let Err(e) = std::fs::write(format!("/proc/{pid}/clear_refs"), "5") {
+            tracing::warn!("resetting the peak of process {pid}: {e}");
+        }
         println!("{row}");
         rows.push(row);
     }

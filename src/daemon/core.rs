@@ -611,8 +611,16 @@ impl Core {
 
     /// Takes the devices back after a mission: the run's end journaled,
     /// its folder's summary written, the phase settled (a full disk holds
-    /// whatever the mission left).
+    /// whatever the mission left). Then what the mission freed, its
+    /// context and its run folder's writers included, goes back to the
+    /// system, not only to the allocator's arenas
+    /// (resources::return_free_memory).
     pub fn finish(&mut self, running: Running, ended: Ended) {
+        self.settle(running, ended);
+        crate::resources::return_free_memory();
+    }
+
+    fn settle(&mut self, running: Running, ended: Ended) {
         let Ended {
             ctx,
             outcome,
@@ -682,9 +690,6 @@ impl Core {
             recovery: ctx.recovery.clone(),
         });
         self.devices = Some(ctx.devices);
-        // What the mission freed goes back to the system, not only to the
-        // allocator's arenas (resources::return_free_memory).
-        crate::resources::return_free_memory();
     }
 }
 

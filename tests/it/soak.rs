@@ -1,9 +1,12 @@
 //! Missions in a row in one daemon (issue 24, section 9): `mavlaunch bench
-//! soak` on a paused clock, here for 8 missions with three runs kept (the
+//! soak` on a paused clock, here for 16 missions with three runs kept (the
 //! 30-mission run and its figures are in RELIABILITY.md). After the first
-//! mission the process's descriptors and threads stay the same, the disk
-//! stays within what three runs take, and resident memory stays within
-//! 10 % from the fifth mission on.
+//! mission the process's descriptors stay the same and its threads within
+//! one (a planner's blocking thread may outlive its mission), the disk
+//! stays within what three runs take, and from the fifth mission on the
+//! later half's median resident memory stays within 10 % of the earlier
+//! half's (one reading swings by a quarter between missions: the bench's
+//! doc says why).
 
 use serde_json::Value;
 
@@ -12,7 +15,7 @@ use super::daemon::BIN;
 #[test]
 fn missions_in_a_row_keep_descriptors_threads_disk_and_memory_flat() {
     let out = std::process::Command::new(BIN)
-        .args(["bench", "soak", "--missions", "8", "--keep-runs", "3"])
+        .args(["bench", "soak", "--missions", "16", "--keep-runs", "3"])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -22,7 +25,7 @@ fn missions_in_a_row_keep_descriptors_threads_disk_and_memory_flat() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     let (summary, rows) = lines.split_last().unwrap();
-    assert_eq!(rows.len(), 8, "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(rows.len(), 16, "{}", String::from_utf8_lossy(&out.stderr));
     for r in rows {
         assert_eq!(r["outcome"], "completed", "{r}");
     }
@@ -32,12 +35,15 @@ fn missions_in_a_row_keep_descriptors_threads_disk_and_memory_flat() {
         fds[1..].iter().all(|&n| n == fds[1]),
         "descriptors: {fds:?}"
     );
-    assert!(
-        threads[1..].iter().all(|&n| n == threads[1]),
-        "threads: {threads:?}"
+    // A planner's blocking thread may outlive its mission (tokio keeps an
+    // idle one for 10 s): one more, never a growing count.
+    let (lo, hi) = (
+        threads[1..].iter().min().unwrap(),
+        threads[1..].iter().max().unwrap(),
     );
+    assert!(hi - lo <= 1, "threads: {threads:?}");
     assert!(kept[2..].iter().all(|&n| n == 3), "runs kept: {kept:?}");
-    assert!(disk[7] * 2 < disk[2] * 3, "disk: {disk:?}");
+    assert!(disk[15] * 2 < disk[2] * 3, "disk: {disk:?}");
     assert_eq!(summary["summary"]["flat"], true, "{summary}");
     assert!(out.status.success());
 }
