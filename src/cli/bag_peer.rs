@@ -3,7 +3,8 @@
 //!
 //! - `export MISSION --out DIR`: runs the mission on the simulated carrier
 //!   (its seed, its viewpoints) and writes every frame the simulated camera
-//!   delivered as z16 at the L515's depth unit (`frame-NNNN.z16`, raw
+//!   delivered for the mission's map (Reconstruct's, not the last look's)
+//!   as z16 at the L515's depth unit (`frame-NNNN.z16`, raw
 //!   little-endian), the stream's intrinsics and each frame's number,
 //!   timestamp and `world_from_camera` (`frames.json`, and `poses.txt` for
 //!   `map --camera-poses`), and the map the mission built from them
@@ -32,7 +33,8 @@ use mavlaunch::config::{self, CameraBackend, Carrier};
 use mavlaunch::devices;
 use mavlaunch::map::{DEFAULT_MAX_VOXELS, VoxelState, read_bt};
 use mavlaunch::run_folder::{self, RunFolder};
-use mavlaunch::supervisor::context::Ctx;
+use mavlaunch::supervisor::StateId;
+use mavlaunch::supervisor::context::{Ctx, Status};
 use mavlaunch::supervisor::run_mission;
 use mavlaunch_hal::device::{DepthCamera, DepthFrame, Intrinsics};
 use mavlaunch_hal::realsense::{Deprojection, Recording};
@@ -94,11 +96,15 @@ struct Exported {
     world_from_camera: mavlaunch_hal::Pose,
 }
 
-/// The simulated camera, each frame kept with the camera's pose.
+/// The simulated camera, each frame that goes into the mission's map
+/// (Reconstruct's; not the last look's, which the map never takes) kept
+/// with the camera's pose.
 struct Tap {
     inner: Box<dyn DepthCamera>,
     world: SimWorld,
     frames: Arc<Mutex<Vec<Exported>>>,
+    /// The supervisor's status, once it exists: which state captures.
+    status: Arc<Mutex<Option<tokio::sync::watch::Receiver<Status>>>>,
 }
 
 #[async_trait]
@@ -106,6 +112,15 @@ impl DepthCamera for Tap {
     async fn capture(&mut self) -> mavlaunch_hal::Result<DepthFrame> {
         let world_from_camera = self.world.world_from_camera();
         let frame = self.inner.capture().await?;
+        let mapping = self
+            .status
+            .lock()
+            .ok()
+            .and_then(|s| s.as_ref().map(|s| s.borrow().state == StateId::Reconstruct))
+            .unwrap_or(false);
+        if !mapping {
+            return Ok(frame);
+        }
         let z16 = frame
             .points_in_camera
             .points
@@ -169,6 +184,7 @@ fn export(
         .context("starting the runtime")?;
     let frames = Arc::new(Mutex::new(Vec::new()));
     let taken = frames.clone();
+    let status_slot = Arc::new(Mutex::new(None));
     let (intrinsics, outcome) = runtime.block_on(async move {
         let mut started = devices::start(&carrier, scene, mavlaunch_hal::Pose::identity(), seed)
             .await
@@ -180,12 +196,13 @@ fn export(
             inner: camera,
             world,
             frames: taken,
+            status: status_slot.clone(),
         });
         let folder = RunFolder::create(out)?;
         let recorder = folder.recorder()?;
         let (_control_tx, control_rx) = tokio::sync::mpsc::unbounded_channel();
         let (_abort_tx, abort_rx) = tokio::sync::mpsc::unbounded_channel();
-        let (ctx, _status) = Ctx::new(
+        let (ctx, status) = Ctx::new(
             started.devices,
             Arc::new(carrier),
             Arc::new(mission),
@@ -193,6 +210,9 @@ fn export(
             control_rx,
             seed,
         );
+        if let Ok(mut slot) = status_slot.lock() {
+            *slot = Some(status);
+        }
         let mut ctx = ctx.confirming_itself().with_products(folder.sink());
         let outcome = run_mission(&mut ctx, abort_rx).await;
         let summary = run_folder::summary(
