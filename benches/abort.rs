@@ -264,7 +264,7 @@ type TriggerClient = ros2_client::Client<
 async fn ros2_abort_client() -> (
     mavlaunch::ros2::Ros2Link,
     TriggerClient,
-    mavlaunch_hal::nav2::RosNode,
+    mavlaunch_hal::ros2::RosNode,
 ) {
     use mavlaunch_hal::ros2::msgs::{TriggerRequest, TriggerResponse};
     let settings = mavlaunch::config::Ros2Settings {
@@ -275,15 +275,15 @@ async fn ros2_abort_client() -> (
         allow_abort: true,
     };
     let link = mavlaunch::ros2::Ros2Link::start(&settings, true).expect("ROS 2 link");
-    let mut caller = mavlaunch_hal::nav2::start_node(161, true, "/", "bench_caller").expect("node");
+    let mut caller = mavlaunch_hal::ros2::start_node(161, true, "/", "bench_caller").expect("node");
     let client = caller
         .node
         .create_client::<TriggerRequest, TriggerResponse>(
             ros2_client::ServiceMapping::Enhanced,
             &ros2_client::Name::parse("/mavlaunch_bench/abort").expect("name"),
             &ros2_client::ServiceTypeName::new("std_srvs", "Trigger"),
-            mavlaunch_hal::nav2::services_qos(),
-            mavlaunch_hal::nav2::services_qos(),
+            mavlaunch_hal::ros2::services_qos(),
+            mavlaunch_hal::ros2::services_qos(),
         )
         .expect("client");
     tokio::time::timeout(

@@ -19,7 +19,7 @@ use std::time::Duration;
 use mavlaunch::config::Carrier;
 use mavlaunch::devices::sim_config;
 use mavlaunch_hal::device::Gripper;
-use mavlaunch_hal::robotiq::{
+use mavlaunch_hal::gripper::robotiq::{
     RobotiqConfig, RobotiqGripper, RobotiqModel, RobotiqSim, RobotiqSimConfig, Scale, Transport,
 };
 use mavlaunch_hal::sim::SimCarrier;

@@ -25,9 +25,9 @@ use mavlaunch::launch::{LaunchSetup, find_launch};
 use mavlaunch::map::OccupancyMap;
 use mavlaunch::supervisor::context::lower_current_thread_priority;
 use mavlaunch_hal::Pose;
+use mavlaunch_hal::arm::ur::{UrArm, UrConfig, UrFaults, UrModel, UrSim, UrSimConfig};
 use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
 use mavlaunch_hal::sim::SimCarrier;
-use mavlaunch_hal::ur::{UrArm, UrConfig, UrFaults, UrModel, UrSim, UrSimConfig};
 
 const TRAJECTORIES: usize = 10;
 const ABORTS: usize = 200;

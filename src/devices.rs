@@ -11,17 +11,17 @@
 
 use std::net::SocketAddr;
 
+use mavlaunch_hal::arm::ur::{UrArm, UrFaults, UrModel, UrSim, UrSimConfig};
 use mavlaunch_hal::device::{Arm, DepthCamera, Devices, Gripper, Mav, MobileBase};
-use mavlaunch_hal::robotiq::{
+use mavlaunch_hal::gripper::robotiq::{
     RobotiqGripper, RobotiqModel, RobotiqSim, RobotiqSimConfig, Scale, Transport,
+};
+use mavlaunch_hal::mav::tello::{
+    FaultConfig, Grip, TelloDriver, TelloSim, TelloSimConfig, TelloSimHandle,
 };
 use mavlaunch_hal::sim::{
     CommandLog, SimArm, SimBase, SimCamera, SimCarrier, SimCarrierConfig, SimGripper, SimHandles,
 };
-use mavlaunch_hal::tello::{
-    FaultConfig, Grip, TelloDriver, TelloSim, TelloSimConfig, TelloSimHandle,
-};
-use mavlaunch_hal::ur::{UrArm, UrFaults, UrModel, UrSim, UrSimConfig};
 use mavlaunch_hal::{Pose, Scene};
 
 use crate::config::{ArmBackend, BaseBackend, CameraBackend, Carrier, GripperBackend, MavBackend};
@@ -55,7 +55,7 @@ pub enum StartError {
     },
     /// The camera's recording cannot be played.
     #[error("the camera's recording: {0}")]
-    Recording(#[source] mavlaunch_hal::realsense::BagError),
+    Recording(#[source] mavlaunch_hal::camera::realsense::BagError),
 }
 
 /// An in-process protocol simulator: its task ends when this is dropped.
@@ -197,7 +197,7 @@ async fn nav2_base(
 ) -> Result<Box<dyn MobileBase>, StartError> {
     use std::sync::atomic::{AtomicU64, Ordering};
 
-    use mavlaunch_hal::nav2::{Nav2Base, Nav2Sim, Nav2SimConfig};
+    use mavlaunch_hal::base::nav2::{Nav2Base, Nav2Sim, Nav2SimConfig};
 
     static INSTANCES: AtomicU64 = AtomicU64::new(0);
     let settings = &carrier.base.nav2;
@@ -417,9 +417,12 @@ async fn camera_device(
                     "camera.path: the bag backend has no recording".into(),
                 ));
             };
-            let camera =
-                mavlaunch_hal::realsense::BagCamera::open(&bag.path, driver.range_m, bag.pace)
-                    .map_err(StartError::Recording)?;
+            let camera = mavlaunch_hal::camera::realsense::BagCamera::open(
+                &bag.path,
+                driver.range_m,
+                bag.pace,
+            )
+            .map_err(StartError::Recording)?;
             Ok(Box::new(camera))
         }
         CameraBackend::Realsense => realsense_camera(carrier).await,
@@ -428,7 +431,7 @@ async fn camera_device(
 
 #[cfg(feature = "realsense")]
 async fn realsense_camera(carrier: &Carrier) -> Result<Box<dyn DepthCamera>, StartError> {
-    use mavlaunch_hal::realsense::live::{LiveCamera, LiveConfig};
+    use mavlaunch_hal::camera::realsense::live::{LiveCamera, LiveConfig};
     let driver = &carrier.camera.driver;
     let r = &driver.realsense;
     let config = LiveConfig {

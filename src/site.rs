@@ -16,7 +16,7 @@ use std::sync::Arc;
 use nalgebra::{Point3, Translation3, Vector3};
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use crate::collision::{
     CheckerError, CollisionChecker, EnvError, Environment, GripperState, RobotGeometry, ToolSetup,
@@ -100,7 +100,7 @@ pub fn nominal_world_from_base(mission: &Mission) -> Pose {
     let site = mission.site.world_from_site;
     Pose::from_parts(
         Translation3::new(site.translation.x, site.translation.y, 0.0),
-        mavlaunch_hal::math::rotation_z(mavlaunch_hal::math::atan2(
+        mavlaunch_hal::types::math::rotation_z(mavlaunch_hal::types::math::atan2(
             site.rotation.im,
             site.rotation.re,
         )),
@@ -179,10 +179,10 @@ impl Site {
     pub fn world_from_lattice(&self) -> Pose {
         // The C library's transcendentals differ in the last bit between
         // CPUs; these give the same lattice everywhere.
-        let heading_rad = mavlaunch_hal::math::yaw_of(&self.world_from_site.rotation);
+        let heading_rad = mavlaunch_hal::types::math::yaw_of(&self.world_from_site.rotation);
         Pose::from_parts(
             Translation3::from(self.world_from_l0().translation.vector),
-            mavlaunch_hal::math::rotation_z(heading_rad),
+            mavlaunch_hal::types::math::rotation_z(heading_rad),
         )
     }
 

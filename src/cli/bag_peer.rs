@@ -34,8 +34,8 @@ use mavlaunch::map::{DEFAULT_MAX_VOXELS, VoxelState, read_bt};
 use mavlaunch::run_folder::{self, RunFolder};
 use mavlaunch::supervisor::context::Ctx;
 use mavlaunch::supervisor::run_mission;
+use mavlaunch_hal::camera::realsense::{Deprojection, Recording};
 use mavlaunch_hal::device::{DepthCamera, DepthFrame, Intrinsics};
-use mavlaunch_hal::realsense::{Deprojection, Recording};
 use mavlaunch_hal::sim::SimWorld;
 
 /// The L515's depth unit: a z16 count is a quarter millimetre.

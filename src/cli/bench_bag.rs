@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::bail;
 use clap::Args;
 
-use mavlaunch_hal::realsense::{Deprojection, Recording};
+use mavlaunch_hal::camera::realsense::{Deprojection, Recording};
 
 #[derive(Debug, Args)]
 pub struct BagBenchArgs {

@@ -26,7 +26,7 @@ use anyhow::{Context, anyhow};
 use clap::{Args, Subcommand};
 use mavlaunch::config::{self, ArmModel, Carrier};
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::{ArmKinematics, Joints};
+use mavlaunch_hal::models::kinematics::{ArmKinematics, Joints};
 use nalgebra::{Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 
 /// Exit status for bad input, as clap's usage errors.

@@ -20,7 +20,7 @@ use anyhow::{Context, bail};
 use nalgebra::Point3;
 
 use mavlaunch::map::{InsertStats, OccupancyMap, OctoPose, write_bt};
-use mavlaunch_hal::realsense::{Deprojection, Recording};
+use mavlaunch_hal::camera::realsense::{Deprojection, Recording};
 
 /// The L515's depth range: readings outside it are no return.
 const RANGE_M: (f64, f64) = (0.25, 9.0);

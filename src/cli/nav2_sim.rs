@@ -77,9 +77,8 @@ pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
     use anyhow::Context;
 
     use mavlaunch_hal::Pose;
-    use mavlaunch_hal::nav2::{
-        MAX_DOMAIN_ID, Nav2Sim, Nav2SimConfig, Nav2SimFaults, check_frame_id, check_ros_name,
-    };
+    use mavlaunch_hal::base::nav2::{Nav2Sim, Nav2SimConfig, Nav2SimFaults};
+    use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_frame_id, check_ros_name};
     use mavlaunch_hal::sim::SimCarrier;
 
     let carrier = super::sim_args::carrier(args.carrier.as_deref())?;

@@ -23,8 +23,10 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Args;
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::robotiq::registers::obj;
-use mavlaunch_hal::robotiq::{RobotiqModel, RobotiqSim, RobotiqSimConfig, Scale, WireFaults};
+use mavlaunch_hal::gripper::robotiq::registers::obj;
+use mavlaunch_hal::gripper::robotiq::{
+    RobotiqModel, RobotiqSim, RobotiqSimConfig, Scale, WireFaults,
+};
 use mavlaunch_hal::sim::SimCarrier;
 
 use super::sim_args;

@@ -57,8 +57,8 @@ pub fn run(args: &Ros2PeerCheckArgs) -> anyhow::Result<ExitCode> {
     use std::time::Duration;
 
     use anyhow::Context;
-    use mavlaunch_hal::nav2::{MAX_DOMAIN_ID, check_ros_name};
     use mavlaunch_hal::ros2::fibonacci;
+    use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_ros_name};
 
     if args.domain_id > MAX_DOMAIN_ID {
         anyhow::bail!(
@@ -121,8 +121,8 @@ async fn nav2_client(args: &Ros2PeerCheckArgs) -> anyhow::Result<Vec<String>> {
     use std::time::Duration;
 
     use anyhow::Context;
+    use mavlaunch_hal::base::nav2::{Nav2Base, Nav2Config};
     use mavlaunch_hal::device::{MobileBase, Progress};
-    use mavlaunch_hal::nav2::{Nav2Base, Nav2Config};
     use mavlaunch_hal::{ErrorKind, pose_from_xyz_rpy};
 
     let timeout = Duration::from_secs(args.timeout_secs);

@@ -19,7 +19,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use mavlaunch_hal::tello::{FaultConfig, TelloSim, TelloSimConfig};
+use mavlaunch_hal::mav::tello::{FaultConfig, TelloSim, TelloSimConfig};
 
 #[derive(Debug, Args)]
 pub struct TelloSimArgs {

@@ -25,8 +25,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 use mavlaunch_hal::Pose;
+use mavlaunch_hal::arm::ur::{UrFaults, UrModel, UrSim, UrSimConfig};
 use mavlaunch_hal::sim::SimCarrier;
-use mavlaunch_hal::ur::{UrFaults, UrModel, UrSim, UrSimConfig};
 
 use super::sim_args;
 

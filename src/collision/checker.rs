@@ -3,7 +3,7 @@
 use nalgebra::{Point3, Vector3};
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::{ArmKinematics, Joints};
+use mavlaunch_hal::models::kinematics::{ArmKinematics, Joints};
 
 use super::env::Environment;
 use super::geometry::{BaseBox, Body, Part, self_collision_pairs};
@@ -632,7 +632,7 @@ fn center_levers(kin: &ArmKinematics, s: &FlatSphere) -> [f64; 6] {
                 kin.dh.a_m[joint],
                 kin.dh.alpha_rad[joint],
             );
-            let (sa, ca) = mavlaunch_hal::math::sin_cos(alpha);
+            let (sa, ca) = mavlaunch_hal::types::math::sin_cos(alpha);
             let un_twist =
                 |v: Vector3<f64>| Vector3::new(v.x, ca * v.y + sa * v.z, -sa * v.y + ca * v.z);
             let on_axis = un_twist(Vector3::new(-a, 0.0, -d));

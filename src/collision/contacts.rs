@@ -2,7 +2,7 @@
 //! that starts in contact may keep touching until it leaves it (see
 //! `crate::planning::plan_from_contact`).
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use super::checker::{Collision, CollisionChecker};
 use super::geometry::Part;

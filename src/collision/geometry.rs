@@ -10,7 +10,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::DhParams;
+use mavlaunch_hal::models::kinematics::DhParams;
 
 use crate::config::{Carrier, CarrierBox};
 

@@ -206,9 +206,9 @@ fn a_ur10e_gets_the_layout_stretched_to_its_links() {
     assert!(upper.iter().all(|s| s.radius_m == 0.065));
 
     // In the arm: the chain's far end is the shoulder, at every pose.
-    let kin = mavlaunch_hal::kinematics::ArmKinematics::new(
+    let kin = mavlaunch_hal::models::kinematics::ArmKinematics::new(
         dh,
-        mavlaunch_hal::kinematics::JointLimits::ur_default(),
+        mavlaunch_hal::models::kinematics::JointLimits::ur_default(),
         Pose::identity(),
     );
     for q in [[0.0; 6], [0.3, -1.2, 1.9, -0.4, 1.1, 0.2]] {

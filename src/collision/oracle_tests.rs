@@ -8,7 +8,7 @@ use parry3d::query::contact;
 use parry3d::shape::{Ball, Cuboid};
 use proptest::prelude::*;
 
-use mavlaunch_hal::kinematics::{ArmKinematics, DhParams, JointLimits};
+use mavlaunch_hal::models::kinematics::{ArmKinematics, DhParams, JointLimits};
 
 use super::*;
 use crate::map::{Aabb, OccupancyMap};

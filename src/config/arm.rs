@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use mavlaunch_hal::ur::UrConfig;
+use mavlaunch_hal::arm::ur::UrConfig;
 
 use super::choices::ArmBackend;
 use super::source::ConfigPath;

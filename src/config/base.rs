@@ -7,7 +7,8 @@
 
 use std::time::Duration;
 
-use mavlaunch_hal::nav2::{MAX_DOMAIN_ID, Nav2Config, check_frame_id, check_ros_name};
+use mavlaunch_hal::base::nav2::Nav2Config;
+use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_frame_id, check_ros_name};
 use serde::Deserialize;
 
 use super::choices::BaseBackend;

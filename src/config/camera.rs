@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use mavlaunch_hal::realsense::Pace;
+use mavlaunch_hal::camera::realsense::Pace;
 
 use super::choices::CameraBackend;
 use super::source::ConfigPath;

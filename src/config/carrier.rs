@@ -4,8 +4,8 @@
 //! mission file alone suffices.
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::{ArmKinematics, DhFormError, DhParams, JointLimits};
-use mavlaunch_hal::tello::TelloConfig;
+use mavlaunch_hal::mav::tello::TelloConfig;
+use mavlaunch_hal::models::kinematics::{ArmKinematics, DhFormError, DhParams, JointLimits};
 use serde::Deserialize;
 
 use super::arm::{RawUr, UrSettings, ur};

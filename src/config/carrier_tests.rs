@@ -1,12 +1,12 @@
 use std::f64::consts::FRAC_PI_2;
 
-use mavlaunch_hal::kinematics::{DhParams, JointLimits};
+use mavlaunch_hal::models::kinematics::{DhParams, JointLimits};
 use nalgebra::{Point3, Vector3};
 
 use super::*;
 use crate::config::{CarrierBox, CollisionConfig};
 use crate::config::{ConfigErrors, Format, carrier_from_str};
-use mavlaunch_hal::takeoff::{TakeoffParams, predict_takeoff};
+use mavlaunch_hal::models::takeoff::{TakeoffParams, predict_takeoff};
 
 fn toml(text: &str) -> Result<Carrier, ConfigErrors> {
     carrier_from_str(text, "c.toml", Format::Toml)
@@ -205,7 +205,10 @@ fn the_model_picks_dh_and_speeds_unless_the_file_gives_them() {
     let Ok(c) = toml(text) else { panic!("valid") };
     assert_eq!(c.arm.dh.d_m, [0.2, 0.0, 0.0, 0.15, 0.1, 0.1]);
     assert_eq!(c.arm.dh.a_m, [0.0, -0.3, -0.25, 0.0, 0.0, 0.0]);
-    assert_eq!(c.arm.dh.alpha_rad, mavlaunch_hal::kinematics::UR_ALPHA_RAD);
+    assert_eq!(
+        c.arm.dh.alpha_rad,
+        mavlaunch_hal::models::kinematics::UR_ALPHA_RAD
+    );
     // A bound given in part: the other keeps its default.
     assert_eq!(c.arm.joint_limits.min_rad[0], -std::f64::consts::PI);
     assert_eq!(c.arm.joint_limits.max_rad, [std::f64::consts::TAU; 6]);

@@ -4,7 +4,7 @@
 
 use std::fmt;
 
-use mavlaunch_hal::kinematics::DhParams;
+use mavlaunch_hal::models::kinematics::DhParams;
 
 use super::validate::Choice;
 

@@ -7,8 +7,8 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use mavlaunch_hal::Device;
+use mavlaunch_hal::mav::tello::TelloConfig;
 use mavlaunch_hal::sim::{FaultEffect, FaultSpec, SimBaseConfig, SimCameraConfig};
-use mavlaunch_hal::tello::TelloConfig;
 use serde::Deserialize;
 
 use super::source::ConfigPath;

@@ -8,8 +8,8 @@ use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::time::Duration;
 
-use mavlaunch_hal::robotiq::urcap::DEFAULT_PORT;
-use mavlaunch_hal::robotiq::{RobotiqConfig, Scale, Transport};
+use mavlaunch_hal::gripper::robotiq::urcap::DEFAULT_PORT;
+use mavlaunch_hal::gripper::robotiq::{RobotiqConfig, Scale, Transport};
 
 use super::choices::GripperBackend;
 use super::source::ConfigPath;

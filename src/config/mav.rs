@@ -1,11 +1,11 @@
 //! The carrier file's `[mav]` table: the micro aerial vehicle, how it is
 //! held and docked, its size, and its takeoff model (model (1),
-//! [`mavlaunch_hal::takeoff`]) with the margins of the takeoff's swept
+//! [`mavlaunch_hal::models::takeoff`]) with the margins of the takeoff's swept
 //! volume. Every key is optional; the defaults are a RYZE Tello and
 //! [`TakeoffParams::default`], so an absent table changes nothing.
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::takeoff::TakeoffParams;
+use mavlaunch_hal::models::takeoff::TakeoffParams;
 use nalgebra::Vector3;
 use serde::Deserialize;
 
@@ -28,7 +28,7 @@ const MIN_THRUST_TO_WEIGHT: f64 = 1.0;
 const MAX_THRUST_TO_WEIGHT: f64 = 5.0;
 /// Largest altitude-hold gains. The takeoff simulation's 1 ms step resolves
 /// the loop up to `k_d ≤ 200 /s` and `k_p ≤ 20 000 /s²`
-/// ([`mavlaunch_hal::takeoff::MAX_KD_STEP`], `MAX_KP_STEP2`); no real
+/// ([`mavlaunch_hal::models::takeoff::MAX_KD_STEP`], `MAX_KP_STEP2`); no real
 /// altitude hold comes near these.
 const MAX_ALTITUDE_KP_PER_S2: f64 = 1000.0;
 const MAX_ALTITUDE_KD_PER_S: f64 = 100.0;

@@ -470,7 +470,7 @@ fn site(ck: &mut Checker, at: &ConfigPath, raw: RawSite) -> SiteConfig {
     let yaw_rad = yaw(ck, &at, pose.yaw_deg);
     SiteConfig {
         world_from_site: {
-            let (s, c) = mavlaunch_hal::math::sin_cos(yaw_rad);
+            let (s, c) = mavlaunch_hal::types::math::sin_cos(yaw_rad);
             Isometry2::from_parts(
                 nalgebra::Translation2::new(x_m, y_m),
                 nalgebra::UnitComplex::from_cos_sin_unchecked(c, s),

@@ -3,7 +3,7 @@
 //! whether anyone on that domain may abort the mission (`allow_abort`).
 //! Every key is optional; the table's absence leaves ROS 2 off.
 
-use mavlaunch_hal::nav2::{MAX_DOMAIN_ID, check_ros_name};
+use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_ros_name};
 use serde::Deserialize;
 
 use super::source::ConfigPath;

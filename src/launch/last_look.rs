@@ -17,7 +17,7 @@
 //! recorded beside.
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 use nalgebra::{Point3, Vector3};
 
 use super::search::LaunchPlan;

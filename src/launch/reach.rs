@@ -16,7 +16,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use crate::collision::CollisionChecker;
 use crate::planning::{PlanError, PlannerParams, max_abs, rrt_connect};

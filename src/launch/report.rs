@@ -68,7 +68,7 @@ pub fn trajectory_json(setup: &LaunchSetup, l: &LaunchPlan) -> Value {
 
 pub fn takeoff_json(setup: &LaunchSetup) -> Value {
     let p = &setup.takeoff;
-    let column = |f: fn(&mavlaunch_hal::takeoff::TakeoffSample) -> f64| {
+    let column = |f: fn(&mavlaunch_hal::models::takeoff::TakeoffSample) -> f64| {
         p.samples.iter().map(f).collect::<Vec<f64>>()
     };
     let v = &setup.volume;

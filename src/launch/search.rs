@@ -7,8 +7,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use nalgebra::{Point3, Translation3, Vector3};
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::Joints;
-use mavlaunch_hal::takeoff::TakeoffPrediction;
+use mavlaunch_hal::models::kinematics::Joints;
+use mavlaunch_hal::models::takeoff::TakeoffPrediction;
 
 use super::swept::{TakeoffVolume, point_aabb_distance_sq};
 use crate::collision::CollisionChecker;
@@ -171,7 +171,7 @@ pub fn candidates(problem: &LaunchProblem<'_>) -> Vec<Candidate> {
             .then(a.0[1].cmp(&b.0[1]))
             .then(a.0[0].cmp(&b.0[0]))
     });
-    let heading = mavlaunch_hal::math::yaw_of(&problem.world_from_lattice.rotation);
+    let heading = mavlaunch_hal::types::math::yaw_of(&problem.world_from_lattice.rotation);
     let mut out = Vec::with_capacity(cells.len() * problem.yaw_candidates_rad.len());
     for (lattice, offset) in cells {
         let p = problem.world_from_lattice * Point3::from(offset);
@@ -182,7 +182,7 @@ pub fn candidates(problem: &LaunchProblem<'_>) -> Vec<Candidate> {
                 yaw_rad: heading + yaw,
                 world_from_mav: Pose::from_parts(
                     Translation3::from(p.coords),
-                    mavlaunch_hal::math::rotation_z(heading + yaw),
+                    mavlaunch_hal::types::math::rotation_z(heading + yaw),
                 ),
             });
         }

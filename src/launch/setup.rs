@@ -8,8 +8,10 @@
 use std::f64::consts::FRAC_PI_2;
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::Joints;
-use mavlaunch_hal::takeoff::{TakeoffError, TakeoffParams, TakeoffPrediction, predict_takeoff};
+use mavlaunch_hal::models::kinematics::Joints;
+use mavlaunch_hal::models::takeoff::{
+    TakeoffError, TakeoffParams, TakeoffPrediction, predict_takeoff,
+};
 
 use super::search::LaunchProblem;
 use super::swept::TakeoffVolume;

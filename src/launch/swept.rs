@@ -35,7 +35,7 @@ impl TakeoffVolume {
     /// Half extents along world x and y of the level body turned by `yaw`,
     /// grown by `lateral_m`.
     fn footprint(&self, yaw_rad: f64, lateral_m: f64) -> (f64, f64) {
-        let (s, c) = mavlaunch_hal::math::sin_cos(yaw_rad);
+        let (s, c) = mavlaunch_hal::types::math::sin_cos(yaw_rad);
         let (hx, hy) = (self.size_m.x / 2.0, self.size_m.y / 2.0);
         (
             hx * c.abs() + hy * s.abs() + lateral_m,

@@ -28,7 +28,7 @@ use parry3d::math::{Pose as PPose, Vec3};
 use parry3d::query::intersection_test;
 use parry3d::shape::{Ball, Cuboid, Shape};
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use super::search::LaunchPlan;
 use super::setup::LaunchSetup;

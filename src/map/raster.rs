@@ -1,11 +1,11 @@
 //! A map straight from a scene: every voxel that shares volume with a box
 //! (or reaches below the floor) by more than the touching tolerance
-//! ([`mavlaunch_hal::scene::TOUCH_TOLERANCE_M`]) is occupied, every other voxel within the
+//! ([`mavlaunch_hal::types::scene::TOUCH_TOLERANCE_M`]) is occupied, every other voxel within the
 //! scene's bounds is free, and everything outside the bounds stays unknown.
 //! Planning can be tested this way before any simulated camera exists.
 
 use mavlaunch_hal::Scene;
-use mavlaunch_hal::scene::TOUCH_TOLERANCE_M;
+use mavlaunch_hal::types::scene::TOUCH_TOLERANCE_M;
 
 use super::key::coord_to_key;
 use super::occupancy::{MapError, OccupancyMap};

@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 use serde_json::{Value, json};
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 use mavlaunch_hal::{Pose, Scene};
 
 use crate::collision::CollisionChecker;
@@ -104,7 +104,11 @@ pub fn queries(setup: &SiteSetup, count: usize, seed: u64) -> Vec<Query> {
             let p = setup.world_from_l0 * Point3::from(offset);
             let yaw = unit(&mut rng) * std::f64::consts::TAU;
             // Approach axis (tool z) horizontal along the yaw, tool x down.
-            let r = mavlaunch_hal::math::rotation_from_rpy(0.0, std::f64::consts::FRAC_PI_2, yaw);
+            let r = mavlaunch_hal::types::math::rotation_from_rpy(
+                0.0,
+                std::f64::consts::FRAC_PI_2,
+                yaw,
+            );
             Pose::from_parts(Translation3::from(p.coords), r)
         } else {
             let q = random_free(&mut rng);

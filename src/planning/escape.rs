@@ -9,7 +9,7 @@
 
 use std::sync::atomic::AtomicBool;
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use super::{Plan, PlannerParams, PlanningError, plan, time_parameterize};
 use crate::collision::{Collision, CollisionChecker};

@@ -16,7 +16,7 @@ mod tests;
 use std::sync::atomic::AtomicBool;
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use crate::collision::CollisionChecker;
 

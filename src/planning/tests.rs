@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{Point3, Vector3};
 
-use mavlaunch_hal::kinematics::{ArmKinematics, DhParams, JointLimits, Joints};
+use mavlaunch_hal::models::kinematics::{ArmKinematics, DhParams, JointLimits, Joints};
 use mavlaunch_hal::{Pose, Scene, SceneBox};
 
 use super::*;

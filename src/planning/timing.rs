@@ -4,7 +4,7 @@
 //! and the trajectory is sampled at a fixed rate for streaming to the arm's
 //! controller (a UR takes `servoj` targets at 500 Hz).
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 /// A timed joint trajectory: samples every `dt_s` from t = 0 to the end
 /// (the last sample is the final waypoint, at `duration_s`).

@@ -13,7 +13,7 @@ use std::sync::atomic::AtomicBool;
 use nalgebra::{Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use super::{PlanError, PlannerParams, PlanningError, plan_to_tool_pose};
 use crate::collision::CollisionChecker;
@@ -79,9 +79,9 @@ pub fn look_at(position: &Point3<f64>, target: &Point3<f64>) -> Option<Pose> {
 
 /// The unit direction from L0 towards the camera for one grid cell.
 fn direction(base_yaw: f64, azimuth: f64, elevation: f64) -> Vector3<f64> {
-    let (se, ce) = mavlaunch_hal::math::sin_cos(elevation);
+    let (se, ce) = mavlaunch_hal::types::math::sin_cos(elevation);
     let heading = base_yaw + azimuth;
-    let (sh, ch) = mavlaunch_hal::math::sin_cos(heading);
+    let (sh, ch) = mavlaunch_hal::types::math::sin_cos(heading);
     // Azimuth 0, elevation 0: from L0 back towards the carrier.
     Vector3::new(-ce * ch, -ce * sh, se)
 }

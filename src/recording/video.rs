@@ -127,6 +127,6 @@ mod tests {
     }
 
     fn hal_frames(bytes: &[u8]) -> u64 {
-        mavlaunch_hal::tello::FrameCounter::count(bytes)
+        mavlaunch_hal::mav::tello::FrameCounter::count(bytes)
     }
 }

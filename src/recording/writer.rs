@@ -12,7 +12,7 @@ use foxglove::messages::{
 };
 use foxglove::{Channel, Context, McapCompression, McapWriteOptions, PartialMetadata, RawChannel};
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::ArmKinematics;
+use mavlaunch_hal::models::kinematics::ArmKinematics;
 use nalgebra::Point3;
 use serde_json::json;
 
@@ -544,7 +544,7 @@ impl Writer {
             },
             t,
         );
-        let yaw_rad = mavlaunch_hal::math::yaw_of(&world_from_mav.rotation);
+        let yaw_rad = mavlaunch_hal::types::math::yaw_of(&world_from_mav.rotation);
         let t = self.at("/launch/takeoff_volume", t_ns);
         let mut e = m::entity(t, FRAME_WORLD, "takeoff_volume");
         e.cubes = vec![

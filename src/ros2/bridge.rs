@@ -9,12 +9,12 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use mavlaunch_hal::nav2::msgs::RosPose;
+use super::node::{AbortHandler, ExecutiveNode, ExecutiveNodeConfig};
+use mavlaunch_hal::ros2::msgs::RosPose;
 use mavlaunch_hal::ros2::msgs::{
     DiagnosticArray, DiagnosticStatus, Header, JointState, KeyValue, PointCloud2, PoseStamped,
     Time, TriggerResponse, level,
 };
-use mavlaunch_hal::ros2::{AbortHandler, ExecutiveNode, ExecutiveNodeConfig};
 
 use super::view::{DeviceHealth, Health, JOINT_NAMES, Out, RunView};
 use super::{AbortTarget, Ros2Error, TAP_CAPACITY};
@@ -206,7 +206,7 @@ fn header(frame_id: &str) -> Header {
     }
 }
 
-fn count(r: Result<(), mavlaunch_hal::ros2::PublishError>, ok: &AtomicU64, counts: &Counts) {
+fn count(r: Result<(), super::node::PublishError>, ok: &AtomicU64, counts: &Counts) {
     match r {
         Ok(()) => {
             ok.fetch_add(1, Ordering::Relaxed);

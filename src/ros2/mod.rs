@@ -1,8 +1,9 @@
 //! The executive on ROS 2 (`[ros2] enabled = true`): what `run` and the
 //! daemon publish of a mission, and the `~/abort` service.
 //!
-//! The ROS side (message layouts, the node, its QoS) is the hal's
-//! (`mavlaunch_hal::ros2`); here is what is said: [`view`] decides it
+//! The ROS 2 layer (message layouts, nodes, QoS) is the hal's
+//! (`mavlaunch_hal::ros2`); here is the executive's node (`node`: its
+//! publishers and the abort service) and what is said: [`view`] decides it
 //! from the run's samples, and the bridge (feature `ros2`) publishes it
 //! from a thread of its own, fed by the same tap as the recording
 //! ([`crate::recording::Tap`]), so the supervisor never waits on DDS.
@@ -23,10 +24,17 @@
 #[cfg(feature = "ros2")]
 mod bridge;
 #[cfg(feature = "ros2")]
+mod node;
+#[cfg(feature = "ros2")]
 pub mod view;
 
 #[cfg(feature = "ros2")]
 pub use bridge::{Counts, DIAGNOSTICS_PERIOD, JOINT_STATE_PERIOD, Ros2Link};
+#[cfg(feature = "ros2")]
+pub use node::{
+    AbortHandler, ExecutiveNode, ExecutiveNodeConfig, ExecutiveNodeError, PublishError,
+    STATE_HISTORY, latched_qos, stream_qos,
+};
 
 use std::sync::Arc;
 
@@ -46,7 +54,7 @@ pub enum Ros2Error {
     NotBuilt,
     #[cfg(feature = "ros2")]
     #[error("[ros2]: {0}")]
-    Node(#[source] mavlaunch_hal::ros2::ExecutiveNodeError),
+    Node(#[source] node::ExecutiveNodeError),
     #[error("[ros2]: the bridge thread: {0}")]
     Thread(#[source] std::io::Error),
 }

@@ -3,7 +3,7 @@
 //! HAL's form.
 
 use mavlaunch_hal::device::JointTrajectory;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use crate::collision::CollisionChecker;
 use crate::config::Carrier;

@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use nalgebra::{Point3, Translation3, Vector3};
 
 use mavlaunch_hal::Pose;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use crate::collision::RobotGeometry;
 use crate::launch::{LaunchSetup, find_launch};
@@ -76,7 +76,7 @@ pub struct BasePoseReport {
 /// is fixed).
 pub fn candidate_poses(site: &Site, req: &BasePoseRequest) -> Vec<Pose> {
     let goal = nominal_world_from_base(site.mission());
-    let heading = mavlaunch_hal::math::yaw_of(&goal.rotation);
+    let heading = mavlaunch_hal::types::math::yaw_of(&goal.rotation);
     let n = (req.radius_m / req.step_m + 1e-9).floor() as i32;
     let m = if req.step_rad > 0.0 {
         (req.radius_rad / req.step_rad + 1e-9).floor() as i32
@@ -100,8 +100,8 @@ pub fn candidate_poses(site: &Site, req: &BasePoseRequest) -> Vec<Pose> {
             .total_cmp(&b.0.norm())
             .then(a.1.abs().total_cmp(&b.1.abs()))
             .then(
-                mavlaunch_hal::math::atan2(a.0.y, a.0.x)
-                    .total_cmp(&mavlaunch_hal::math::atan2(b.0.y, b.0.x)),
+                mavlaunch_hal::types::math::atan2(a.0.y, a.0.x)
+                    .total_cmp(&mavlaunch_hal::types::math::atan2(b.0.y, b.0.x)),
             )
             .then(a.4.cmp(&b.4))
     });
@@ -110,7 +110,7 @@ pub fn candidate_poses(site: &Site, req: &BasePoseRequest) -> Vec<Pose> {
             let t = goal * Point3::from(offset);
             Pose::from_parts(
                 Translation3::new(t.x, t.y, goal.translation.z),
-                mavlaunch_hal::math::rotation_z(heading + turn),
+                mavlaunch_hal::types::math::rotation_z(heading + turn),
             )
         })
         .collect()
@@ -141,7 +141,7 @@ pub const NEIGHBOURS: usize = 6;
 /// pose's own axes) and turned either way.
 fn neighbours(pose: &Pose, m: f64, rad: f64) -> [Pose; NEIGHBOURS] {
     let shift = |x: f64, y: f64| pose * Translation3::new(x, y, 0.0);
-    let turn = |a: f64| pose * mavlaunch_hal::math::rotation_z(a);
+    let turn = |a: f64| pose * mavlaunch_hal::types::math::rotation_z(a);
     [
         shift(m, 0.0),
         shift(-m, 0.0),

@@ -6,7 +6,7 @@
 //! (`plan_from_contact`). Where no safe path exists the arm stays, and
 //! the caller holds for a person with this module's explanation.
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 use serde_json::json;
 
 use super::context::{Ctx, Fault};

@@ -11,8 +11,8 @@ use mavlaunch::devices;
 use mavlaunch::supervisor::context::Ctx;
 use mavlaunch::supervisor::events::Recorder;
 use mavlaunch::supervisor::{StateId, run_mission};
+use mavlaunch_hal::camera::realsense::Recording;
 use mavlaunch_hal::device::{DepthCamera, DepthFrame, Intrinsics};
-use mavlaunch_hal::realsense::Recording;
 use mavlaunch_hal::sim::SimWorld;
 use mavlaunch_hal::{Pose, pose_from_xyz_rpy};
 

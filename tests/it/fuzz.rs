@@ -7,8 +7,8 @@
 //!
 //! Elsewhere: configuration text from fragments (`config.rs`), journal
 //! frames (`src/journal/frame.rs`), the Tello state string
-//! (`hal/src/tello/state_tests.rs`), ROS bags (`hal/src/realsense/tests.rs`),
-//! URCap lines (`hal/src/robotiq/urcap.rs`).
+//! (`hal/src/mav/tello/state_tests.rs`), ROS bags (`hal/src/camera/realsense/tests.rs`),
+//! URCap lines (`hal/src/gripper/robotiq/urcap.rs`).
 
 use std::path::{Path, PathBuf};
 

@@ -11,8 +11,8 @@ use mavlaunch::launch::REST_JOINTS;
 use mavlaunch::supervisor::context::{Ctx, Status};
 use mavlaunch::supervisor::events::{EventKind, Recorder};
 use mavlaunch::supervisor::{Custody, Outcome, SafeAction, StateId, run_mission};
+use mavlaunch_hal::mav::tello::{ExecutedCommand, TelloSimHandle};
 use mavlaunch_hal::sim::{CommandRecord, FaultEffect, FaultSpec};
-use mavlaunch_hal::tello::{ExecutedCommand, TelloSimHandle};
 use mavlaunch_hal::{Device, Pose};
 
 struct Run {

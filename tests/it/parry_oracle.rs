@@ -3,7 +3,7 @@
 
 use mavlaunch::collision::CollisionChecker;
 use mavlaunch::map::Aabb;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 use nalgebra::Point3;
 use parry3d::math::{Pose, Vec3};
 use parry3d::query::contact;

@@ -9,7 +9,7 @@ use mavlaunch::planning::{
     queries, site_setup,
 };
 use mavlaunch::site::Tool;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 fn setup(with_mav: bool) -> (Carrier, SiteSetup) {
     // With the MAV closed in the gripper, or open and empty (mapping).

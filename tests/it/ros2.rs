@@ -9,13 +9,13 @@ use std::time::{Duration, Instant};
 use futures::StreamExt;
 use mavlaunch::config::{self, Carrier};
 use mavlaunch::local_run::run_local;
+use mavlaunch::ros2::{latched_qos, stream_qos};
 use mavlaunch::supervisor::{AbortLine, StateId};
-use mavlaunch_hal::nav2::{RosNode, services_qos, start_node};
 use mavlaunch_hal::ros2::msgs::{
     DiagnosticArray, JointState, PointCloud2, PoseStamped, StringMsg, TriggerRequest,
     TriggerResponse,
 };
-use mavlaunch_hal::ros2::{latched_qos, stream_qos};
+use mavlaunch_hal::ros2::{RosNode, services_qos, start_node};
 use ros2_client::{Message, MessageTypeName, Name, ServiceMapping, ServiceTypeName};
 use serde_json::Value;
 

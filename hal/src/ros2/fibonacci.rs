@@ -20,7 +20,7 @@ use ros2_client::action_msgs::CancelGoalResponseEnum;
 use ros2_client::{ActionTypeName, Message, Name, ServiceMapping};
 use serde::{Deserialize, Serialize};
 
-use crate::nav2::{services_qos, start_node, status_qos};
+use crate::ros2::{services_qos, start_node, status_qos};
 
 /// The largest order accepted (the 47th term overflows an `int32`).
 pub const MAX_ORDER: i32 = 45;
@@ -61,7 +61,7 @@ pub fn sequence(order: i32) -> Vec<i32> {
 #[derive(Debug, thiserror::Error)]
 pub enum FibonacciError {
     #[error(transparent)]
-    Node(#[from] crate::nav2::NodeError),
+    Node(#[from] crate::ros2::NodeError),
     #[error("{0}")]
     Failed(String),
 }

@@ -1,17 +1,13 @@
-//! The executive's messages pinned by golden CDR bytes, and its node over
-//! DDS on loopback (each test on its own ROS domain).
+//! The ROS 2 layer's messages pinned by golden CDR bytes, and the
+//! Fibonacci action over DDS on loopback (each test on its own ROS domain).
 
-use std::sync::Arc;
 use std::time::Duration;
 
 use byteorder::LittleEndian;
-use ros2_client::{Message, Name, ServiceMapping, ServiceTypeName};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use super::fibonacci;
 use super::msgs::*;
-use super::*;
-use crate::nav2::{services_qos, start_node};
 
 fn encode<T: Serialize>(value: &T) -> Vec<u8> {
     cdr_encoding::to_vec::<T, LittleEndian>(value).expect("encodes")
@@ -116,91 +112,6 @@ fn fibonacci_follows_the_example_servers_rule() {
             .expect("terms"),
         1_134_903_170
     );
-}
-
-fn config(domain_id: u16) -> ExecutiveNodeConfig {
-    ExecutiveNodeConfig {
-        domain_id,
-        namespace: "/mavlaunch_test".into(),
-        loopback_only: true,
-    }
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_abort_service_answers_and_a_malformed_request_is_counted_not_fatal() {
-    let calls = Arc::new(std::sync::atomic::AtomicU32::new(0));
-    let counted = calls.clone();
-    let handler: AbortHandler = Arc::new(move |caller: &str| {
-        counted.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        TriggerResponse {
-            success: false,
-            message: format!("refused for {}", !caller.is_empty()),
-        }
-    });
-    let node = ExecutiveNode::start(&config(140), handler).expect("node");
-
-    // A client whose request is no Trigger request: zero bytes.
-    #[derive(Debug, Clone, Serialize, Deserialize)]
-    struct Nothing;
-    impl Message for Nothing {}
-    let mut ros = start_node(140, true, "/", "caller").expect("node");
-    let name = Name::parse("/mavlaunch_test/abort").expect("name");
-    let liar = ros
-        .node
-        .create_client::<Nothing, TriggerResponse>(
-            ServiceMapping::Enhanced,
-            &name,
-            &ServiceTypeName::new("std_srvs", "Trigger"),
-            services_qos(),
-            services_qos(),
-        )
-        .expect("client");
-    let client = ros
-        .node
-        .create_client::<TriggerRequest, TriggerResponse>(
-            ServiceMapping::Enhanced,
-            &name,
-            &ServiceTypeName::new("std_srvs", "Trigger"),
-            services_qos(),
-            services_qos(),
-        )
-        .expect("client");
-    tokio::time::timeout(Duration::from_secs(10), async {
-        liar.wait_for_service(&ros.node).await;
-        client.wait_for_service(&ros.node).await;
-    })
-    .await
-    .expect("the service is found");
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    while node.bad_abort_requests() == 0 {
-        liar.send_request(Nothing).expect("sent");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-        assert!(tokio::time::Instant::now() < deadline, "never counted");
-    }
-    assert_eq!(calls.load(std::sync::atomic::Ordering::SeqCst), 0);
-    let reply = tokio::time::timeout(
-        Duration::from_secs(10),
-        client.async_call_service(TriggerRequest::default()),
-    )
-    .await
-    .expect("in time")
-    .expect("answered");
-    assert!(!reply.success);
-    assert_eq!(reply.message, "refused for true");
-    assert_eq!(calls.load(std::sync::atomic::Ordering::SeqCst), 1);
-}
-
-#[test]
-fn a_domain_id_out_of_range_is_refused_with_its_number() {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("runtime");
-    let handler: AbortHandler = Arc::new(|_: &str| TriggerResponse::default());
-    let e = rt
-        .block_on(async { ExecutiveNode::start(&config(233), handler).map(|_| ()) })
-        .expect_err("out of range");
-    assert_eq!(e.to_string(), "ROS domain id 233 is out of range: 0 to 232");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

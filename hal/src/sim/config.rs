@@ -2,7 +2,7 @@
 //! its world (a scene), its sensor's imperfections and the faults to
 //! inject.
 
-use crate::kinematics::ArmKinematics;
+use crate::models::kinematics::ArmKinematics;
 use crate::{Device, Pose, Scene};
 
 /// The whole simulated carrier.

@@ -1,5 +1,8 @@
 //! The simulated carrier: every device trait backed by models of the
 //! hardware in one shared world, deterministic with a seed, on tokio time.
+//! The world, its configuration, faults and command log are here; each
+//! device's simulator is in its device's folder (`arm::sim`,
+//! `gripper::sim`, `base::sim`, `camera::sim`) and re-exported here.
 //!
 //! [`SimCarrier::new`] checks a [`SimCarrierConfig`] and builds the four
 //! devices ([`SimBase`], [`SimArm`], [`SimGripper`], [`SimCamera`]) over
@@ -14,14 +17,10 @@
 //! `world_from_base · base_from_dock` and, while gripped, sits at
 //! `world_from_gripper · gripper_from_mav`.
 
-mod arm;
-mod base;
-mod camera;
 pub mod config;
 mod faults;
-mod gripper;
 mod log;
-mod world;
+pub(crate) mod world;
 
 #[cfg(test)]
 pub(crate) mod tests;
@@ -33,15 +32,15 @@ use tokio::sync::watch;
 use crate::Device;
 use crate::device::ArmState;
 
-pub(crate) use arm::joint_move;
-pub use arm::{ARM_STEP, PROTECTIVE_STOP_HOLD, START_TOLERANCE_RAD, SimArm};
-pub use base::{BASE_STEP, FOOTPRINT_HEIGHTS_M, SimBase};
-pub use camera::SimCamera;
-pub use config::{FaultEffect, FaultSpec, SimBaseConfig, SimCameraConfig, SimCarrierConfig};
-pub use gripper::{
+pub(crate) use crate::arm::sim::joint_move;
+pub use crate::arm::sim::{ARM_STEP, PROTECTIVE_STOP_HOLD, START_TOLERANCE_RAD, SimArm};
+pub use crate::base::sim::{BASE_STEP, FOOTPRINT_HEIGHTS_M, SimBase};
+pub use crate::camera::sim::SimCamera;
+pub use crate::gripper::sim::{
     ACTIVATION_TIME, FORCE_RANGE_N, GRASP_ANGLE_TOLERANCE_RAD, GRASP_POSITION_TOLERANCE_M,
     OPEN_SPEED_M_S, SPEED_RANGE_M_S, SimGripper,
 };
+pub use config::{FaultEffect, FaultSpec, SimBaseConfig, SimCameraConfig, SimCarrierConfig};
 pub use log::{CommandLog, CommandRecord};
 pub use world::{MavLocation, SimWorld};
 

@@ -10,7 +10,7 @@ use super::*;
 use crate::device::{
     Arm, DepthCamera, GraspOutcome, Gripper, JointTrajectory, MobileBase, Progress, SafetyStatus,
 };
-use crate::kinematics::{ArmKinematics, DhParams, JointLimits};
+use crate::models::kinematics::{ArmKinematics, DhParams, JointLimits};
 use crate::{ErrorKind, Pose, Scene, SceneBox, pose_from_xyz_rpy};
 
 const REST: [f64; 6] = [0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0];
@@ -123,7 +123,7 @@ fn max_diff(a: &[f64; 6], b: &[f64; 6]) -> f64 {
 }
 
 fn pose_close(a: &Pose, b: &Pose, tol: f64) -> bool {
-    let (dt, dr) = gripper::pose_error(a, b);
+    let (dt, dr) = crate::gripper::sim::pose_error(a, b);
     dt < tol && dr < tol
 }
 
@@ -782,7 +782,7 @@ fn depth_is_along_the_optical_axis() {
     };
     let intrinsics =
         crate::device::Intrinsics::from_fov(320, 240, config.hfov_rad, config.vfov_rad);
-    let cloud = camera::render(&scene, &world_from_camera, &config, &intrinsics, 1, 1);
+    let cloud = crate::camera::sim::render(&scene, &world_from_camera, &config, &intrinsics, 1, 1);
     assert_eq!(cloud.len(), 320 * 240);
     assert!(cloud.points.iter().all(|p| (p.z - 2.0).abs() < 1e-5));
     // The top-left pixel looks left (−x) and up (−y).

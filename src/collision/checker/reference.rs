@@ -3,7 +3,7 @@
 
 use nalgebra::Point3;
 
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 use super::{CollisionChecker, Growth, MAX_SPHERES, Verdict, point_box_distance_sq};
 use crate::collision::{Collision, Part};

@@ -13,7 +13,7 @@
 use std::sync::Arc;
 
 use mavlaunch_hal::Device;
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 use nalgebra::Point3;
 use serde_json::json;
 

@@ -20,7 +20,7 @@ use std::sync::Arc;
 
 use mavlaunch_hal::Device;
 use mavlaunch_hal::device::{JointTrajectory, watch_grip};
-use mavlaunch_hal::kinematics::Joints;
+use mavlaunch_hal::models::kinematics::Joints;
 
 pub use confirm_hover::{ConfirmHover, HoverReport};
 pub use execute_launch::{ExecuteLaunch, LastLookRecord};

@@ -111,7 +111,7 @@ impl Reconstruct {
             checker(ctx, &self.site, &map, Tool::OpenEmpty, DockPlate::Included).await?;
         let request = ViewpointRequest {
             l0_in_world: self.site.world_from_l0() * Point3::origin(),
-            base_yaw_rad: mavlaunch_hal::math::yaw_of(&self.site.world_from_base().rotation),
+            base_yaw_rad: mavlaunch_hal::types::math::yaw_of(&self.site.world_from_base().rotation),
             azimuths_rad: mission.mapping.azimuth_rad.clone(),
             elevations_rad: mission.mapping.elevation_rad.clone(),
             world_from_rest_camera,

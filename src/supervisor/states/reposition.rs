@@ -66,7 +66,7 @@ fn ground(p: &Pose) -> [f64; 3] {
     [
         p.translation.x,
         p.translation.y,
-        mavlaunch_hal::math::yaw_of(&p.rotation).to_degrees(),
+        mavlaunch_hal::types::math::yaw_of(&p.rotation).to_degrees(),
     ]
 }
 
@@ -82,7 +82,7 @@ impl Reposition {
             .chain(ctx.repositions.iter().map(|r| {
                 Pose::from_parts(
                     nalgebra::Translation3::new(r.reached[0], r.reached[1], from.translation.z),
-                    mavlaunch_hal::math::rotation_z(r.reached[2].to_radians()),
+                    mavlaunch_hal::types::math::rotation_z(r.reached[2].to_radians()),
                 )
             }))
             .collect();
@@ -129,7 +129,7 @@ impl Reposition {
                     "reposition {attempt}: to ({:.3}, {:.3}, {:.1}°), {:.1} cm and {:.1}° from the site, offering a launch at ({:.3}, {:.3}, {:.3}) m ({} of its {} neighbours at the arrival tolerance too)",
                     goal.translation.x,
                     goal.translation.y,
-                    mavlaunch_hal::math::yaw_of(&goal.rotation).to_degrees(),
+                    mavlaunch_hal::types::math::yaw_of(&goal.rotation).to_degrees(),
                     off_m * 100.0,
                     off_rad.to_degrees(),
                     launch.x,
@@ -193,7 +193,7 @@ impl Reposition {
         &self,
         ctx: &mut Ctx,
         goal: &Pose,
-        rest: &mavlaunch_hal::kinematics::Joints,
+        rest: &mavlaunch_hal::models::kinematics::Joints,
     ) -> Result<mavlaunch_hal::Result<Pose>, Fault> {
         let reached = match drive_once(ctx, goal).await {
             Ok(p) => p,
