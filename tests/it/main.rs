@@ -29,6 +29,7 @@ mod readme;
 mod recording;
 mod repeat;
 mod replay;
+mod replay_fixtures;
 mod robotiq;
 #[cfg(feature = "ros2")]
 mod ros2;
