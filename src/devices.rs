@@ -4,8 +4,9 @@
 //! that `run` and the daemon start in-process on loopback.
 //!
 //! The world always exists (it is cheap): a simulated device moves in it
-//! directly, an in-process protocol simulator (the Tello's today) serves
-//! the same device models over the real protocol, and a real device
+//! directly, an in-process protocol simulator (the UR controller's, the
+//! Robotiq's, Nav2's and the Tello's) serves the same device models to
+//! the real driver over the real protocol on loopback, and a real device
 //! ignores it. The Robotiq simulator takes over the simulated gripper's
 //! fingers, so the MAV is held by the real protocol's fingers.
 

@@ -43,7 +43,8 @@ enum Command {
     Plan(cli::plan::PlanArgs),
     /// Benchmarks (planning queries, peer export).
     Bench(cli::bench::BenchArgs),
-    /// Run a whole mission on the simulated carrier, leaving a run folder.
+    /// Run a whole mission on the carrier file's devices (the built-in
+    /// carrier is simulated), leaving a run folder.
     Run(cli::run::RunArgs),
     /// Re-run a run's decisions from its replay record, with no devices,
     /// and check them against the run's events and launch pose.
