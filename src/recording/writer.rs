@@ -37,6 +37,14 @@ pub(crate) const BATCH_PAUSE: std::time::Duration = std::time::Duration::from_mi
 /// Points of the tool path drawn at most.
 const PATH_POINTS: usize = 400;
 
+/// The arm's joints reach `/tf` at most this often: its state comes at 250
+/// Hz (500 Hz from a UR controller), and each `/tf` message carries every
+/// frame of the arm (about half the recording thread's messages were
+/// these). 100 Hz keeps the arm smooth in a 3-D view; a joint sample not
+/// written is written when anything else comes, so the arm's last pose
+/// before a pause is never lost.
+const JOINTS_TF_PERIOD_NS: u64 = 10_000_000;
+
 /// The channels, made in [`super::TOPICS`]' order.
 struct Channels {
     tf: Channel<FrameTransforms>,
@@ -116,6 +124,10 @@ struct Writer {
     report: WriterReport,
     video: AccessUnits,
     video_ns: u64,
+    /// When the arm's joints last reached `/tf`.
+    joints_tf_ns: Option<u64>,
+    /// A joint sample held back by [`JOINTS_TF_PERIOD_NS`]: its time.
+    joints_pending_ns: Option<u64>,
 }
 
 /// Runs the recording thread until [`Sample::Finish`] (or every tape is
@@ -159,6 +171,8 @@ pub fn run(
         report: WriterReport::default(),
         video: AccessUnits::new(),
         video_ns: 0,
+        joints_tf_ns: None,
+        joints_pending_ns: None,
     };
     let mut end_ns = 0;
     'run: while let Ok(first) = rx.recv() {
@@ -175,6 +189,7 @@ pub fn run(
         // no park and unpark here per sample).
         std::thread::sleep(BATCH_PAUSE);
     }
+    w.flush_joints();
     if let Some(unit) = w.video.finish() {
         let t = w.video_ns;
         w.video_unit(t, unit);
@@ -227,8 +242,19 @@ impl Writer {
         channel.log_with_meta(&bytes, PartialMetadata::with_log_time(t));
     }
 
+    /// Writes the joint sample held back, if any.
+    fn flush_joints(&mut self) {
+        if let Some(t_ns) = self.joints_pending_ns.take() {
+            self.joints_tf_ns = Some(t_ns);
+            self.tf(t_ns);
+        }
+    }
+
     fn handle(&mut self, sample: Sample, end_ns: &mut u64) {
         let t_of = |t_s: f64| m::nanos(t_s);
+        if !matches!(sample, Sample::Joints { .. }) {
+            self.flush_joints();
+        }
         match sample {
             Sample::Setup { carrier, .. } => self.setup(carrier),
             Sample::Event(event) => {
@@ -248,7 +274,17 @@ impl Writer {
                 if let Some(s) = &mut self.scene {
                     s.joints_rad = Some(joints_rad);
                 }
-                self.tf(t_of(t_s));
+                let t = t_of(t_s);
+                if self
+                    .joints_tf_ns
+                    .is_some_and(|last| t < last.saturating_add(JOINTS_TF_PERIOD_NS))
+                {
+                    self.joints_pending_ns = Some(t);
+                } else {
+                    self.joints_pending_ns = None;
+                    self.joints_tf_ns = Some(t);
+                    self.tf(t);
+                }
             }
             Sample::Scan {
                 t_s,
