@@ -13,7 +13,7 @@ use crate::arm::ur::rtde::{
     self, Direction, FieldType, Package, REGISTERS, Recipe, Sender, SetupAnswer, Value,
 };
 
-use super::model::{Snapshot, UrModel, robot_mode, runtime, safety_mode};
+use super::model::{Controller, Snapshot, UrModel, robot_mode, runtime, safety_mode};
 
 /// The controller version the simulator reports (an e-Series, PolyScope 5.11).
 pub const CONTROLLER_VERSION: (u32, u32, u32, u32) = (5, 11, 6, 108_949);
@@ -94,14 +94,14 @@ fn output_value(s: &Snapshot, name: &str, t: FieldType) -> Value {
     }
 }
 
-/// Writes one input field into the controller.
-fn write_input(model: &UrModel, name: &str, value: &Value) {
+/// Writes one input field into the controller (locked by the caller for
+/// the whole package).
+fn write_input(c: &mut Controller, name: &str, value: &Value) {
     let reg = |prefix: &str| {
         name.strip_prefix(prefix)
             .and_then(|n| n.parse::<usize>().ok())
             .filter(|n| *n < REGISTERS as usize)
     };
-    let mut c = model.lock();
     match value {
         Value::Int32(v) => {
             if let Some(n) = reg("input_int_register_") {
@@ -238,9 +238,16 @@ async fn rtde_connection(stream: TcpStream, model: UrModel, held: Held) {
                         let found = inputs.iter().find(|r| r.recipe.id == recipe_id);
                         match found.map(|r| (r, r.recipe.decode(recipe_id, &payload))) {
                             Some((r, Ok(values))) => {
+                                // One package is applied whole, between two
+                                // controller cycles, as a controller applies
+                                // it: a cycle that ran between its fields
+                                // took a new set point's sequence with the
+                                // last one's joints.
+                                let mut c = model.lock();
                                 for (name, value) in r.names.iter().zip(&values) {
-                                    write_input(&model, name, value);
+                                    write_input(&mut c, name, value);
                                 }
+                                drop(c);
                                 model.input_arrived();
                             }
                             Some((_, Err(e))) => push(&mut out, text(format!("input package: {e}"), 1)),
