@@ -39,7 +39,7 @@ const PATH_POINTS: usize = 400;
 
 /// The arm's joints reach `/tf` at most this often: its state comes at 250
 /// Hz (500 Hz from a UR controller), and each `/tf` message carries every
-/// frame of the arm (about half the recording thread's messages were
+/// frame of the arm (four fifths of the recording's messages were
 /// these). 100 Hz keeps the arm smooth in a 3-D view; a joint sample not
 /// written is written when anything else comes, so the arm's last pose
 /// before a pause is never lost.
