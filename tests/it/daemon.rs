@@ -26,9 +26,19 @@ impl Drop for Daemon {
 }
 
 pub(crate) fn spawn_in(dir: tempfile::TempDir, carrier: Option<&Path>) -> Daemon {
+    spawn_cmd(Command::new(BIN), dir, carrier, Stdio::null())
+}
+
+/// The daemon in `dir` as `cmd` starts it (the binary, or a wrapper that
+/// execs it), its standard error to `stderr`; back once it listens.
+pub(crate) fn spawn_cmd(
+    mut cmd: Command,
+    dir: tempfile::TempDir,
+    carrier: Option<&Path>,
+    stderr: Stdio,
+) -> Daemon {
     let socket = dir.path().join("control.sock");
     let state = dir.path().join("state");
-    let mut cmd = Command::new(BIN);
     cmd.args([
         "daemon",
         "--scene",
@@ -39,7 +49,7 @@ pub(crate) fn spawn_in(dir: tempfile::TempDir, carrier: Option<&Path>) -> Daemon
     .arg("--state-dir")
     .arg(&state)
     .stdout(Stdio::null())
-    .stderr(Stdio::null());
+    .stderr(stderr);
     if let Some(c) = carrier {
         cmd.arg("--carrier").arg(c);
     }

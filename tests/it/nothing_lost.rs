@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use mavlaunch::journal::{self, Durability, Journal};
 use serde_json::{Value, json};
 
-use super::daemon::{BIN, Daemon, ask, req, start, status, wait_status};
+use super::daemon::{BIN, Daemon, ask, req, spawn_cmd, start, status, wait_status};
 
 const RUN: &str = "000001-20261217T120000Z-lab-mockup";
 
@@ -23,9 +23,7 @@ const RUN: &str = "000001-20261217T120000Z-lab-mockup";
 /// given, the open-file limit `fd_limit` if given (through the shell's
 /// `ulimit`), its log in `dir/daemon.log`.
 fn daemon(dir: tempfile::TempDir, carrier: Option<&str>, fd_limit: Option<u32>) -> Daemon {
-    let socket = dir.path().join("control.sock");
-    let state = dir.path().join("state");
-    let mut cmd = match fd_limit {
+    let cmd = match fd_limit {
         Some(n) => {
             let mut c = Command::new("sh");
             c.arg("-c")
@@ -35,34 +33,13 @@ fn daemon(dir: tempfile::TempDir, carrier: Option<&str>, fd_limit: Option<u32>) 
         }
         None => Command::new(BIN),
     };
-    cmd.args([
-        "daemon",
-        "--scene",
-        "missions/scenes/lab-mockup.toml",
-        "--socket",
-    ])
-    .arg(&socket)
-    .arg("--state-dir")
-    .arg(&state)
-    .stdout(Stdio::null())
-    .stderr(std::fs::File::create(dir.path().join("daemon.log")).unwrap());
-    if let Some(text) = carrier {
+    let carrier = carrier.map(|text| {
         let path = dir.path().join("carrier.toml");
         std::fs::write(&path, text).unwrap();
-        cmd.arg("--carrier").arg(path);
-    }
-    let child = cmd.spawn().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while UnixStream::connect(&socket).is_err() {
-        assert!(Instant::now() < deadline, "the daemon never listened");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    Daemon {
-        child,
-        socket,
-        state,
-        _dir: dir,
-    }
+        path
+    });
+    let log = std::fs::File::create(dir.path().join("daemon.log")).unwrap();
+    spawn_cmd(cmd, dir, carrier.as_deref(), Stdio::from(log))
 }
 
 fn log_of(d: &Daemon) -> String {
