@@ -9,8 +9,9 @@
 //! folder (`run_folder`) and the run journal (`journal`), the run's
 //! recording (`recording`: `run.mcap` and the live view) and its replay
 //! record (`replay`), the executive on ROS 2 (`ros2`), the daemon that
-//! runs missions one after another as a service (`daemon`), a whole run in
-//! this process (`local_run`), which driver each device gets (`devices`),
+//! runs missions one after another as a service (`daemon`), the one place
+//! a mission is put together and run (`mission_run`), a whole run in this
+//! process (`local_run`), which driver each device gets (`devices`),
 //! and the process's limits (`resources`, `cpu_time`, `state_fs`). Device
 //! I/O lives in `mavlaunch_hal`, behind its traits; here the daemon's
 //! sockets, the journal, the run folder, the recording, the replay record,
@@ -26,6 +27,7 @@ pub mod journal;
 pub mod launch;
 pub mod local_run;
 pub mod map;
+pub mod mission_run;
 pub mod planning;
 pub mod recording;
 pub mod replay;

@@ -6,17 +6,16 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::watch;
 
 use crate::config::{Carrier, Mission};
 use crate::devices::{self, StartError};
-use crate::replay::{ReplayRecorder, RunSource};
+use crate::mission_run::{self, Gates, Setup};
+use crate::replay::RunSource;
 use crate::ros2::Ros2Link;
-use crate::run_folder::{self, Record, RunFolder, RunFolderError};
-use crate::supervisor::context::{Ctx, Status};
-use crate::supervisor::events::EventKind;
-use crate::supervisor::poll_time::{PollTime, PollTimed};
-use crate::supervisor::{AbortLine, Outcome, run_mission};
+use crate::run_folder::{Record, RunFolder, RunFolderError};
+use crate::supervisor::context::Status;
+use crate::supervisor::{AbortLine, Outcome};
 
 /// Why a run could not be made (a mission that aborts is an outcome, not
 /// an error).
@@ -77,12 +76,22 @@ pub async fn run_local_with(
         None
     };
     let started = devices::start(&carrier, scene, mavlaunch_hal::Pose::identity(), seed).await?;
-    let (abort_line, aborts) =
-        AbortLine::channel(started.devices.arm.stop_line().into_iter().collect());
+    let folder = RunFolder::create_tapped(out, record, ros2.as_ref().map(Ros2Link::tap))?;
+    let setup = Setup {
+        carrier: Arc::new(carrier),
+        mission: Arc::new(mission),
+        seed,
+        gates: Gates::Themselves,
+        source,
+        started_by: None,
+    };
+    let obstacles = setup.carrier.sim.obstacles.clone();
+    let abort_name = ros2_abort_name(&setup.carrier);
+    let prepared = mission_run::prepare(started.devices, &folder, folder.recorder()?, setup);
     if let Some(link) = &ros2 {
-        let (line, service) = (abort_line.clone(), ros2_abort_name(&carrier));
+        let line = prepared.abort_line.clone();
         link.set_abort(Arc::new(move |caller: &str| {
-            let reason = format!("{service} (ROS 2) from {caller}");
+            let reason = format!("{abort_name} (ROS 2) from {caller}");
             if line.abort(&reason) {
                 Ok(format!("aborting: {reason}"))
             } else {
@@ -90,126 +99,20 @@ pub async fn run_local_with(
             }
         }));
     }
-    let folder = RunFolder::create_tapped(out, record, ros2.as_ref().map(Ros2Link::tap))?;
-    // The devices are wrapped on the run clock's zero.
-    let (replay, devices) = match source {
-        None => (
-            Err("no replay record: the run's files were not given".to_owned()),
-            started.devices,
-        ),
-        Some(source) => {
-            match ReplayRecorder::start(folder.dir(), folder.start(), source, seed, started.devices)
-            {
-                Ok((r, d)) => (Ok(r), d),
-                Err((e, d)) => {
-                    tracing::error!("the replay record: {e}");
-                    (Err(e.to_string()), d)
-                }
-            }
-        }
-    };
-    let (obstacles, world) = (carrier.sim.obstacles.clone(), started.sim.world());
-    let mut appearing = None;
-    let ran = run_in_folder(devices, carrier, mission, &folder, seed, aborts, |status| {
-        appearing = devices::spawn_obstacles(obstacles, world, status.clone());
-        started_with(status, abort_line);
-    })
-    .await?;
+    let appearing =
+        devices::spawn_obstacles(obstacles, started.sim.world(), prepared.status.clone());
+    started_with(prepared.status.clone(), prepared.abort_line.clone());
+    let mut ran = prepared.run().await;
     if let Some(task) = appearing {
         task.abort();
     }
-    let mut summary = ran.summary(seed);
-    if let Some(o) = summary.as_object_mut() {
-        let replay = match replay {
-            Ok(r) => r.finish(),
-            Err(e) => serde_json::json!({ "file": null, "error": e }),
-        };
-        o.insert("replay".into(), replay);
-    }
-    folder.finish(summary)?;
+    folder.finish(ran.summary())?;
     started.simulators.shutdown().await;
     #[cfg(feature = "ros2")]
     if let Some(link) = ros2 {
         link.finish().await;
     }
     Ok(ran.outcome)
-}
-
-/// A mission run to its end in a run folder.
-pub(crate) struct Ran {
-    /// The supervisor's context: its recorder holds the run's events.
-    pub ctx: Ctx,
-    pub outcome: Outcome,
-    /// The supervisor loop's own time.
-    pub supervisor: PollTime,
-}
-
-impl Ran {
-    /// The run's `summary.json`, with the supervisor loop's time.
-    pub(crate) fn summary(&self, seed: u64) -> serde_json::Value {
-        let mut summary = run_folder::summary(
-            &self.ctx.mission.name,
-            &self.ctx.carrier.name,
-            seed,
-            &self.outcome,
-            self.ctx.recorder.events(),
-            self.ctx.recorder.write_error(),
-        );
-        if let Some(o) = summary.as_object_mut() {
-            o.insert("supervisor".into(), serde_json::json!(self.supervisor));
-        }
-        summary
-    }
-}
-
-/// Runs the supervisor over `devices` into `folder` to its end, its gates
-/// confirming themselves, as `run` and `replay` do: `started_with` gets
-/// its status once it exists; the run's closing note is recorded.
-///
-/// # Errors
-/// The folder's event log cannot be made.
-pub(crate) async fn run_in_folder(
-    devices: mavlaunch_hal::device::Devices,
-    carrier: Carrier,
-    mission: Mission,
-    folder: &RunFolder,
-    seed: u64,
-    aborts: mpsc::UnboundedReceiver<String>,
-    started_with: impl FnOnce(watch::Receiver<Status>),
-) -> Result<Ran, RunFolderError> {
-    let recorder = folder.recorder()?;
-    let (_control_tx, control_rx) = mpsc::unbounded_channel();
-    let (ctx, status) = Ctx::new(
-        devices,
-        Arc::new(carrier),
-        Arc::new(mission),
-        recorder,
-        control_rx,
-        seed,
-    );
-    let mut ctx = ctx
-        .confirming_itself()
-        .with_products(folder.sink())
-        .with_tape(folder.tape());
-    started_with(status);
-    // The supervisor loop's own time: its polls, not the computations it
-    // hands to blocking threads nor the tasks and threads it feeds.
-    let (outcome, supervisor) = PollTimed::new(run_mission(&mut ctx, aborts)).await;
-    tracing::info!(
-        poll_cpu_s = supervisor.poll_cpu_s.map(|s| format!("{s:.4}")),
-        poll_wall_s = format!("{:.4}", supervisor.poll_wall_s),
-        polls = supervisor.polls,
-        "the supervisor loop's polls"
-    );
-    ctx.record(EventKind::Note {
-        message: "run ended".into(),
-        data: serde_json::json!({ "exit_code": outcome.exit_code }),
-    });
-    Ok(Ran {
-        ctx,
-        outcome,
-        supervisor,
-    })
 }
 
 /// `<namespace>/abort`.

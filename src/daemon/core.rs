@@ -15,11 +15,11 @@ use super::protocol::ProtocolError;
 use crate::config::{self, Carrier};
 use crate::journal::writer::JournalWriter;
 use crate::journal::{self, Durability, Journal};
+use crate::mission_run::{self, Gates, Setup};
 use crate::run_folder::{self, RunFolder};
-use crate::supervisor::context::{Control, Ctx, Heartbeat, Status};
-use crate::supervisor::events::{Event, EventKind, EventSink};
-use crate::supervisor::poll_time::{PollTime, PollTimed};
-use crate::supervisor::{AbortLine, Custody, Outcome, run_mission};
+use crate::supervisor::context::{Control, Heartbeat, Status};
+use crate::supervisor::events::{Event, EventSink};
+use crate::supervisor::{AbortLine, Custody};
 
 /// The mission name of the run that records an operator's way out of a
 /// damaged journal's hold.
@@ -379,11 +379,7 @@ pub struct Running {
 
 /// A mission's end: the context (the devices, the events), the outcome
 /// and the supervisor loop's own time.
-pub struct Ended {
-    pub ctx: Ctx,
-    pub outcome: Outcome,
-    pub supervisor: PollTime,
-}
+pub type Ended = crate::mission_run::Ran;
 
 /// What the last mission of this daemon left that a hold's release needs
 /// to bring the arm home: its mission, the state it ended in, and what
@@ -483,39 +479,27 @@ impl Core {
             .with_sink(Box::new(JournalSink(self.shared.journal.clone())))
             .with_sink(Box::new(WatchSink(self.shared.watchers.clone())));
         let (control_tx, control_rx) = mpsc::unbounded_channel();
-        let (abort_line, abort_rx) =
-            AbortLine::channel(devices.arm.stop_line().into_iter().collect());
-        let (ctx, status) = Ctx::new(
-            devices,
-            self.carrier.clone(),
-            Arc::new(mission.clone()),
-            recorder,
-            control_rx,
-            self.seed,
-        );
-        let mut ctx = ctx.with_products(folder.sink()).with_tape(folder.tape());
-        ctx.record(EventKind::Operator {
-            request: format!("start {} from {peer}", path.display()),
-        });
-        ctx.pause = self.shared.pause.subscribe();
-        ctx.heartbeat = self.shared.heartbeat.clone();
+        let setup = Setup {
+            carrier: self.carrier.clone(),
+            mission: Arc::new(mission.clone()),
+            seed: self.seed,
+            gates: Gates::Operator(control_rx),
+            source: None,
+            started_by: Some(format!("start {} from {peer}", path.display())),
+        };
+        let mut prepared = mission_run::prepare(devices, &folder, recorder, setup);
+        prepared.ctx.pause = self.shared.pause.subscribe();
+        prepared.ctx.heartbeat = self.shared.heartbeat.clone();
         self.shared.pause.send_replace(false);
-        *lock(&self.shared.status) = Some(status);
-        *lock(&self.shared.abort) = Some(abort_line);
+        *lock(&self.shared.status) = Some(prepared.status.clone());
+        *lock(&self.shared.abort) = Some(prepared.abort_line.clone());
         *lock(&self.shared.control) = Some(control_tx);
         *lock(&self.shared.last_fault) = None;
         self.shared.set_phase(Phase::Running {
             mission: mission.name.clone(),
             run_dir: folder.dir().to_owned(),
         });
-        let task = tokio::spawn(async move {
-            let (outcome, supervisor) = PollTimed::new(run_mission(&mut ctx, abort_rx)).await;
-            Ended {
-                ctx,
-                outcome,
-                supervisor,
-            }
-        });
+        let task = tokio::spawn(prepared.run());
         Ok(Running {
             task,
             run_id,
@@ -621,11 +605,9 @@ impl Core {
     }
 
     fn settle(&mut self, running: Running, ended: Ended) {
-        let Ended {
-            ctx,
-            outcome,
-            supervisor,
-        } = ended;
+        let mut ended = ended;
+        let mut summary = ended.summary();
+        let Ended { ctx, outcome, .. } = ended;
         let outcome = &outcome;
         let disk_full = self.shared.disk_full_reason();
         let hold = match (&outcome.hold, &disk_full) {
@@ -653,19 +635,10 @@ impl Core {
         ) {
             tracing::error!("journaling the run's end: {e}");
         }
-        let mut summary = run_folder::summary(
-            &ctx.mission.name,
-            &ctx.carrier.name,
-            ctx.seed,
-            outcome,
-            ctx.recorder.events(),
-            ctx.recorder.write_error(),
-        );
-        if let Some(o) = summary.as_object_mut() {
-            o.insert("supervisor".into(), json!(supervisor));
-            if let Some(why) = &disk_full {
-                o.insert("disk_full".into(), json!(why));
-            }
+        if let Some(o) = summary.as_object_mut()
+            && let Some(why) = &disk_full
+        {
+            o.insert("disk_full".into(), json!(why));
         }
         let run_dir = running.folder.dir().to_owned();
         if let Err(e) = running.folder.finish(summary) {

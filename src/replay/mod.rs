@@ -14,9 +14,12 @@
 //! anything the run did not ask "replay diverged: …", runs it on a paused
 //! tokio clock, and sets its events against `events.jsonl`: the same
 //! transitions, steps, commands, custody and notes, and the same launch
-//! pose as `summary.json`, or the first event that differs.
+//! pose as `summary.json`, or the first event that differs. What the
+//! run's operator did (a daemon's start, its confirmations, an abort) is
+//! played back where the supervisor takes it (`operator`).
 
 mod capture;
+mod operator;
 pub mod record;
 mod run;
 mod serve;

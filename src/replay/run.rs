@@ -3,16 +3,20 @@
 //! over the replay devices, and its events set against the run's.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use tokio::sync::mpsc;
 
 use serde_json::Value;
 
+use super::operator::{Operator, Script};
 use super::record::{self, Clock, Header, REPLAY_FILE, ReadEntry, RecordError, SourceFile};
 use super::serve::{self, Pace, Shared};
 use crate::config::{self, Carrier, Format, Mission};
-use crate::local_run::run_in_folder;
+use crate::mission_run::{self, Gates, Setup};
 use crate::run_folder::{EVENTS_FILE, Record, RunFolder, RunFolderError};
+use crate::supervisor::Outcome;
 use crate::supervisor::events::Event;
-use crate::supervisor::{AbortLine, Outcome};
 
 /// The most of `events.jsonl` replay reads.
 const MAX_EVENTS_BYTES: u64 = 256 << 20;
@@ -37,6 +41,9 @@ pub enum ReplayError {
     Set { set: String, what: String },
     #[error("the replay's run folder: {0}")]
     Folder(#[from] RunFolderError),
+    /// The run's operator did what replay cannot play back yet.
+    #[error("events.jsonl: {0}")]
+    Operator(String),
 }
 
 /// The launch pose a run chose: world position (m) and yaw (degrees).
@@ -320,8 +327,32 @@ pub async fn replay(
     let shared = Shared::new(pace);
     let devices = serve::devices(&loaded.header, loaded.entries, &shared);
     let seed = loaded.header.seed;
-    let (_line, aborts) = AbortLine::channel(Vec::new());
-    let ran = run_in_folder(devices, carrier, mission, &folder, seed, aborts, |_| {}).await?;
+    // The run's operator, played back: a daemon's run was started and its
+    // gates confirmed by one; any run may have been aborted by one.
+    let script = Script::of(&loaded.events).map_err(ReplayError::Operator)?;
+    let (control, gates) = mpsc::unbounded_channel();
+    let operator = Operator::new(&script, control);
+    let setup = Setup {
+        carrier: Arc::new(carrier),
+        mission: Arc::new(mission),
+        seed,
+        gates: if script.operator_gates {
+            Gates::Operator(gates)
+        } else {
+            Gates::Themselves
+        },
+        source: None,
+        started_by: script.started_by.clone(),
+    };
+    let prepared = mission_run::prepare(devices, &folder, folder.recorder()?, setup);
+    operator.set_abort_line(prepared.abort_line.clone());
+    let at_drop = operator.clone();
+    shared.on_dropped(Box::new(move |call, t_ns| {
+        at_drop.at_dropped_call(call, t_ns)
+    }));
+    let following = operator.follow(prepared.status.clone());
+    let mut ran = prepared.run().await;
+    following.abort();
     let got: Vec<Value> = ran
         .ctx
         .recorder
@@ -329,7 +360,7 @@ pub async fn replay(
         .iter()
         .map(|e| serde_json::to_value(e).unwrap_or(Value::Null))
         .collect();
-    let summary = ran.summary(seed);
+    let summary = ran.summary();
     let outcome = ran.outcome;
     drop(ran.ctx);
     folder.finish(summary)?;
@@ -344,7 +375,7 @@ pub async fn replay(
         events_expected: loaded.events.len(),
         events_got: got.len(),
         first_difference: first_difference(&loaded.events, &got),
-        divergence: shared.divergence(),
+        divergence: shared.divergence().or_else(|| operator.divergence()),
         replies_served: shared.served(),
         launch_expected: loaded.launch,
         launch_got,

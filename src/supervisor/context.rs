@@ -210,7 +210,7 @@ pub struct Ctx {
     pub pause: watch::Receiver<bool>,
     pub heartbeat: Arc<Heartbeat>,
     /// The run's recording (`run.mcap`); off unless the run has one.
-    pub tape: crate::recording::Tape,
+    pub tape: crate::supervisor::tape::Tape,
     /// What the current state's computations cost so far (the runner takes
     /// it at each transition).
     pub compute_cost: super::runtime::ComputeCost,
@@ -263,7 +263,7 @@ impl Ctx {
             recovery: Recovery::default(),
             pause: watch::channel(false).1,
             heartbeat: Arc::new(Heartbeat::default()),
-            tape: crate::recording::Tape::off(),
+            tape: crate::supervisor::tape::Tape::off(),
             compute_cost: Default::default(),
             repositions: Vec::new(),
             last_looks: Vec::new(),
@@ -282,9 +282,9 @@ impl Ctx {
 
     /// The run is recorded on `tape`: the carrier first, then the MAV's
     /// telemetry as it comes (from a task of the tape's own).
-    pub fn with_tape(mut self, tape: crate::recording::Tape) -> Self {
+    pub fn with_tape(mut self, tape: crate::supervisor::tape::Tape) -> Self {
         if tape.is_on() {
-            let _ = tape.send(crate::recording::Sample::Setup {
+            let _ = tape.send(crate::supervisor::tape::Sample::Setup {
                 carrier: self.carrier.clone(),
                 mission: self.mission.name.clone(),
             });

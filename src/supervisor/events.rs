@@ -135,7 +135,7 @@ pub struct Recorder {
     sink_error: Option<String>,
     failed_sinks: Vec<usize>,
     /// The run's recording (`run.mcap`): each event goes there too.
-    tape: crate::recording::Tape,
+    tape: crate::supervisor::tape::Tape,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -159,7 +159,7 @@ impl Recorder {
             write_error: None,
             sink_error: None,
             failed_sinks: Vec::new(),
-            tape: crate::recording::Tape::off(),
+            tape: crate::supervisor::tape::Tape::off(),
         }
     }
 
@@ -179,7 +179,7 @@ impl Recorder {
     }
 
     /// Every later event goes to `tape` too.
-    pub fn with_tape(mut self, tape: crate::recording::Tape) -> Self {
+    pub fn with_tape(mut self, tape: crate::supervisor::tape::Tape) -> Self {
         self.tape = tape;
         self
     }
@@ -231,7 +231,7 @@ impl Recorder {
         if self.tape.is_on() {
             let _ = self
                 .tape
-                .send(crate::recording::Sample::Event(event.clone()));
+                .send(crate::supervisor::tape::Sample::Event(event.clone()));
         }
         self.events.push(event);
     }

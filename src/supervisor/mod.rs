@@ -20,5 +20,6 @@ pub mod retract;
 pub mod runner;
 pub mod runtime;
 pub mod states;
+pub mod tape;
 
 pub use runner::{Interrupt, Outcome, guarded, run_mission};

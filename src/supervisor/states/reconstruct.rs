@@ -278,7 +278,7 @@ impl Reconstruct {
                     );
                     if tape.is_on() {
                         // The frame as captured, in the camera's frame.
-                        let _ = tape.send(crate::recording::Sample::Scan {
+                        let _ = tape.send(crate::supervisor::tape::Sample::Scan {
                             t_s: captured_s,
                             points_in_camera: cloud.points,
                         });
