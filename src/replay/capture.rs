@@ -19,15 +19,16 @@ use mavlaunch_hal::device::{
     GripperFault, Intrinsics, JointTrajectory, Mav, MavTelemetry, MobileBase, Progress, RcCommand,
     StopLine, VideoSink, VideoStats,
 };
-use mavlaunch_hal::{Pose, Result};
+use mavlaunch_hal::{Device, Pose, Result};
 use nalgebra::{Point3, Vector3};
 use serde_json::{Value, json};
 use tokio::sync::watch;
 
+use super::calls::{Answer, arm_calls, base_calls, gripper_calls, mav_calls};
 use super::record::{
-    ArmStateRecord, Call, CallRecord, CameraInfo, Clock, DeviceName, Entry, ErrorRecord, Header,
-    MAX_RECORD_BYTES, PoseRecord, REPLAY_FILE, Reply, SourceFile, Telemetry, TrajectoryDigest,
-    VERSION, encoder, points_to_blob, write_entry, write_preamble,
+    Call, CallRecord, CameraInfo, Clock, Entry, ErrorRecord, Header, MAX_RECORD_BYTES, PoseRecord,
+    REPLAY_FILE, Reply, SourceFile, Telemetry, TrajectoryDigest, VERSION, encoder, points_to_blob,
+    write_entry, write_preamble,
 };
 
 const BATCH_PAUSE: std::time::Duration = std::time::Duration::from_millis(20);
@@ -89,7 +90,7 @@ impl RecordTx {
         let _ = self.tx.send(Msg::Entry(Box::new(entry), blob));
     }
 
-    fn begin(&self, device: DeviceName, call: Call) -> CallGuard {
+    fn begin(&self, device: Device, call: Call) -> CallGuard {
         CallGuard {
             tx: self.clone(),
             record: Some(CallRecord {
@@ -136,58 +137,99 @@ impl Drop for CallGuard {
     }
 }
 
-fn reply_of<T>(r: &Result<T>, ok: impl FnOnce(&T) -> Reply) -> Reply {
-    match r {
-        Ok(v) => ok(v),
-        Err(e) => Reply::Error(ErrorRecord::of(e)),
+/// A motion's progress on its way: the caller's, to which the device's
+/// reports are passed on, and the one the device is given.
+struct Relay<'a> {
+    watch: Option<(&'a Progress, watch::Receiver<f64>)>,
+    inner: Progress,
+}
+
+impl<'a> Relay<'a> {
+    /// `outer`: the caller's progress, for a motion; `None`: a call that
+    /// reports none.
+    fn new(outer: Option<&'a Progress>) -> Self {
+        match outer {
+            Some(outer) => {
+                let (inner, rx) = Progress::channel();
+                Self {
+                    watch: Some((outer, rx)),
+                    inner,
+                }
+            }
+            None => Self {
+                watch: None,
+                inner: Progress::none(),
+            },
+        }
     }
 }
 
-/// Runs `fut` as one recorded call.
-async fn taped<T>(
+/// Runs `fut` as one recorded call; a motion's progress (`watch`) is
+/// passed on to the caller and recorded as each report comes.
+async fn taped<T: Answer>(
     tx: &RecordTx,
-    device: DeviceName,
+    device: Device,
     call: Call,
+    watch: Option<(&Progress, watch::Receiver<f64>)>,
     fut: impl Future<Output = Result<T>>,
-    ok: impl FnOnce(&T) -> Reply,
-) -> Result<T> {
-    let guard = tx.begin(device, call);
-    let r = fut.await;
-    guard.end(reply_of(&r, ok), Blob::None);
-    r
-}
-
-/// Runs a motion as one recorded call, forwarding its progress to
-/// `outer` and recording each report.
-async fn taped_motion<T>(
-    tx: &RecordTx,
-    device: DeviceName,
-    call: Call,
-    outer: &Progress,
-    mut rx: watch::Receiver<f64>,
-    fut: impl Future<Output = Result<T>>,
-    ok: impl FnOnce(&T) -> Reply,
 ) -> Result<T> {
     let mut guard = tx.begin(device, call);
-    tokio::pin!(fut);
-    let r = loop {
-        tokio::select! {
-            biased;
-            Ok(()) = rx.changed() => {
+    let r = match watch {
+        None => fut.await,
+        Some((outer, mut rx)) => {
+            tokio::pin!(fut);
+            let r = loop {
+                tokio::select! {
+                    biased;
+                    Ok(()) = rx.changed() => {
+                        let f = *rx.borrow_and_update();
+                        outer.report(f);
+                        guard.progress(f);
+                    }
+                    r = &mut fut => break r,
+                }
+            };
+            if rx.has_changed().unwrap_or(false) {
                 let f = *rx.borrow_and_update();
                 outer.report(f);
                 guard.progress(f);
             }
-            r = &mut fut => break r,
+            r
         }
     };
-    if rx.has_changed().unwrap_or(false) {
-        let f = *rx.borrow_and_update();
-        outer.report(f);
-        guard.progress(f);
-    }
-    guard.end(reply_of(&r, ok), Blob::None);
+    let reply = match &r {
+        Ok(v) => v.reply(&tx.clock),
+        Err(e) => Reply::Error(ErrorRecord::of(e)),
+    };
+    guard.end(reply, Blob::None);
     r
+}
+
+/// The capturing wrapper of one device trait, from its call table: each
+/// call forwarded to `inner` and recorded with its answer.
+macro_rules! taped_impl {
+    ({ $ty:ident { $($extra:tt)* } } $tr:ident, $device:expr;
+     $(fn $name:ident($($arg:ident: $arg_ty:ty),*) $(with $progress:ident)?
+         -> $answer:ty = $call:expr;)*) => {
+        #[async_trait]
+        impl $tr for $ty {
+            $(
+                async fn $name(
+                    &mut self,
+                    $($arg: $arg_ty,)*
+                    $($progress: &Progress)?
+                ) -> Result<$answer> {
+                    let call = $call;
+                    let relay = Relay::new(None $(.or(Some($progress)))?);
+                    // A motion's device reports to the relay.
+                    $(let $progress = &relay.inner;)?
+                    let fut = self.inner.$name($($arg,)* $($progress)?);
+                    taped(&self.tx, $device, call, relay.watch, fut).await
+                }
+            )*
+            $($extra)*
+        }
+    };
 }
 
 struct TapedBase {
@@ -195,211 +237,41 @@ struct TapedBase {
     tx: RecordTx,
 }
 
-#[async_trait]
-impl MobileBase for TapedBase {
-    async fn navigate(&mut self, world_from_goal: &Pose, progress: &Progress) -> Result<Pose> {
-        let call = Call::Navigate {
-            goal: PoseRecord::of(world_from_goal),
-        };
-        let (inner, rx) = Progress::channel();
-        let fut = self.inner.navigate(world_from_goal, &inner);
-        taped_motion(&self.tx, DeviceName::Base, call, progress, rx, fut, |p| {
-            Reply::Pose(PoseRecord::of(p))
-        })
-        .await
-    }
-
-    async fn stop(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Base,
-            Call::Stop,
-            self.inner.stop(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn pose(&mut self) -> Result<Pose> {
-        taped(
-            &self.tx,
-            DeviceName::Base,
-            Call::Pose,
-            self.inner.pose(),
-            |p| Reply::Pose(PoseRecord::of(p)),
-        )
-        .await
-    }
-
-    async fn is_moving(&mut self) -> Result<bool> {
-        taped(
-            &self.tx,
-            DeviceName::Base,
-            Call::IsMoving,
-            self.inner.is_moving(),
-            |&value| Reply::Bool { value },
-        )
-        .await
-    }
-}
+base_calls!(taped_impl! { TapedBase {} });
 
 struct TapedArm {
     inner: Box<dyn Arm>,
     tx: RecordTx,
 }
 
-#[async_trait]
-impl Arm for TapedArm {
-    async fn state(&mut self) -> Result<ArmState> {
-        let clock = self.tx.clock;
-        taped(
-            &self.tx,
-            DeviceName::Arm,
-            Call::State,
-            self.inner.state(),
-            |s| Reply::ArmState(ArmStateRecord::of(s, &clock)),
-        )
-        .await
-    }
-
-    async fn execute(&mut self, trajectory: &JointTrajectory, progress: &Progress) -> Result<()> {
-        let call = Call::Execute {
-            trajectory: TrajectoryDigest::of(trajectory),
-        };
-        let (inner, rx) = Progress::channel();
-        let fut = self.inner.execute(trajectory, &inner);
-        taped_motion(&self.tx, DeviceName::Arm, call, progress, rx, fut, |()| {
-            Reply::Unit
-        })
-        .await
-    }
-
-    async fn stop(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Arm,
-            Call::Stop,
-            self.inner.stop(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
+arm_calls!(taped_impl! { TapedArm {
     fn stop_line(&self) -> Option<std::sync::Arc<dyn StopLine>> {
         self.inner.stop_line()
-    }
-
-    async fn clear_protective_stop(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Arm,
-            Call::ClearProtectiveStop,
-            self.inner.clear_protective_stop(),
-            |()| Reply::Unit,
-        )
-        .await
     }
 
     fn named_configuration(&self, name: &str) -> Option<[f64; 6]> {
         self.inner.named_configuration(name)
     }
-
-    async fn move_to_named(&mut self, name: &str, progress: &Progress) -> Result<()> {
-        let call = Call::MoveToNamed {
-            name: name.to_owned(),
-        };
-        let (inner, rx) = Progress::channel();
-        let fut = self.inner.move_to_named(name, &inner);
-        taped_motion(&self.tx, DeviceName::Arm, call, progress, rx, fut, |()| {
-            Reply::Unit
-        })
-        .await
-    }
-}
+} });
 
 struct TapedGripper {
     inner: Box<dyn Gripper>,
     tx: RecordTx,
 }
 
-#[async_trait]
-impl Gripper for TapedGripper {
-    async fn activate(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Gripper,
-            Call::Activate,
-            self.inner.activate(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn open(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Gripper,
-            Call::Open,
-            self.inner.open(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn close(&mut self, force_n: f64, speed_m_s: f64) -> Result<GraspOutcome> {
-        taped(
-            &self.tx,
-            DeviceName::Gripper,
-            Call::Close { force_n, speed_m_s },
-            self.inner.close(force_n, speed_m_s),
-            |&g| Reply::grasp(g),
-        )
-        .await
-    }
-
-    async fn position_m(&mut self) -> Result<f64> {
-        taped(
-            &self.tx,
-            DeviceName::Gripper,
-            Call::PositionM,
-            self.inner.position_m(),
-            |&value| Reply::Meters { value },
-        )
-        .await
-    }
-
-    async fn fault(&mut self) -> Result<Option<GripperFault>> {
-        taped(
-            &self.tx,
-            DeviceName::Gripper,
-            Call::Fault,
-            self.inner.fault(),
-            Reply::fault,
-        )
-        .await
-    }
-
-    async fn grip_status(&mut self) -> Result<GripStatus> {
-        taped(
-            &self.tx,
-            DeviceName::Gripper,
-            Call::GripStatus,
-            self.inner.grip_status(),
-            |&s| Reply::grip(s),
-        )
-        .await
-    }
-}
+gripper_calls!(taped_impl! { TapedGripper {} });
 
 struct TapedCamera {
     inner: Box<dyn DepthCamera>,
     tx: RecordTx,
 }
 
+/// The camera's one call is not in a table: its frame's points go into
+/// the entry's blob, and the count of frames dropped with its reply.
 #[async_trait]
 impl DepthCamera for TapedCamera {
     async fn capture(&mut self) -> Result<DepthFrame> {
-        let guard = self.tx.begin(DeviceName::Camera, Call::Capture);
+        let guard = self.tx.begin(Device::Camera, Call::Capture);
         let r = self.inner.capture().await;
         let frames_dropped = self.inner.frames_dropped();
         let clock = self.tx.clock;
@@ -472,130 +344,9 @@ impl std::io::Write for TapedSink {
     }
 }
 
-#[async_trait]
-impl Mav for TapedMav {
-    async fn connect(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::Connect,
-            self.inner.connect(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn battery_pct(&mut self) -> Result<u8> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::BatteryPct,
-            self.inner.battery_pct(),
-            |&pct| Reply::Battery { pct },
-        )
-        .await
-    }
-
+mav_calls!(taped_impl! { TapedMav {
     fn telemetry(&self) -> watch::Receiver<Option<MavTelemetry>> {
         self.inner.telemetry()
-    }
-
-    async fn takeoff(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::Takeoff,
-            self.inner.takeoff(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn land(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::Land,
-            self.inner.land(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn emergency(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::Emergency,
-            self.inner.emergency(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn move_by(&mut self, offset_m: Vector3<f64>, speed_m_s: f64) -> Result<()> {
-        let call = Call::MoveBy {
-            offset_m: [offset_m.x, offset_m.y, offset_m.z],
-            speed_m_s,
-        };
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            call,
-            self.inner.move_by(offset_m, speed_m_s),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn rotate(&mut self, yaw_rad: f64) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::Rotate { yaw_rad },
-            self.inner.rotate(yaw_rad),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn hover(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::Hover,
-            self.inner.hover(),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn rc(&mut self, command: RcCommand) -> Result<()> {
-        let call = Call::Rc {
-            roll: command.roll,
-            pitch: command.pitch,
-            throttle: command.throttle,
-            yaw: command.yaw,
-        };
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            call,
-            self.inner.rc(command),
-            |()| Reply::Unit,
-        )
-        .await
-    }
-
-    async fn keep_alive(&mut self) -> Result<()> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::KeepAlive,
-            self.inner.keep_alive(),
-            |()| Reply::Unit,
-        )
-        .await
     }
 
     async fn video_on(&mut self, sink: VideoSink) -> Result<()> {
@@ -603,27 +354,15 @@ impl Mav for TapedMav {
             inner: sink,
             tx: self.tx.clone(),
         });
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::VideoOn,
-            self.inner.video_on(sink),
-            |()| Reply::Unit,
-        )
-        .await
+        let fut = self.inner.video_on(sink);
+        taped(&self.tx, Device::Mav, Call::VideoOn, None, fut).await
     }
 
     async fn video_off(&mut self) -> Result<VideoStats> {
-        taped(
-            &self.tx,
-            DeviceName::Mav,
-            Call::VideoOff,
-            self.inner.video_off(),
-            |&s| Reply::video(s),
-        )
-        .await
+        let fut = self.inner.video_off();
+        taped(&self.tx, Device::Mav, Call::VideoOff, None, fut).await
     }
-}
+} });
 
 /// What the writer did, for the run's summary.
 #[derive(Debug, Clone, Default)]

@@ -16,6 +16,7 @@
 //! transitions, steps, commands, custody and notes, and the same launch
 //! pose as `summary.json`, or the first event that differs.
 
+mod calls;
 mod capture;
 pub mod record;
 mod run;

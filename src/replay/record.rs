@@ -122,43 +122,10 @@ pub enum Entry {
     },
 }
 
-/// A device's name in the record.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DeviceName {
-    Base,
-    Arm,
-    Gripper,
-    Camera,
-    Mav,
-}
-
-impl DeviceName {
-    pub fn device(self) -> Device {
-        match self {
-            DeviceName::Base => Device::Base,
-            DeviceName::Arm => Device::Arm,
-            DeviceName::Gripper => Device::Gripper,
-            DeviceName::Camera => Device::Camera,
-            DeviceName::Mav => Device::Mav,
-        }
-    }
-
-    pub fn of(device: Device) -> Self {
-        match device {
-            Device::Base => DeviceName::Base,
-            Device::Arm => DeviceName::Arm,
-            Device::Gripper => DeviceName::Gripper,
-            Device::Camera => DeviceName::Camera,
-            Device::Mav => DeviceName::Mav,
-        }
-    }
-}
-
 /// One call, from its start to its reply.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CallRecord {
-    pub device: DeviceName,
+    pub device: Device,
     pub t_start_ns: i64,
     pub t_end_ns: i64,
     pub call: Call,
@@ -860,7 +827,7 @@ mod tests {
             telemetry: None,
         };
         let call = Entry::Call(CallRecord {
-            device: DeviceName::Camera,
+            device: Device::Camera,
             t_start_ns: 1,
             t_end_ns: 2,
             call: Call::Capture,

@@ -20,9 +20,10 @@ use mavlaunch_hal::{Device, Error, PointCloud, Pose, Result};
 use nalgebra::Vector3;
 use tokio::sync::watch;
 
+use super::calls::{Answer, Unfit, arm_calls, base_calls, gripper_calls, mav_calls};
 use super::record::{
-    Call, CallRecord, Clock, DeviceName, Entry, Header, PoseRecord, ReadEntry, Reply,
-    TrajectoryDigest, points_from_blob,
+    Call, CallRecord, Clock, Entry, Header, PoseRecord, ReadEntry, Reply, TrajectoryDigest,
+    points_from_blob,
 };
 
 /// How replay keeps time: the tokio clock follows the record; with a
@@ -94,14 +95,14 @@ impl Shared {
 
 /// One device's recorded calls, in order.
 struct Script {
-    device: DeviceName,
+    device: Device,
     calls: VecDeque<(CallRecord, Vec<u8>)>,
     shared: Arc<Shared>,
 }
 
 impl Script {
     fn diverged(&self, what: String) -> Error {
-        self.shared.diverged(self.device.device(), what)
+        self.shared.diverged(self.device, what)
     }
 
     /// Serves `call`: the recorded call's reply (and blob) at its time,
@@ -143,7 +144,7 @@ impl Script {
                 let what = format!(
                     "asked {} after the run's last call to the {}",
                     describe(&call),
-                    self.device.device()
+                    self.device
                 );
                 return Err(self.diverged(what));
             }
@@ -170,7 +171,7 @@ impl Script {
             pace.until(record.t_end_ns).await;
         }
         match record.reply {
-            Reply::Error(e) => Err(e.error(self.device.device()).unwrap_or_else(|| {
+            Reply::Error(e) => Err(e.error(self.device).unwrap_or_else(|| {
                 self.diverged(format!("the record holds an error of kind {:?}", e.kind))
             })),
             reply => Ok((reply, blob)),
@@ -184,11 +185,14 @@ impl Script {
         ))
     }
 
-    async fn unit(&mut self, call: Call, progress: Option<&Progress>) -> Result<()> {
-        match self.serve(call.clone(), progress).await? {
-            (Reply::Unit, _) => Ok(()),
-            (r, _) => Err(self.wrong(&call, &r)),
-        }
+    /// Serves `call` with its recorded answer.
+    async fn answer<T: Answer>(&mut self, call: Call, progress: Option<&Progress>) -> Result<T> {
+        let clock = self.shared.pace.clock;
+        let (reply, _) = self.serve(call.clone(), progress).await?;
+        T::answer(reply, &clock).map_err(|unfit| match unfit {
+            Unfit::Kind(r) => self.wrong(&call, &r),
+            Unfit::Value(what) => self.diverged(what),
+        })
     }
 }
 
@@ -213,69 +217,40 @@ fn describe(call: &Call) -> String {
     }
 }
 
-struct ReplayBase(Script);
-
-#[async_trait]
-impl MobileBase for ReplayBase {
-    async fn navigate(&mut self, world_from_goal: &Pose, progress: &Progress) -> Result<Pose> {
-        let call = Call::Navigate {
-            goal: PoseRecord::of(world_from_goal),
-        };
-        match self.0.serve(call.clone(), Some(progress)).await? {
-            (Reply::Pose(p), _) => Ok(p.pose()),
-            (r, _) => Err(self.0.wrong(&call, &r)),
+/// The replay backend of one device trait, from its call table: each
+/// call answered from the record.
+macro_rules! served_impl {
+    ({ $ty:ident { $($extra:tt)* } } $tr:ident, $device:expr;
+     $(fn $name:ident($($arg:ident: $arg_ty:ty),*) $(with $progress:ident)?
+         -> $answer:ty = $call:expr;)*) => {
+        #[async_trait]
+        impl $tr for $ty {
+            $(
+                async fn $name(
+                    &mut self,
+                    $($arg: $arg_ty,)*
+                    $($progress: &Progress)?
+                ) -> Result<$answer> {
+                    self.script.answer($call, None $(.or(Some($progress)))?).await
+                }
+            )*
+            $($extra)*
         }
-    }
-
-    async fn stop(&mut self) -> Result<()> {
-        self.0.unit(Call::Stop, None).await
-    }
-
-    async fn pose(&mut self) -> Result<Pose> {
-        match self.0.serve(Call::Pose, None).await? {
-            (Reply::Pose(p), _) => Ok(p.pose()),
-            (r, _) => Err(self.0.wrong(&Call::Pose, &r)),
-        }
-    }
-
-    async fn is_moving(&mut self) -> Result<bool> {
-        match self.0.serve(Call::IsMoving, None).await? {
-            (Reply::Bool { value }, _) => Ok(value),
-            (r, _) => Err(self.0.wrong(&Call::IsMoving, &r)),
-        }
-    }
+    };
 }
+
+struct ReplayBase {
+    script: Script,
+}
+
+base_calls!(served_impl! { ReplayBase {} });
 
 struct ReplayArm {
     script: Script,
     named: Vec<(String, Option<[f64; 6]>)>,
 }
 
-#[async_trait]
-impl Arm for ReplayArm {
-    async fn state(&mut self) -> Result<ArmState> {
-        let clock = self.script.shared.pace.clock;
-        match self.script.serve(Call::State, None).await? {
-            (Reply::ArmState(s), _) => Ok(s.state(&clock)),
-            (r, _) => Err(self.script.wrong(&Call::State, &r)),
-        }
-    }
-
-    async fn execute(&mut self, trajectory: &JointTrajectory, progress: &Progress) -> Result<()> {
-        let call = Call::Execute {
-            trajectory: TrajectoryDigest::of(trajectory),
-        };
-        self.script.unit(call, Some(progress)).await
-    }
-
-    async fn stop(&mut self) -> Result<()> {
-        self.script.unit(Call::Stop, None).await
-    }
-
-    async fn clear_protective_stop(&mut self) -> Result<()> {
-        self.script.unit(Call::ClearProtectiveStop, None).await
-    }
-
+arm_calls!(served_impl! { ReplayArm {
     fn named_configuration(&self, name: &str) -> Option<[f64; 6]> {
         match self.named.iter().find(|(n, _)| n == name) {
             Some((_, q)) => *q,
@@ -287,66 +262,13 @@ impl Arm for ReplayArm {
             }
         }
     }
+} });
 
-    async fn move_to_named(&mut self, name: &str, progress: &Progress) -> Result<()> {
-        let call = Call::MoveToNamed {
-            name: name.to_owned(),
-        };
-        self.script.unit(call, Some(progress)).await
-    }
+struct ReplayGripper {
+    script: Script,
 }
 
-struct ReplayGripper(Script);
-
-#[async_trait]
-impl Gripper for ReplayGripper {
-    async fn activate(&mut self) -> Result<()> {
-        self.0.unit(Call::Activate, None).await
-    }
-
-    async fn open(&mut self) -> Result<()> {
-        self.0.unit(Call::Open, None).await
-    }
-
-    async fn close(&mut self, force_n: f64, speed_m_s: f64) -> Result<GraspOutcome> {
-        let call = Call::Close { force_n, speed_m_s };
-        match self.0.serve(call.clone(), None).await? {
-            (Reply::Grasped { width_m }, _) => Ok(GraspOutcome::Grasped { width_m }),
-            (Reply::Missed, _) => Ok(GraspOutcome::Missed),
-            (r, _) => Err(self.0.wrong(&call, &r)),
-        }
-    }
-
-    async fn position_m(&mut self) -> Result<f64> {
-        match self.0.serve(Call::PositionM, None).await? {
-            (Reply::Meters { value }, _) => Ok(value),
-            (r, _) => Err(self.0.wrong(&Call::PositionM, &r)),
-        }
-    }
-
-    async fn fault(&mut self) -> Result<Option<GripperFault>> {
-        match self.0.serve(Call::Fault, None).await? {
-            (Reply::Fault { fault }, _) => {
-                Ok(fault.map(|(code, description)| GripperFault { code, description }))
-            }
-            (r, _) => Err(self.0.wrong(&Call::Fault, &r)),
-        }
-    }
-
-    async fn grip_status(&mut self) -> Result<GripStatus> {
-        match self.0.serve(Call::GripStatus, None).await? {
-            (Reply::Grip { status, width_m }, _) => match status.as_str() {
-                "moving" => Ok(GripStatus::Moving { width_m }),
-                "holding" => Ok(GripStatus::Holding { width_m }),
-                "empty" => Ok(GripStatus::Empty { width_m }),
-                _ => Err(self
-                    .0
-                    .diverged(format!("a grip status {status:?} in the record"))),
-            },
-            (r, _) => Err(self.0.wrong(&Call::GripStatus, &r)),
-        }
-    }
-}
+gripper_calls!(served_impl! { ReplayGripper {} });
 
 struct ReplayCamera {
     script: Script,
@@ -420,63 +342,9 @@ enum Timed {
     Video(Vec<u8>),
 }
 
-#[async_trait]
-impl Mav for ReplayMav {
-    async fn connect(&mut self) -> Result<()> {
-        self.script.unit(Call::Connect, None).await
-    }
-
-    async fn battery_pct(&mut self) -> Result<u8> {
-        match self.script.serve(Call::BatteryPct, None).await? {
-            (Reply::Battery { pct }, _) => Ok(pct),
-            (r, _) => Err(self.script.wrong(&Call::BatteryPct, &r)),
-        }
-    }
-
+mav_calls!(served_impl! { ReplayMav {
     fn telemetry(&self) -> watch::Receiver<Option<MavTelemetry>> {
         self.telemetry.clone()
-    }
-
-    async fn takeoff(&mut self) -> Result<()> {
-        self.script.unit(Call::Takeoff, None).await
-    }
-
-    async fn land(&mut self) -> Result<()> {
-        self.script.unit(Call::Land, None).await
-    }
-
-    async fn emergency(&mut self) -> Result<()> {
-        self.script.unit(Call::Emergency, None).await
-    }
-
-    async fn move_by(&mut self, offset_m: Vector3<f64>, speed_m_s: f64) -> Result<()> {
-        let call = Call::MoveBy {
-            offset_m: [offset_m.x, offset_m.y, offset_m.z],
-            speed_m_s,
-        };
-        self.script.unit(call, None).await
-    }
-
-    async fn rotate(&mut self, yaw_rad: f64) -> Result<()> {
-        self.script.unit(Call::Rotate { yaw_rad }, None).await
-    }
-
-    async fn hover(&mut self) -> Result<()> {
-        self.script.unit(Call::Hover, None).await
-    }
-
-    async fn rc(&mut self, command: RcCommand) -> Result<()> {
-        let call = Call::Rc {
-            roll: command.roll,
-            pitch: command.pitch,
-            throttle: command.throttle,
-            yaw: command.yaw,
-        };
-        self.script.unit(call, None).await
-    }
-
-    async fn keep_alive(&mut self) -> Result<()> {
-        self.script.unit(Call::KeepAlive, None).await
     }
 
     async fn video_on(&mut self, sink: VideoSink) -> Result<()> {
@@ -485,32 +353,18 @@ impl Mav for ReplayMav {
         if let Ok(mut s) = self.sink.lock() {
             *s = Some(sink);
         }
-        self.script.unit(Call::VideoOn, None).await
+        self.script.answer(Call::VideoOn, None).await
     }
 
     async fn video_off(&mut self) -> Result<VideoStats> {
-        let r = self.script.serve(Call::VideoOff, None).await;
+        let r = self.script.answer(Call::VideoOff, None).await;
         let sink = self.sink.lock().ok().and_then(|mut s| s.take());
         if let Some(mut sink) = sink {
             let _ = sink.flush();
         }
-        match r? {
-            (
-                Reply::Video {
-                    bytes,
-                    frames,
-                    datagrams,
-                },
-                _,
-            ) => Ok(VideoStats {
-                bytes,
-                frames,
-                datagrams,
-            }),
-            (r, _) => Err(self.script.wrong(&Call::VideoOff, &r)),
-        }
+        r
     }
-}
+} });
 
 /// The replay's devices over the record's entries (from within the
 /// runtime that runs the replay: the MAV's publisher is a task).
@@ -522,11 +376,11 @@ pub fn devices(header: &Header, entries: Vec<ReadEntry>, shared: &Arc<Shared>) -
         match entry {
             Entry::Call(c) => {
                 let k = match c.device {
-                    DeviceName::Base => 0,
-                    DeviceName::Arm => 1,
-                    DeviceName::Gripper => 2,
-                    DeviceName::Camera => 3,
-                    DeviceName::Mav => 4,
+                    Device::Base => 0,
+                    Device::Arm => 1,
+                    Device::Gripper => 2,
+                    Device::Camera => 3,
+                    Device::Mav => 4,
                 };
                 queues[k].push_back((c, blob));
             }
@@ -550,20 +404,24 @@ pub fn devices(header: &Header, entries: Vec<ReadEntry>, shared: &Arc<Shared>) -
     let sink: SharedSink = Arc::new(Mutex::new(None));
     let publisher = tokio::spawn(publish(timed, telemetry_tx, sink.clone(), shared.pace));
     Devices {
-        base: Box::new(ReplayBase(script(DeviceName::Base, base))),
+        base: Box::new(ReplayBase {
+            script: script(Device::Base, base),
+        }),
         arm: Box::new(ReplayArm {
-            script: script(DeviceName::Arm, arm),
+            script: script(Device::Arm, arm),
             named: header.named_rad.clone(),
         }),
-        gripper: Box::new(ReplayGripper(script(DeviceName::Gripper, gripper))),
+        gripper: Box::new(ReplayGripper {
+            script: script(Device::Gripper, gripper),
+        }),
         camera: Box::new(ReplayCamera {
-            script: script(DeviceName::Camera, camera),
+            script: script(Device::Camera, camera),
             intrinsics: header.camera.intrinsics(),
             range_m: header.camera.range_m,
             frames_dropped: header.camera.frames_dropped,
         }),
         mav: Box::new(ReplayMav {
-            script: script(DeviceName::Mav, mav),
+            script: script(Device::Mav, mav),
             telemetry,
             sink,
             publisher,

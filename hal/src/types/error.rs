@@ -3,8 +3,10 @@
 
 use std::fmt;
 
-/// Which device an error comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// Which device an error comes from (and which device a replay record's
+/// call went to: serialized by its lower-case name, as `Display` writes it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Device {
     Base,
     Arm,
