@@ -188,9 +188,7 @@ fn main() -> ExitCode {
         // has read what it wanted; a quiet end, as `head`'s writers have.
         Err(err) if cli::out::closed_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
-            use std::io::Write as _;
-            // Not `eprintln!`: it panics when stderr is a closed pipe too.
-            let _ = writeln!(std::io::stderr(), "mavlaunch: error: {err:#}");
+            cli::out::err_line(format_args!("mavlaunch: error: {err:#}"));
             ExitCode::FAILURE
         }
     }

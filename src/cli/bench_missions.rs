@@ -26,6 +26,8 @@ use mavlaunch::run_folder::Record;
 use mavlaunch::site::Site;
 use mavlaunch::supervisor::{Outcome, StateId};
 
+use super::out::errln;
+
 #[derive(Debug, Args)]
 pub struct MissionsBenchArgs {
     /// The mission file (TOML or YAML); its scene is the simulated world.
@@ -146,14 +148,14 @@ pub fn run(args: &MissionsBenchArgs) -> anyhow::Result<ExitCode> {
         };
     if let Some(e) = args.arrival_error_m {
         if !(0.0..=0.5).contains(&e) {
-            eprintln!("--arrival-error-m: {e} is outside [0, 0.5]");
+            errln!("--arrival-error-m: {e} is outside [0, 0.5]");
             return Ok(ExitCode::from(2));
         }
         carrier.sim.base.arrival_error_m = e;
     }
     if let Some(d) = args.arrival_yaw_error_deg {
         if !(0.0..=30.0).contains(&d) {
-            eprintln!("--arrival-yaw-error-deg: {d} is outside [0, 30]");
+            errln!("--arrival-yaw-error-deg: {d} is outside [0, 30]");
             return Ok(ExitCode::from(2));
         }
         carrier.sim.base.arrival_yaw_error_rad = d.to_radians();

@@ -30,6 +30,8 @@ use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
 use mavlaunch::devices::{self, CarrierDevices};
 use mavlaunch::supervisor::Custody;
 
+use super::out::errln;
+
 /// The first mission compared: resident memory rises over the first
 /// four as the allocator's arenas and the binary's pages fill, then levels
 /// off.
@@ -115,7 +117,7 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
             Ok(c) => c,
             Err(errors) => {
                 for e in errors.iter() {
-                    eprintln!("{e}");
+                    errln!("{e}");
                 }
                 return Ok(ExitCode::from(2));
             }
@@ -135,7 +137,7 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
         Ok(s) => s,
         Err(errors) => {
             for e in errors.iter() {
-                eprintln!("{e}");
+                errln!("{e}");
             }
             return Ok(ExitCode::from(2));
         }

@@ -12,6 +12,8 @@ use anyhow::Context;
 use clap::Args;
 use mavlaunch::config::{self, ConfigErrors, FileKind};
 
+use super::out::errln;
+
 /// Exit status when at least one file is invalid.
 const INVALID: u8 = 2;
 
@@ -139,7 +141,7 @@ fn collect(
         // The entry itself, not what a link points at.
         let is_link = kind.is_some_and(|k| k.is_symlink());
         if is_link && path.is_dir() {
-            eprintln!(
+            errln!(
                 "mavlaunch: {}: a link to a directory, not followed",
                 path.display()
             );

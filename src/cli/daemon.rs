@@ -19,7 +19,7 @@ use mavlaunch::daemon::notify::Notifier;
 use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
 use mavlaunch::devices;
 
-const BAD_INPUT: u8 = 2;
+use super::out::BAD_INPUT;
 
 #[derive(Debug, Args)]
 pub struct DaemonArgs {

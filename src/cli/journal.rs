@@ -11,8 +11,7 @@ use serde_json::Value;
 
 use mavlaunch::journal::{self, Damage, Ending, JournalError};
 
-/// Exit status for bad input (a missing or invalid path or run).
-const BAD_INPUT: u8 = 2;
+use super::out::BAD_INPUT;
 
 #[derive(Debug, Args)]
 pub struct JournalArgs {

@@ -14,7 +14,7 @@ use mavlaunch::config::{self, Carrier};
 use mavlaunch::daemon::retention::{self, RunOnDisk, Verdict};
 use mavlaunch::journal;
 
-const BAD_INPUT: u8 = 2;
+use super::out::BAD_INPUT;
 
 #[derive(Debug, Args)]
 pub struct ListArgs {

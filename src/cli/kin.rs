@@ -29,8 +29,8 @@ use mavlaunch_hal::Pose;
 use mavlaunch_hal::models::kinematics::{ArmKinematics, Joints};
 use nalgebra::{Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 
-/// Exit status for bad input, as clap's usage errors.
-const BAD_INPUT: u8 = 2;
+use super::out::{BAD_INPUT, errln};
+
 /// Largest deviation of a pose matrix from a rigid transform.
 const RIGID_TOLERANCE: f64 = 1e-6;
 
@@ -129,7 +129,7 @@ pub fn run(args: &KinArgs) -> anyhow::Result<ExitCode> {
 
 /// Reports bad input once, on stderr.
 fn bad_input(message: impl std::fmt::Display) -> Failure {
-    eprintln!("mavlaunch: error: {message}");
+    errln!("mavlaunch: error: {message}");
     Failure::Input
 }
 
@@ -180,7 +180,7 @@ fn carrier(args: &ArmArgs) -> Result<Carrier, Failure> {
     };
     config::load_carrier(path).map_err(|errors| {
         for e in &errors {
-            eprintln!("{e}");
+            errln!("{e}");
         }
         Failure::Input
     })

@@ -15,13 +15,11 @@ use mavlaunch::map::{
     write_bt,
 };
 
-/// Exit status for bad input (a file that cannot be used, a malformed
-/// log), as every command has it.
-pub const BAD_INPUT: u8 = 2;
+use super::out::{BAD_INPUT, errln};
 
 /// Reports bad input on stderr; the exit status for it.
 pub fn bad_input(message: impl std::fmt::Display) -> ExitCode {
-    eprintln!("mavlaunch: {message}");
+    errln!("mavlaunch: {message}");
     ExitCode::from(BAD_INPUT)
 }
 

@@ -81,6 +81,8 @@ pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
     use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_frame_id, check_ros_name};
     use mavlaunch_hal::sim::SimCarrier;
 
+    use super::out::errln;
+
     let carrier = super::sim_args::carrier(args.carrier.as_deref())?;
     let scene = super::sim_args::scene(args.scene.as_deref(), "nav2-sim", 10.0)?;
     if args.domain_id > MAX_DOMAIN_ID {
@@ -110,52 +112,47 @@ pub fn run(args: &Nav2SimArgs) -> anyhow::Result<ExitCode> {
         }
         carrier.sim.base.arrival_error_m = e;
     }
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(async {
-        let start = Pose::translation(args.start_x, args.start_y, 0.0);
-        let sim = mavlaunch::devices::sim_config(&carrier, scene, start, args.seed);
-        let sim =
-            SimCarrier::new(sim).map_err(|e| anyhow::anyhow!("the simulated carrier: {e}"))?;
-        let config = Nav2SimConfig {
-            domain_id: args.domain_id,
-            action: args.action.clone(),
-            frame_id: args.frame_id.clone(),
-            pose_topic: args.pose_topic.clone(),
-            odom_topic: args.odom_topic.clone(),
-            loopback_only: args.localhost_only,
-            faults: Nav2SimFaults {
-                abort_after,
-                abort_error_code: args.abort_error_code,
-                abort_error_msg: args.abort_error_msg.clone(),
-                refuse_goals: args.refuse_goals,
-            },
-            ..Nav2SimConfig::default()
-        };
-        let server = Nav2Sim::spawn(sim.base, config).context("cannot start the simulated Nav2")?;
-        eprintln!(
-            "nav2-sim: {} (nav2_msgs/action/NavigateToPose), {} in frame {:?} and {} on ROS domain {}{}; Ctrl-C stops",
-            args.action,
-            args.pose_topic,
-            args.frame_id,
-            args.odom_topic,
-            args.domain_id,
-            if args.localhost_only {
-                ", loopback only"
-            } else {
-                ""
-            }
-        );
-        tokio::signal::ctrl_c()
-            .await
-            .context("cannot wait for Ctrl-C")?;
-        drop(server);
-        anyhow::Ok(())
-    })?;
-    Ok(ExitCode::SUCCESS)
+    super::sim_args::serve_until_ctrl_c(
+        super::sim_args::Threads::Two,
+        async {
+            let start = Pose::translation(args.start_x, args.start_y, 0.0);
+            let sim = mavlaunch::devices::sim_config(&carrier, scene, start, args.seed);
+            let sim =
+                SimCarrier::new(sim).map_err(|e| anyhow::anyhow!("the simulated carrier: {e}"))?;
+            let config = Nav2SimConfig {
+                domain_id: args.domain_id,
+                action: args.action.clone(),
+                frame_id: args.frame_id.clone(),
+                pose_topic: args.pose_topic.clone(),
+                odom_topic: args.odom_topic.clone(),
+                loopback_only: args.localhost_only,
+                faults: Nav2SimFaults {
+                    abort_after,
+                    abort_error_code: args.abort_error_code,
+                    abort_error_msg: args.abort_error_msg.clone(),
+                    refuse_goals: args.refuse_goals,
+                },
+                ..Nav2SimConfig::default()
+            };
+            let server =
+                Nav2Sim::spawn(sim.base, config).context("cannot start the simulated Nav2")?;
+            errln!(
+                "nav2-sim: {} (nav2_msgs/action/NavigateToPose), {} in frame {:?} and {} on ROS domain {}{}; Ctrl-C stops",
+                args.action,
+                args.pose_topic,
+                args.frame_id,
+                args.odom_topic,
+                args.domain_id,
+                if args.localhost_only {
+                    ", loopback only"
+                } else {
+                    ""
+                }
+            );
+            Ok(server)
+        },
+        async |server| drop(server),
+    )
 }
 
 /// Without the `ros2` feature there is no DDS to serve on.

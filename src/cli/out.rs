@@ -1,13 +1,25 @@
 //! Standard output for the commands: a write that fails (the reader of a
 //! pipe has gone, as in `mavlaunch status | head -1`) is an error the
 //! command returns, never a panic, and `main` ends quietly on a closed
-//! pipe ([`closed_pipe`]).
+//! pipe ([`closed_pipe`]). Standard error: every line the commands print
+//! there (their errors, the simulators' banners) goes through
+//! [`err_line`], and bad input ends with [`BAD_INPUT`].
 //!
 //! Errors of this writer are marked as standard output's, so that a
 //! broken pipe elsewhere (a socket to the daemon) is never mistaken for a
 //! reader that has gone.
 
 use std::io::{self, StdoutLock, Write};
+
+/// Exit status for bad input (a file that cannot be used, a malformed
+/// value or log), as every command has it.
+pub const BAD_INPUT: u8 = 2;
+
+/// Writes one line to standard error. Not `eprintln!`: that panics when
+/// standard error is a closed pipe; a line nobody can read is lost.
+pub fn err_line(line: std::fmt::Arguments<'_>) {
+    let _ = writeln!(io::stderr(), "{line}");
+}
 
 /// Standard output, locked; every error marked as its own.
 pub struct Out(StdoutLock<'static>);
@@ -57,6 +69,14 @@ macro_rules! outln {
     }};
 }
 pub(crate) use outln;
+
+/// `eprintln!` through [`err_line`].
+macro_rules! errln {
+    ($($arg:tt)*) => {
+        $crate::cli::out::err_line(format_args!($($arg)*))
+    };
+}
+pub(crate) use errln;
 
 #[cfg(test)]
 mod tests {

@@ -26,10 +26,10 @@ use mavlaunch::launch::{
 use mavlaunch::map::{DEFAULT_MAX_VOXELS, OccupancyMap, read_bt};
 use mavlaunch::site::{MapCoverage, Site};
 
+use super::out::BAD_INPUT;
+
 /// Exit status when no candidate passes every check.
 const NO_FEASIBLE_LAUNCH: u8 = 3;
-/// Exit status on bad input (unreadable or invalid files).
-const BAD_INPUT: u8 = 2;
 
 #[derive(Debug, Args)]
 #[command(group(ArgGroup::new("world").required(true).args(["map", "scene"])))]

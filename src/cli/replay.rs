@@ -14,8 +14,9 @@ use serde_json::Value;
 use mavlaunch::replay::{self, ReplayOptions, Replayed, SourceFile};
 use mavlaunch::run_folder::Record;
 
+use super::out::{BAD_INPUT, errln};
+
 const DIFFERS: u8 = 1;
-const BAD_INPUT: u8 = 2;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -50,13 +51,13 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     if let Some(s) = args.speed
         && !(s.is_finite() && s > 0.0)
     {
-        eprintln!("--speed {s}: must be a positive number");
+        errln!("--speed {s}: must be a positive number");
         return Ok(ExitCode::from(BAD_INPUT));
     }
     let loaded = match replay::load(&args.run_dir) {
         Ok(l) => l,
         Err(e) => {
-            eprintln!("{e}");
+            errln!("{e}");
             return Ok(ExitCode::from(BAD_INPUT));
         }
     };
@@ -68,7 +69,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
                 text,
             }),
             Err(e) => {
-                eprintln!("{}: {e}", p.display());
+                errln!("{}: {e}", p.display());
                 return Ok(ExitCode::from(BAD_INPUT));
             }
         },
@@ -83,7 +84,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let daemon_settings = match replay::configuration(&loaded.header, &options) {
         Ok((carrier, _)) => carrier.daemon,
         Err(e) => {
-            eprintln!("{e}");
+            errln!("{e}");
             return Ok(ExitCode::from(BAD_INPUT));
         }
     };
@@ -128,7 +129,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let replayed = match runtime.block_on(replay::replay(loaded, &out, options)) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("{e}");
+            errln!("{e}");
             return Ok(ExitCode::from(BAD_INPUT));
         }
     };

@@ -29,6 +29,7 @@ use mavlaunch_hal::gripper::robotiq::{
 };
 use mavlaunch_hal::sim::SimCarrier;
 
+use super::out::errln;
 use super::sim_args;
 
 #[derive(Debug, Args)]
@@ -108,95 +109,90 @@ pub fn run(args: &RobotiqSimArgs) -> anyhow::Result<ExitCode> {
         baud_rate: args.baud_rate,
         device_id: args.device_id,
     };
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(async {
-        let sim = mavlaunch::devices::sim_config(
-            &carrier,
-            // The gripper needs no scene, only the carrier.
-            sim_args::scene(None, "robotiq-sim", 5.0)?,
-            Pose::identity(),
-            args.seed,
-        );
-        let sim =
-            SimCarrier::new(sim).map_err(|e| anyhow::anyhow!("the simulated carrier: {e}"))?;
-        let world = sim.world();
-        if !args.empty {
-            let between = world.world_from_gripper() * world.config().gripper_from_mav;
-            world.set_world_from_mav(between);
-        }
-        let model = RobotiqModel::new(sim.gripper, Scale::F2_140, args.seed);
-        model.set_wire_faults(WireFaults {
-            silent: false,
-            crc_error_pct: args.crc_error_pct,
-            slow_reply_pct: if slow_reply.is_zero() {
-                0.0
-            } else {
-                args.slow_reply_pct
-            },
-            slow_reply,
-        });
-        let server = RobotiqSim::bind(model.clone(), &config)
-            .await
-            .context("cannot start the simulator")?;
-        let mut serving = Vec::new();
-        if let Some(a) = server.socket_addr() {
-            serving.push(format!("the URCap socket on {a}"));
-        }
-        if let Some(a) = server.rtu_tcp_addr() {
-            serving.push(format!("Modbus RTU over TCP on {a}"));
-        }
-        if let Some(p) = &args.serial {
-            serving.push(format!(
-                "Modbus RTU on {} at {} baud",
-                p.display(),
-                args.baud_rate
-            ));
-        }
-        eprintln!(
-            "robotiq-sim: {} (device id {}, the MAV {}); Ctrl-C stops",
-            serving.join(", "),
-            args.device_id,
-            if args.empty {
-                "elsewhere"
-            } else {
-                "between the fingers"
+    sim_args::serve_until_ctrl_c(
+        sim_args::Threads::One,
+        async {
+            let sim = mavlaunch::devices::sim_config(
+                &carrier,
+                // The gripper needs no scene, only the carrier.
+                sim_args::scene(None, "robotiq-sim", 5.0)?,
+                Pose::identity(),
+                args.seed,
+            );
+            let sim =
+                SimCarrier::new(sim).map_err(|e| anyhow::anyhow!("the simulated carrier: {e}"))?;
+            let world = sim.world();
+            if !args.empty {
+                let between = world.world_from_gripper() * world.config().gripper_from_mav;
+                world.set_world_from_mav(between);
             }
-        );
-        let handle = server.spawn();
-        if let Some(code) = args.fault {
-            let model = model.clone();
-            tokio::spawn(async move {
-                tokio::time::sleep(fault_after).await;
-                model.inject_fault(code);
+            let model = RobotiqModel::new(sim.gripper, Scale::F2_140, args.seed);
+            model.set_wire_faults(WireFaults {
+                silent: false,
+                crc_error_pct: args.crc_error_pct,
+                slow_reply_pct: if slow_reply.is_zero() {
+                    0.0
+                } else {
+                    args.slow_reply_pct
+                },
+                slow_reply,
             });
-        }
-        if let Some(after) = slip_after {
-            let model = model.clone();
-            tokio::spawn(async move {
-                let mut since = None;
-                loop {
-                    tokio::time::sleep(Duration::from_millis(10)).await;
-                    let holding = model.status().obj == obj::CONTACT_CLOSING;
-                    match (holding, since) {
-                        (true, None) => since = Some(tokio::time::Instant::now()),
-                        (true, Some(t)) if t.elapsed() >= after => {
-                            model.slip();
-                            since = None;
-                        }
-                        (false, _) => since = None,
-                        _ => {}
-                    }
+            let server = RobotiqSim::bind(model.clone(), &config)
+                .await
+                .context("cannot start the simulator")?;
+            let mut serving = Vec::new();
+            if let Some(a) = server.socket_addr() {
+                serving.push(format!("the URCap socket on {a}"));
+            }
+            if let Some(a) = server.rtu_tcp_addr() {
+                serving.push(format!("Modbus RTU over TCP on {a}"));
+            }
+            if let Some(p) = &args.serial {
+                serving.push(format!(
+                    "Modbus RTU on {} at {} baud",
+                    p.display(),
+                    args.baud_rate
+                ));
+            }
+            errln!(
+                "robotiq-sim: {} (device id {}, the MAV {}); Ctrl-C stops",
+                serving.join(", "),
+                args.device_id,
+                if args.empty {
+                    "elsewhere"
+                } else {
+                    "between the fingers"
                 }
-            });
-        }
-        tokio::signal::ctrl_c()
-            .await
-            .context("cannot wait for Ctrl-C")?;
-        drop(handle);
-        anyhow::Ok(())
-    })?;
-    Ok(ExitCode::SUCCESS)
+            );
+            let handle = server.spawn();
+            if let Some(code) = args.fault {
+                let model = model.clone();
+                tokio::spawn(async move {
+                    tokio::time::sleep(fault_after).await;
+                    model.inject_fault(code);
+                });
+            }
+            if let Some(after) = slip_after {
+                let model = model.clone();
+                tokio::spawn(async move {
+                    let mut since = None;
+                    loop {
+                        tokio::time::sleep(Duration::from_millis(10)).await;
+                        let holding = model.status().obj == obj::CONTACT_CLOSING;
+                        match (holding, since) {
+                            (true, None) => since = Some(tokio::time::Instant::now()),
+                            (true, Some(t)) if t.elapsed() >= after => {
+                                model.slip();
+                                since = None;
+                            }
+                            (false, _) => since = None,
+                            _ => {}
+                        }
+                    }
+                });
+            }
+            Ok(handle)
+        },
+        async |handle| drop(handle),
+    )
 }

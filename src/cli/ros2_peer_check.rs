@@ -21,6 +21,8 @@ use std::process::ExitCode;
 
 use clap::{Args, ValueEnum};
 
+use super::out::errln;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Role {
     FibonacciClient,
@@ -95,9 +97,10 @@ pub fn run(args: &Ros2PeerCheckArgs) -> anyhow::Result<ExitCode> {
                 }
             }
             Role::FibonacciServer => {
-                eprintln!(
+                errln!(
                     "ros2-peer-check: Fibonacci server at {} on ROS domain {}; Ctrl-C stops",
-                    args.action, args.domain_id
+                    args.action,
+                    args.domain_id
                 );
                 tokio::select! {
                     r = fibonacci::serve(

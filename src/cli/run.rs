@@ -16,8 +16,7 @@ use mavlaunch::replay::RunSource;
 use mavlaunch::run_folder::Record;
 use mavlaunch::supervisor::Outcome;
 
-/// Exit status for bad input (files, arguments).
-const BAD_INPUT: u8 = 2;
+use super::out::{BAD_INPUT, errln};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -51,7 +50,7 @@ pub(super) fn load_run_inputs(
 ) -> Result<(Carrier, Mission, mavlaunch_hal::Scene), ExitCode> {
     let bad = |errors: config::ConfigErrors| {
         for e in errors.iter() {
-            eprintln!("{e}");
+            errln!("{e}");
         }
         ExitCode::from(BAD_INPUT)
     };
@@ -61,7 +60,7 @@ pub(super) fn load_run_inputs(
     };
     let mission = config::load_mission_for(mission_path, &carrier).map_err(bad)?;
     let Some(scene_rel) = mission.site.scene.clone() else {
-        eprintln!(
+        errln!(
             "{}: site.scene: the simulated carrier needs a scene: add `scene = \"scenes/….toml\"` to [site]",
             mission_path.display()
         );
@@ -90,7 +89,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         Ok(_) if args.no_recording => None,
         Ok(s) => Some(s),
         Err(e) => {
-            eprintln!("{e}");
+            errln!("{e}");
             return Ok(ExitCode::from(BAD_INPUT));
         }
     };
@@ -258,14 +257,14 @@ pub(super) fn start_live(
     let options = match mavlaunch::recording::LiveOptions::from_carrier(daemon) {
         Ok(o) => o,
         Err(e) => {
-            eprintln!("--live {addr}: a token for the live view: {e}");
+            errln!("--live {addr}: a token for the live view: {e}");
             return None;
         }
     };
     let token = options.token.clone();
     match runtime.block_on(Live::start(addr, options)) {
         Ok(live) => {
-            eprintln!(
+            errln!(
                 "live view: ws://{}:{} (Foxglove WebSocket, read-only; other users add ?token={token})",
                 addr.ip(),
                 live.port()
@@ -273,7 +272,7 @@ pub(super) fn start_live(
             Some(live)
         }
         Err(e) => {
-            eprintln!("{e}");
+            errln!("{e}");
             None
         }
     }

@@ -1,8 +1,10 @@
 //! What the protocol simulators' commands (`ur-sim`, `robotiq-sim`,
-//! `nav2-sim`) read alike: the carrier file whose simulated devices stand
-//! behind the protocol, the scene, and durations given in seconds.
+//! `nav2-sim`, `tello-sim`) do alike: read the carrier file whose
+//! simulated devices stand behind the protocol, the scene, and durations
+//! given in seconds; serve on a runtime of their own until Ctrl-C.
 
 use std::path::Path;
+use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -46,4 +48,48 @@ pub fn scene(path: Option<&Path>, name: &str, half_width_m: f64) -> anyhow::Resu
 pub fn seconds(what: &str, s: f64) -> anyhow::Result<Duration> {
     Duration::try_from_secs_f64(s)
         .with_context(|| format!("{what}: {s} is not a duration in seconds"))
+}
+
+/// The runtime a simulator serves on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Threads {
+    /// The command's own thread only.
+    One,
+    /// Two worker threads.
+    Two,
+}
+
+/// Serves a simulator until Ctrl-C, on a runtime of its own: `start`
+/// binds and spawns it and gives what keeps it running, which `stop` ends
+/// once Ctrl-C came.
+///
+/// # Errors
+/// The runtime cannot start, `start` fails, or Ctrl-C cannot be waited
+/// for.
+pub fn serve_until_ctrl_c<T>(
+    threads: Threads,
+    start: impl Future<Output = anyhow::Result<T>>,
+    stop: impl AsyncFnOnce(T),
+) -> anyhow::Result<ExitCode> {
+    let mut builder = match threads {
+        Threads::One => tokio::runtime::Builder::new_current_thread(),
+        Threads::Two => {
+            let mut b = tokio::runtime::Builder::new_multi_thread();
+            b.worker_threads(2);
+            b
+        }
+    };
+    let runtime = builder
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    runtime.block_on(async {
+        let serving = start.await?;
+        tokio::signal::ctrl_c()
+            .await
+            .context("cannot wait for Ctrl-C")?;
+        stop(serving).await;
+        anyhow::Ok(())
+    })?;
+    Ok(ExitCode::SUCCESS)
 }

@@ -19,7 +19,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use mavlaunch_hal::mav::tello::{FaultConfig, TelloSim, TelloSimConfig};
+use mavlaunch_hal::mav::tello::{FaultConfig, TelloSim, TelloSimConfig, TelloSimHandle};
+
+use super::out::errln;
 
 #[derive(Debug, Args)]
 pub struct TelloSimArgs {
@@ -80,25 +82,20 @@ pub fn run(args: &TelloSimArgs) -> anyhow::Result<ExitCode> {
         },
         ..TelloSimConfig::default()
     };
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(async {
-        let sim = TelloSim::spawn(config, None)
-            .await
-            .with_context(|| format!("cannot bind {}", args.bind))?;
-        eprintln!(
-            "tello-sim: listening on {} (state to port {}, video to port {}); Ctrl-C stops",
-            sim.addr(),
-            args.state_port,
-            args.video_port
-        );
-        tokio::signal::ctrl_c()
-            .await
-            .context("cannot wait for Ctrl-C")?;
-        sim.shutdown().await;
-        anyhow::Ok(())
-    })?;
-    Ok(ExitCode::SUCCESS)
+    super::sim_args::serve_until_ctrl_c(
+        super::sim_args::Threads::One,
+        async {
+            let sim = TelloSim::spawn(config, None)
+                .await
+                .with_context(|| format!("cannot bind {}", args.bind))?;
+            errln!(
+                "tello-sim: listening on {} (state to port {}, video to port {}); Ctrl-C stops",
+                sim.addr(),
+                args.state_port,
+                args.video_port
+            );
+            Ok(sim)
+        },
+        TelloSimHandle::shutdown,
+    )
 }

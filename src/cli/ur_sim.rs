@@ -28,6 +28,7 @@ use mavlaunch_hal::Pose;
 use mavlaunch_hal::arm::ur::{UrFaults, UrModel, UrSim, UrSimConfig};
 use mavlaunch_hal::sim::SimCarrier;
 
+use super::out::errln;
 use super::sim_args;
 
 #[derive(Debug, Args)]
@@ -128,41 +129,35 @@ pub fn run(args: &UrSimArgs) -> anyhow::Result<ExitCode> {
         rtde: at(args.rtde_port),
         script: args.script_ports.iter().map(|p| at(*p)).collect(),
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    runtime.block_on(async {
-        let sim = mavlaunch::devices::sim_config(&carrier, scene, Pose::identity(), args.seed);
-        let sim =
-            SimCarrier::new(sim).map_err(|e| anyhow::anyhow!("the simulated carrier: {e}"))?;
-        let model = UrModel::new(&sim.arm, faults, args.seed);
-        model.set_protective_stop_hold(hold);
-        if args.powered {
-            model.power_up();
-        }
-        let server = UrSim::bind(model, &config)
-            .await
-            .context("cannot bind the simulator's ports")?;
-        let handle = server.spawn().context("cannot start the simulator")?;
-        let scripts: Vec<String> = handle.script.iter().map(ToString::to_string).collect();
-        eprintln!(
-            "ur-sim: dashboard on {}, RTDE on {}, scripts on {} ({}); Ctrl-C stops",
-            handle.dashboard,
-            handle.rtde,
-            scripts.join(", "),
+    sim_args::serve_until_ctrl_c(
+        sim_args::Threads::Two,
+        async {
+            let sim = mavlaunch::devices::sim_config(&carrier, scene, Pose::identity(), args.seed);
+            let sim =
+                SimCarrier::new(sim).map_err(|e| anyhow::anyhow!("the simulated carrier: {e}"))?;
+            let model = UrModel::new(&sim.arm, faults, args.seed);
+            model.set_protective_stop_hold(hold);
             if args.powered {
-                "powered, brakes released"
-            } else {
-                "powered off"
+                model.power_up();
             }
-        );
-        tokio::signal::ctrl_c()
-            .await
-            .context("cannot wait for Ctrl-C")?;
-        drop(handle);
-        anyhow::Ok(())
-    })?;
-    Ok(ExitCode::SUCCESS)
+            let server = UrSim::bind(model, &config)
+                .await
+                .context("cannot bind the simulator's ports")?;
+            let handle = server.spawn().context("cannot start the simulator")?;
+            let scripts: Vec<String> = handle.script.iter().map(ToString::to_string).collect();
+            errln!(
+                "ur-sim: dashboard on {}, RTDE on {}, scripts on {} ({}); Ctrl-C stops",
+                handle.dashboard,
+                handle.rtde,
+                scripts.join(", "),
+                if args.powered {
+                    "powered, brakes released"
+                } else {
+                    "powered off"
+                }
+            );
+            Ok(handle)
+        },
+        async |handle| drop(handle),
+    )
 }
