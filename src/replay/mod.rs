@@ -18,6 +18,7 @@
 //! run's operator did (a daemon's start, its confirmations, an abort) is
 //! played back where the supervisor takes it (`operator`).
 
+mod calls;
 mod capture;
 mod operator;
 pub mod record;
