@@ -83,6 +83,7 @@ pub async fn run_local_with(
         seed,
         gates: Gates::Themselves,
         source,
+        capture: None,
         started_by: None,
     };
     let obstacles = setup.carrier.sim.obstacles.clone();

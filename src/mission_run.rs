@@ -16,7 +16,7 @@ use tokio::sync::{mpsc, watch};
 use mavlaunch_hal::device::Devices;
 
 use crate::config::{Carrier, Mission};
-use crate::replay::{ReplayRecorder, RunSource};
+use crate::replay::{Capture, ReplayRecorder, RunSource};
 use crate::run_folder::{self, RunFolder};
 use crate::supervisor::context::{Control, Ctx, Status};
 use crate::supervisor::events::{EventKind, Recorder};
@@ -39,10 +39,14 @@ pub struct Setup {
     pub mission: Arc<Mission>,
     pub seed: u64,
     pub gates: Gates,
-    /// The files the run was started from: with them the devices are
-    /// wrapped for the replay record (`replay.mlr`); without, the summary
-    /// says there is none.
+    /// The files the run was started from: with them the run has its
+    /// replay record (`replay.mlr`); without, the summary says there is
+    /// none.
     pub source: Option<RunSource>,
+    /// Where the record attaches when the devices are already wrapped for
+    /// replay records (the daemon's, wrapped once); `None`: they are
+    /// wrapped for this run.
+    pub capture: Option<Capture>,
     /// Who started the run, as the operator's request (`start <file> from
     /// <peer>`): the run's first event.
     pub started_by: Option<String>,
@@ -68,20 +72,29 @@ pub fn prepare(devices: Devices, folder: &RunFolder, recorder: Recorder, setup: 
         seed,
         gates,
         source,
+        capture,
         started_by,
     } = setup;
-    let (replay, devices) = match source {
-        None => (
+    let (replay, devices) = match (source, capture) {
+        (None, _) => (
             Err("no replay record: the run's files were not given".to_owned()),
             devices,
         ),
-        Some(source) => {
+        (Some(source), Some(capture)) => {
+            let r = ReplayRecorder::attach(
+                &capture,
+                folder.dir(),
+                folder.start(),
+                source,
+                seed,
+                &devices,
+            );
+            (r.map_err(|e| record_failed(&e)), devices)
+        }
+        (Some(source), None) => {
             match ReplayRecorder::start(folder.dir(), folder.start(), source, seed, devices) {
                 Ok((r, d)) => (Ok(r), d),
-                Err((e, d)) => {
-                    tracing::error!("the replay record: {e}");
-                    (Err(e.to_string()), d)
-                }
+                Err((e, d)) => (Err(record_failed(&e)), d),
             }
         }
     };
@@ -107,6 +120,12 @@ pub fn prepare(devices: Devices, folder: &RunFolder, recorder: Recorder, setup: 
         aborts,
         replay,
     }
+}
+
+/// A replay record that could not start: said once, kept for the summary.
+fn record_failed(e: &std::io::Error) -> String {
+    tracing::error!("the replay record: {e}");
+    e.to_string()
 }
 
 impl Prepared {

@@ -87,6 +87,20 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
         },
         None => Carrier::builtin(),
     };
+    // The carrier file as it was read, for each run's replay record.
+    let carrier_source = match &args.carrier {
+        Some(p) => match mavlaunch::input::read_regular_text(p, 1 << 20) {
+            Ok(text) => Some(mavlaunch::replay::SourceFile {
+                name: p.display().to_string(),
+                text,
+            }),
+            Err(e) => {
+                eprintln!("{}: {e}", p.display());
+                return Ok(ExitCode::from(BAD_INPUT));
+            }
+        },
+        None => None,
+    };
     let scene = match &args.scene {
         Some(p) => match config::load_scene(p) {
             Ok(s) => s,
@@ -103,7 +117,7 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()
         .context("starting the runtime")?;
-    runtime.block_on(serve(args, carrier, scene))?;
+    runtime.block_on(serve(args, carrier, carrier_source, scene))?;
     runtime.shutdown_timeout(Duration::from_secs(1));
     Ok(ExitCode::SUCCESS)
 }
@@ -111,6 +125,7 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
 async fn serve(
     args: &DaemonArgs,
     carrier: Carrier,
+    carrier_source: Option<mavlaunch::replay::SourceFile>,
     scene: mavlaunch_hal::Scene,
 ) -> anyhow::Result<()> {
     let notifier = match Notifier::from_env() {
@@ -226,6 +241,7 @@ async fn serve(
         link.set_abort(daemon::requests::ros2_abort_target(shared.clone(), service));
     }
     let mut core = Core::new(Arc::new(carrier), devices, shared, args.seed);
+    core.carrier_source = carrier_source;
     core.live = live.as_ref().map(mavlaunch::recording::Live::context);
     core.tap = ros2.as_ref().map(mavlaunch::ros2::Ros2Link::tap);
     // SIGTERM and SIGINT become stop requests: the first aborts a running

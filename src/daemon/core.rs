@@ -402,12 +402,19 @@ pub struct Core {
     pub tap: Option<crate::recording::Tap>,
     /// The last mission this daemon ran, if any.
     pub last: Option<LastRun>,
+    /// The carrier file the daemon was started with, as it was read
+    /// (`None`: the built-in carrier), for each run's replay record.
+    pub carrier_source: Option<crate::replay::SourceFile>,
+    /// Where each run's replay record attaches to the devices, which are
+    /// wrapped for it once, here.
+    capture: crate::replay::Capture,
     state_dir: PathBuf,
 }
 
 impl Core {
     pub fn new(carrier: Arc<Carrier>, devices: Devices, shared: Arc<Shared>, seed: u64) -> Self {
         let state_dir = shared.state_dir.clone();
+        let (devices, capture) = crate::replay::capture(devices);
         Self {
             carrier,
             devices: Some(devices),
@@ -416,6 +423,8 @@ impl Core {
             live: None,
             tap: None,
             last: None,
+            carrier_source: None,
+            capture,
             state_dir,
         }
     }
@@ -484,7 +493,8 @@ impl Core {
             mission: Arc::new(mission.clone()),
             seed: self.seed,
             gates: Gates::Operator(control_rx),
-            source: None,
+            source: self.run_source(path),
+            capture: Some(self.capture.clone()),
             started_by: Some(format!("start {} from {peer}", path.display())),
         };
         let mut prepared = mission_run::prepare(devices, &folder, recorder, setup);
@@ -505,6 +515,22 @@ impl Core {
             run_id,
             folder,
         })
+    }
+
+    /// What the run is started from, for its replay record: the mission
+    /// file as it is now (it was just read and checked) and the daemon's
+    /// carrier file as it was read at start.
+    fn run_source(&self, mission: &Path) -> Option<crate::replay::RunSource> {
+        match crate::replay::RunSource::read(mission, None) {
+            Ok(source) => Some(crate::replay::RunSource {
+                carrier: self.carrier_source.clone(),
+                ..source
+            }),
+            Err(e) => {
+                tracing::warn!("no replay record for this run: {e}");
+                None
+            }
+        }
     }
 
     /// Refuses a start unless the daemon is idle.

@@ -11,7 +11,7 @@
 use std::future::Future;
 use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::{Arc, Mutex, mpsc};
 
 use async_trait::async_trait;
 use mavlaunch_hal::device::{
@@ -77,62 +77,99 @@ enum Msg {
     Finish,
 }
 
-/// Where the wrappers write: a cheap clone per device.
+/// One record's channel and its run clock.
 #[derive(Clone)]
-pub struct RecordTx {
+struct Line {
     tx: mpsc::Sender<Msg>,
     clock: Clock,
 }
 
+/// Where the wrappers write: the record attached now, if any (none between
+/// a daemon's runs: the calls are forwarded and kept nowhere). A cheap
+/// clone per device; every clone sees the same record.
+#[derive(Clone, Default)]
+pub struct RecordTx {
+    slot: Arc<Mutex<Option<Line>>>,
+}
+
 impl RecordTx {
-    fn send(&self, entry: Entry, blob: Blob) {
-        // A writer that has stopped (its file failed) loses only itself.
-        let _ = self.tx.send(Msg::Entry(Box::new(entry), blob));
+    fn line(&self) -> Option<Line> {
+        self.slot
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
+    }
+
+    fn set(&self, line: Option<Line>) -> Option<Line> {
+        std::mem::replace(
+            &mut *self
+                .slot
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner),
+            line,
+        )
+    }
+
+    /// Queues what `entry` makes of the attached record's clock; nothing
+    /// is made when no record is attached.
+    fn send_with(&self, entry: impl FnOnce(&Clock) -> (Entry, Blob)) {
+        if let Some(line) = self.line() {
+            let (entry, blob) = entry(&line.clock);
+            // A writer that has stopped (its file failed) loses only itself.
+            let _ = line.tx.send(Msg::Entry(Box::new(entry), blob));
+        }
     }
 
     fn begin(&self, device: Device, call: Call) -> CallGuard {
         CallGuard {
-            tx: self.clone(),
-            record: Some(CallRecord {
-                device,
-                t_start_ns: self.clock.now_ns(),
-                t_end_ns: 0,
-                call,
-                reply: Reply::Dropped,
-                progress: Vec::new(),
+            open: self.line().map(|line| {
+                let record = CallRecord {
+                    device,
+                    t_start_ns: line.clock.now_ns(),
+                    t_end_ns: 0,
+                    call,
+                    reply: Reply::Dropped,
+                    progress: Vec::new(),
+                };
+                (line, record)
             }),
         }
     }
 }
 
 /// A call under way: written with its reply by `end`, or as dropped when
-/// the caller drops the future first.
+/// the caller drops the future first, into the record attached when it
+/// began (none: it is kept nowhere).
 struct CallGuard {
-    tx: RecordTx,
-    record: Option<CallRecord>,
+    open: Option<(Line, CallRecord)>,
 }
 
 impl CallGuard {
     fn progress(&mut self, fraction: f64) {
-        if let Some(r) = &mut self.record {
-            r.progress.push((self.tx.clock.now_ns(), fraction));
+        if let Some((line, r)) = &mut self.open {
+            r.progress.push((line.clock.now_ns(), fraction));
         }
     }
 
-    fn end(mut self, reply: Reply, blob: Blob) {
-        if let Some(mut r) = self.record.take() {
-            r.t_end_ns = self.tx.clock.now_ns();
+    /// Records the call with what `reply` makes of its answer on the
+    /// record's clock (not made when no record is attached).
+    fn end(mut self, reply: impl FnOnce(&Clock) -> (Reply, Blob)) {
+        if let Some((line, mut r)) = self.open.take() {
+            r.t_end_ns = line.clock.now_ns();
+            let (reply, blob) = reply(&line.clock);
             r.reply = reply;
-            self.tx.send(Entry::Call(r), blob);
+            let _ = line.tx.send(Msg::Entry(Box::new(Entry::Call(r)), blob));
         }
     }
 }
 
 impl Drop for CallGuard {
     fn drop(&mut self) {
-        if let Some(mut r) = self.record.take() {
-            r.t_end_ns = self.tx.clock.now_ns();
-            self.tx.send(Entry::Call(r), Blob::None);
+        if let Some((line, mut r)) = self.open.take() {
+            r.t_end_ns = line.clock.now_ns();
+            let _ = line
+                .tx
+                .send(Msg::Entry(Box::new(Entry::Call(r)), Blob::None));
         }
     }
 }
@@ -197,11 +234,13 @@ async fn taped<T: Answer>(
             r
         }
     };
-    let reply = match &r {
-        Ok(v) => v.reply(&tx.clock),
-        Err(e) => Reply::Error(ErrorRecord::of(e)),
-    };
-    guard.end(reply, Blob::None);
+    guard.end(|clock| {
+        let reply = match &r {
+            Ok(v) => v.reply(clock),
+            Err(e) => Reply::Error(ErrorRecord::of(e)),
+        };
+        (reply, Blob::None)
+    });
     r
 }
 
@@ -274,8 +313,7 @@ impl DepthCamera for TapedCamera {
         let guard = self.tx.begin(Device::Camera, Call::Capture);
         let r = self.inner.capture().await;
         let frames_dropped = self.inner.frames_dropped();
-        let clock = self.tx.clock;
-        let (reply, blob) = match &r {
+        guard.end(|clock| match &r {
             Ok(f) => (
                 Reply::Frame {
                     stamp_ns: clock.ns(f.stamp),
@@ -288,8 +326,7 @@ impl DepthCamera for TapedCamera {
                 Blob::Points(f.points_in_camera.points.clone()),
             ),
             Err(e) => (Reply::Error(ErrorRecord::of(e)), Blob::None),
-        };
-        guard.end(reply, blob);
+        });
         r
     }
 
@@ -309,13 +346,6 @@ impl DepthCamera for TapedCamera {
 struct TapedMav {
     inner: Box<dyn Mav>,
     tx: RecordTx,
-    follow: tokio::task::JoinHandle<()>,
-}
-
-impl Drop for TapedMav {
-    fn drop(&mut self) {
-        self.follow.abort();
-    }
 }
 
 /// The video sink the driver writes into: each piece recorded as it
@@ -329,12 +359,14 @@ impl std::io::Write for TapedSink {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         let n = self.inner.write(buf)?;
         if n > 0 {
-            self.tx.send(
-                Entry::Video {
-                    t_ns: self.tx.clock.now_ns(),
-                },
-                Blob::Bytes(buf[..n].to_vec()),
-            );
+            self.tx.send_with(|clock| {
+                (
+                    Entry::Video {
+                        t_ns: clock.now_ns(),
+                    },
+                    Blob::Bytes(buf[..n].to_vec()),
+                )
+            });
         }
         Ok(n)
     }
@@ -375,12 +407,57 @@ struct WriterReport {
     error: Option<String>,
 }
 
-/// The replay record of one run: its writer thread and the channel that
-/// feeds it.
+/// Devices wrapped for replay records, and where a record attaches to
+/// them ([`ReplayRecorder::attach`]): one record at a time, for as long as
+/// the wrapped devices live (a daemon wraps its devices once and records
+/// each run).
+#[derive(Clone)]
+pub struct Capture(RecordTx);
+
+/// `devices`, each wrapped so that its calls go into the replay record
+/// attached to the returned [`Capture`] (none yet: forwarded only).
+pub fn capture(devices: Devices) -> (Devices, Capture) {
+    let tx = RecordTx::default();
+    let Devices {
+        base,
+        arm,
+        gripper,
+        camera,
+        mav,
+    } = devices;
+    let wrapped = Devices {
+        base: Box::new(TapedBase {
+            inner: base,
+            tx: tx.clone(),
+        }),
+        arm: Box::new(TapedArm {
+            inner: arm,
+            tx: tx.clone(),
+        }),
+        gripper: Box::new(TapedGripper {
+            inner: gripper,
+            tx: tx.clone(),
+        }),
+        camera: Box::new(TapedCamera {
+            inner: camera,
+            tx: tx.clone(),
+        }),
+        mav: Box::new(TapedMav {
+            inner: mav,
+            tx: tx.clone(),
+        }),
+    };
+    (wrapped, Capture(tx))
+}
+
+/// The replay record of one run: its writer thread, the channel that
+/// feeds it, and the task that follows the MAV's telemetry.
 pub struct ReplayRecorder {
-    tx: RecordTx,
+    capture: RecordTx,
+    line: Line,
     path: PathBuf,
     thread: Option<std::thread::JoinHandle<WriterReport>>,
+    follow: tokio::task::JoinHandle<()>,
 }
 
 impl std::fmt::Debug for ReplayRecorder {
@@ -392,9 +469,9 @@ impl std::fmt::Debug for ReplayRecorder {
 }
 
 impl ReplayRecorder {
-    /// Creates `dir/replay.mlr`, writes the header (from `source`, `seed`
-    /// and what `devices` say without being asked) and starts the writer;
-    /// `zero` is the run clock's zero. Returns the devices wrapped.
+    /// [`capture`] and [`ReplayRecorder::attach`] in one, for a run that
+    /// has its devices to itself. Returns the devices wrapped (also when
+    /// the record could not start: then they record nothing).
     ///
     /// # Errors
     /// The file cannot be created or its writer started.
@@ -405,12 +482,38 @@ impl ReplayRecorder {
         seed: u64,
         devices: Devices,
     ) -> std::result::Result<(Self, Devices), (std::io::Error, Devices)> {
+        let (devices, capture) = capture(devices);
+        match Self::attach(&capture, dir, zero, source, seed, &devices) {
+            Ok(r) => Ok((r, devices)),
+            Err(e) => Err((e, devices)),
+        }
+    }
+
+    /// Creates `dir/replay.mlr`, writes the header (from `source`, `seed`
+    /// and what `devices`, the wrapped ones, say without being asked),
+    /// starts the writer and attaches it to `capture`: from now until
+    /// [`ReplayRecorder::finish`], every call is recorded. `zero` is the
+    /// run clock's zero.
+    ///
+    /// # Errors
+    /// Another record is attached, or the file cannot be created or its
+    /// writer started.
+    pub fn attach(
+        capture: &Capture,
+        dir: &Path,
+        zero: tokio::time::Instant,
+        source: RunSource,
+        seed: u64,
+        devices: &Devices,
+    ) -> std::io::Result<Self> {
+        if capture.0.line().is_some() {
+            return Err(std::io::Error::other(
+                "another run's replay record is still attached to the devices",
+            ));
+        }
         let path = dir.join(REPLAY_FILE);
         let clock = Clock { zero };
-        let file = match crate::state_fs::create_file(&path) {
-            Ok(f) => f,
-            Err(e) => return Err((e, devices)),
-        };
+        let file = crate::state_fs::create_file(&path)?;
         let header = Header {
             version: VERSION,
             mission: source.mission,
@@ -438,71 +541,43 @@ impl ReplayRecorder {
             .spawn(move || {
                 crate::supervisor::runtime::lower_current_thread_priority();
                 write_all(file, &header, rx)
-            });
-        let thread = match thread {
-            Ok(t) => t,
-            Err(e) => return Err((e, devices)),
-        };
-        let tx = RecordTx { tx: sender, clock };
+            })?;
+        let line = Line { tx: sender, clock };
+        capture.0.set(Some(line.clone()));
         let mut telemetry = devices.mav.telemetry();
-        let follow_tx = tx.clone();
+        let follow_line = line.clone();
         let follow = tokio::spawn(async move {
             while telemetry.changed().await.is_ok() {
+                let clock = &follow_line.clock;
                 let t = telemetry
                     .borrow_and_update()
                     .as_ref()
-                    .map(|t| Telemetry::of(t, &follow_tx.clock));
-                follow_tx.send(
-                    Entry::Telemetry {
-                        t_ns: follow_tx.clock.now_ns(),
-                        telemetry: t,
-                    },
-                    Blob::None,
-                );
+                    .map(|t| Telemetry::of(t, clock));
+                let entry = Entry::Telemetry {
+                    t_ns: clock.now_ns(),
+                    telemetry: t,
+                };
+                if follow_line
+                    .tx
+                    .send(Msg::Entry(Box::new(entry), Blob::None))
+                    .is_err()
+                {
+                    return;
+                }
             }
         });
-        let Devices {
-            base,
-            arm,
-            gripper,
-            camera,
-            mav,
-        } = devices;
-        let wrapped = Devices {
-            base: Box::new(TapedBase {
-                inner: base,
-                tx: tx.clone(),
-            }),
-            arm: Box::new(TapedArm {
-                inner: arm,
-                tx: tx.clone(),
-            }),
-            gripper: Box::new(TapedGripper {
-                inner: gripper,
-                tx: tx.clone(),
-            }),
-            camera: Box::new(TapedCamera {
-                inner: camera,
-                tx: tx.clone(),
-            }),
-            mav: Box::new(TapedMav {
-                inner: mav,
-                tx: tx.clone(),
-                follow,
-            }),
-        };
-        Ok((
-            Self {
-                tx,
-                path,
-                thread: Some(thread),
-            },
-            wrapped,
-        ))
+        Ok(Self {
+            capture: capture.0.clone(),
+            line,
+            path,
+            thread: Some(thread),
+            follow,
+        })
     }
 
-    /// Writes the end once everything queued is written, closes the file,
-    /// and says what it holds (for the run's summary).
+    /// Detaches from the devices, writes the end once everything queued is
+    /// written, closes the file, and says what it holds (for the run's
+    /// summary).
     pub fn finish(mut self) -> Value {
         let report = self.close();
         let bytes_file = std::fs::metadata(&self.path).map(|m| m.len()).ok();
@@ -518,7 +593,11 @@ impl ReplayRecorder {
     }
 
     fn close(&mut self) -> WriterReport {
-        let _ = self.tx.tx.send(Msg::Finish);
+        self.follow.abort();
+        self.capture.set(None);
+        // The writer ends at Finish; one that has already stopped (its
+        // file failed) has its report ready.
+        let _ = self.line.tx.send(Msg::Finish);
         match self.thread.take().map(std::thread::JoinHandle::join) {
             Some(Ok(report)) => report,
             Some(Err(_)) => WriterReport {

@@ -25,7 +25,7 @@ pub mod record;
 mod run;
 mod serve;
 
-pub use capture::{NAMED, ReplayRecorder, RunSource};
+pub use capture::{Capture, NAMED, ReplayRecorder, RunSource, capture};
 pub use record::{REPLAY_FILE, RecordError, SourceFile};
 pub use run::{
     Difference, Launch, Loaded, ReplayError, ReplayOptions, Replayed, apply_sets, comparable,

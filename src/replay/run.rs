@@ -342,6 +342,7 @@ pub async fn replay(
             Gates::Themselves
         },
         source: None,
+        capture: None,
         started_by: script.started_by.clone(),
     };
     let prepared = mission_run::prepare(devices, &folder, folder.recorder()?, setup);

@@ -7,6 +7,7 @@ mod bag;
 mod config;
 mod daemon;
 mod daemon_abuse;
+mod daemon_replay;
 mod determinism;
 mod foxglove_layout;
 mod fuzz;
