@@ -10,11 +10,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::{Value, json};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{Semaphore, broadcast, mpsc, watch};
 use tokio::task::JoinSet;
 
+use super::connection::{AtEof, Connection, Incoming, SendError};
 use super::core::{LoopRequest, Shared};
 use super::protocol::{self, MAX_LINE_BYTES, ProtocolError, Request, Role};
 use super::requests::{self, handle};
@@ -356,7 +356,7 @@ pub async fn serve_abort(
         };
         let shared = shared.clone();
         let task = tasks.spawn(async move {
-            let mut stream = stream;
+            let mut connection = Connection::new(stream, ABORT_LINE_BYTES, AtEof::EndsLine);
             if role != Some(Role::Operate) {
                 if let Some(suppressed) = REFUSED.check() {
                     tracing::warn!(
@@ -365,11 +365,11 @@ pub async fn serve_abort(
                     );
                 }
                 let e = ProtocolError::new("forbidden", format!("{peer} may not abort"));
-                reply(&mut stream, &protocol::error(None, &e), &peer).await;
+                reply(&mut connection, &protocol::error(None, &e), &peer).await;
                 return;
             }
             let mut sent = None;
-            let answer = match read_line_within(&mut stream, ABORT_READ_TIMEOUT).await {
+            let answer = match read_abort_line(&mut connection).await {
                 Err(e) => protocol::error(None, &e),
                 Ok(line) => match protocol::parse(&line) {
                     (id, Ok(Request::Abort { reason })) => {
@@ -396,8 +396,8 @@ pub async fn serve_abort(
             };
             // The reply first: the abort has landed; its record with the
             // peer follows, through the journal's one writer.
-            reply(&mut stream, &answer, &peer).await;
-            drop(stream);
+            reply(&mut connection, &answer, &peer).await;
+            drop(connection);
             if let Some(reason) = sent {
                 requests::journal_abort(&shared, &peer, &reason).await;
             }
@@ -407,44 +407,35 @@ pub async fn serve_abort(
     tasks.shutdown().await;
 }
 
-/// One line (without its newline) within `timeout`, at most
+/// The abort socket's one line within [`ABORT_READ_TIMEOUT`], at most
 /// [`ABORT_LINE_BYTES`]; end of stream ends the line.
-async fn read_line_within(
-    stream: &mut UnixStream,
-    timeout: Duration,
-) -> Result<Vec<u8>, ProtocolError> {
+async fn read_abort_line(connection: &mut Connection) -> Result<Vec<u8>, ProtocolError> {
     let read = async {
-        let mut line = Vec::with_capacity(256);
-        let mut chunk = [0u8; 512];
-        loop {
-            let n = stream.read(&mut chunk).await.map_err(|e| {
-                ProtocolError::new("bad_request", format!("reading the request: {e}"))
-            })?;
-            if n == 0 {
-                return Ok(line);
-            }
-            line.extend_from_slice(&chunk[..n]);
-            if let Some(end) = line.iter().position(|b| *b == b'\n') {
-                line.truncate(end);
-                return Ok(line);
-            }
-            if line.len() > ABORT_LINE_BYTES {
-                return Err(ProtocolError::new(
-                    "line_too_long",
-                    format!("an abort line is at most {ABORT_LINE_BYTES} bytes"),
-                ));
-            }
+        match connection.next().await {
+            Some(Incoming::Line(line)) => Ok(line.into_bytes()),
+            // Not UTF-8 is not JSON: the parse says so.
+            Some(Incoming::NotUtf8) => Ok(NOT_UTF8.to_vec()),
+            Some(Incoming::TooLong) => Err(ProtocolError::new(
+                "line_too_long",
+                format!("an abort line is at most {ABORT_LINE_BYTES} bytes"),
+            )),
+            None => Ok(Vec::new()),
         }
     };
-    tokio::time::timeout(timeout, read)
+    tokio::time::timeout(ABORT_READ_TIMEOUT, read)
         .await
         .unwrap_or_else(|_| {
             Err(ProtocolError::new(
                 "idle",
-                format!("no abort line within {} ms", timeout.as_millis()),
+                format!("no abort line within {} ms", ABORT_READ_TIMEOUT.as_millis()),
             ))
         })
 }
+
+/// What stands for a line that is not UTF-8 when it is parsed: a byte no
+/// JSON text holds, so the parse refuses it as `bad_json`, as it refuses
+/// the line itself.
+const NOT_UTF8: &[u8] = b"\xff";
 
 /// The peer's description for logs and the journal, and its role (`None`:
 /// refused); `None` when the kernel gives no credentials.
@@ -468,30 +459,20 @@ fn identify(stream: &UnixStream, access: &AccessPolicy) -> Option<(String, Optio
     Some((peer, access.role(uid, gid, &groups)))
 }
 
-async fn refuse(mut stream: UnixStream, e: ProtocolError) {
-    let _ = tokio::time::timeout(
-        REPLY_WRITE_TIMEOUT,
-        write_line(&mut stream, &protocol::error(None, &e)),
-    )
-    .await;
-}
-
-async fn write_line(
-    stream: &mut (impl AsyncWriteExt + Unpin),
-    value: &Value,
-) -> std::io::Result<()> {
-    let mut line = value.to_string();
-    line.push('\n');
-    stream.write_all(line.as_bytes()).await
+async fn refuse(stream: UnixStream, e: ProtocolError) {
+    let mut connection = Connection::new(stream, MAX_LINE_BYTES, AtEof::Drop);
+    let _ = connection
+        .send(&protocol::error(None, &e), REPLY_WRITE_TIMEOUT)
+        .await;
 }
 
 /// A reply, within [`REPLY_WRITE_TIMEOUT`]; false when the client is to be
 /// dropped.
-async fn reply(stream: &mut UnixStream, value: &Value, peer: &str) -> bool {
-    match tokio::time::timeout(REPLY_WRITE_TIMEOUT, write_line(stream, value)).await {
-        Ok(Ok(())) => true,
-        Ok(Err(_)) => false,
-        Err(_) => {
+async fn reply(connection: &mut Connection, value: &Value, peer: &str) -> bool {
+    match connection.send(value, REPLY_WRITE_TIMEOUT).await {
+        Ok(()) => true,
+        Err(SendError::Io(_)) => false,
+        Err(SendError::TimedOut(_)) => {
             tracing::warn!(
                 "dropped a client ({peer}): it took no reply for {} s",
                 REPLY_WRITE_TIMEOUT.as_secs()
@@ -504,7 +485,7 @@ async fn reply(stream: &mut UnixStream, value: &Value, peer: &str) -> bool {
 /// One client: requests in, one reply each, until it goes, idles, sends a
 /// line too long, or the daemon shuts down.
 async fn client(
-    mut stream: UnixStream,
+    stream: UnixStream,
     peer: String,
     role: Role,
     idle: Duration,
@@ -512,84 +493,75 @@ async fn client(
     main_loop: mpsc::Sender<LoopRequest>,
     mut shutdown: watch::Receiver<bool>,
 ) {
-    let too_long = ProtocolError::new(
-        "line_too_long",
-        format!("a request line is at most {MAX_LINE_BYTES} bytes"),
-    );
-    let mut buffer: Vec<u8> = Vec::with_capacity(1024);
-    let mut chunk = [0u8; 4096];
+    let mut connection = Connection::new(stream, MAX_LINE_BYTES, AtEof::Drop);
     // Only whole requests count as activity: a byte now and then keeps
     // no client alive.
     let mut deadline = tokio::time::Instant::now() + idle;
     loop {
-        while let Some(newline) = buffer.iter().position(|b| *b == b'\n') {
-            if newline > MAX_LINE_BYTES {
-                tracing::warn!("dropped a client ({peer}): a line over {MAX_LINE_BYTES} bytes");
-                reply(&mut stream, &protocol::error(None, &too_long), &peer).await;
-                return;
-            }
-            let line: Vec<u8> = buffer.drain(..=newline).collect();
-            let line = &line[..line.len() - 1];
-            if line.iter().all(u8::is_ascii_whitespace) {
-                continue;
-            }
-            deadline = tokio::time::Instant::now() + idle;
-            let (id, parsed) = protocol::parse(line);
-            let answer = match parsed {
-                Err(e) => protocol::error(id.as_ref(), &e),
-                Ok(request) if request.role() > role => {
-                    tracing::warn!("refused `{}` from {peer}: observe only", request.name());
-                    protocol::error(
-                        id.as_ref(),
-                        &ProtocolError::new(
-                            "forbidden",
-                            format!(
-                                "`{}` needs the operate role; {peer} may only observe",
-                                request.name()
-                            ),
-                        ),
-                    )
-                }
-                Ok(Request::Watch) => {
-                    let ok = protocol::ok(id.as_ref(), json!({ "watching": true }));
-                    if reply(&mut stream, &ok, &peer).await {
-                        watch_stream(stream, shared, shutdown).await;
-                    }
-                    return;
-                }
-                Ok(request) => {
-                    tracing::info!("{} from {peer}", request.name());
-                    match handle(request, shared, &main_loop, &peer).await {
-                        Ok(fields) => protocol::ok(id.as_ref(), fields),
-                        Err(e) => protocol::error(id.as_ref(), &e),
-                    }
-                }
-            };
-            if !reply(&mut stream, &answer, &peer).await {
-                return;
-            }
-        }
-        if buffer.len() > MAX_LINE_BYTES {
-            tracing::warn!("dropped a client ({peer}): a line over {MAX_LINE_BYTES} bytes");
-            reply(&mut stream, &protocol::error(None, &too_long), &peer).await;
-            return;
-        }
         let read = tokio::select! {
-            r = tokio::time::timeout_at(deadline, stream.read(&mut chunk)) => r,
+            r = tokio::time::timeout_at(deadline, connection.next()) => r,
             () = stopped(&mut shutdown) => {
                 let e = ProtocolError::new("shutting_down", "the daemon is shutting down");
-                reply(&mut stream, &protocol::error(None, &e), &peer).await;
+                reply(&mut connection, &protocol::error(None, &e), &peer).await;
                 return;
             }
         };
-        match read {
+        let line = match read {
             Err(_) => {
                 let e = ProtocolError::new("idle", format!("no request for {} s", idle.as_secs()));
-                reply(&mut stream, &protocol::error(None, &e), &peer).await;
+                reply(&mut connection, &protocol::error(None, &e), &peer).await;
                 return;
             }
-            Ok(Ok(0) | Err(_)) => return,
-            Ok(Ok(n)) => buffer.extend_from_slice(&chunk[..n]),
+            Ok(None) => return,
+            Ok(Some(Incoming::TooLong)) => {
+                tracing::warn!("dropped a client ({peer}): a line over {MAX_LINE_BYTES} bytes");
+                let too_long = ProtocolError::new(
+                    "line_too_long",
+                    format!("a request line is at most {MAX_LINE_BYTES} bytes"),
+                );
+                reply(&mut connection, &protocol::error(None, &too_long), &peer).await;
+                return;
+            }
+            Ok(Some(Incoming::NotUtf8)) => NOT_UTF8.to_vec(),
+            Ok(Some(Incoming::Line(line))) => line.into_bytes(),
+        };
+        if line.iter().all(u8::is_ascii_whitespace) {
+            continue;
+        }
+        deadline = tokio::time::Instant::now() + idle;
+        let (id, parsed) = protocol::parse(&line);
+        let answer = match parsed {
+            Err(e) => protocol::error(id.as_ref(), &e),
+            Ok(request) if request.role() > role => {
+                tracing::warn!("refused `{}` from {peer}: observe only", request.name());
+                protocol::error(
+                    id.as_ref(),
+                    &ProtocolError::new(
+                        "forbidden",
+                        format!(
+                            "`{}` needs the operate role; {peer} may only observe",
+                            request.name()
+                        ),
+                    ),
+                )
+            }
+            Ok(Request::Watch) => {
+                let ok = protocol::ok(id.as_ref(), json!({ "watching": true }));
+                if reply(&mut connection, &ok, &peer).await {
+                    watch_stream(connection, shared, shutdown).await;
+                }
+                return;
+            }
+            Ok(request) => {
+                tracing::info!("{} from {peer}", request.name());
+                match handle(request, shared, &main_loop, &peer).await {
+                    Ok(fields) => protocol::ok(id.as_ref(), fields),
+                    Err(e) => protocol::error(id.as_ref(), &e),
+                }
+            }
+        };
+        if !reply(&mut connection, &answer, &peer).await {
+            return;
         }
     }
 }
@@ -597,43 +569,41 @@ async fn client(
 /// Streams events to a watcher until it goes, falls behind, or the daemon
 /// shuts down. The socket is read meanwhile: a watcher that hangs up is
 /// let go at once, even while no event is written.
-async fn watch_stream(stream: UnixStream, shared: &Shared, mut shutdown: watch::Receiver<bool>) {
+async fn watch_stream(
+    mut connection: Connection,
+    shared: &Shared,
+    mut shutdown: watch::Receiver<bool>,
+) {
     let mut events = shared.watchers.subscribe();
-    let (mut read, mut write) = stream.into_split();
-    let mut sink = [0u8; 256];
     loop {
         let message = tokio::select! {
             got = events.recv() => match got {
                 Ok(event) => json!({ "v": protocol::VERSION, "event": event }),
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     let marker = json!({ "v": protocol::VERSION, "dropped": format!("too slow: {n} events missed") });
-                    let _ = tokio::time::timeout(WATCH_WRITE_TIMEOUT, write_line(&mut write, &marker)).await;
+                    let _ = connection.send(&marker, WATCH_WRITE_TIMEOUT).await;
                     return;
                 }
                 Err(broadcast::error::RecvError::Closed) => return,
             },
             // A watcher only listens: what it sends is ignored, and its
             // hang-up (end of stream) or a broken socket ends the watch.
-            r = read.read(&mut sink) => match r {
-                Ok(0) | Err(_) => return,
-                Ok(_) => continue,
+            r = connection.next() => match r {
+                None => return,
+                Some(_) => continue,
             },
             () = stopped(&mut shutdown) => {
                 let marker = json!({ "v": protocol::VERSION, "dropped": "the daemon is shutting down" });
-                let _ = tokio::time::timeout(WATCH_WRITE_TIMEOUT, write_line(&mut write, &marker)).await;
+                let _ = connection.send(&marker, WATCH_WRITE_TIMEOUT).await;
                 return;
             }
         };
-        match tokio::time::timeout(WATCH_WRITE_TIMEOUT, write_line(&mut write, &message)).await {
-            Ok(Ok(())) => {}
-            Ok(Err(_)) => return,
-            Err(_) => {
+        match connection.send(&message, WATCH_WRITE_TIMEOUT).await {
+            Ok(()) => {}
+            Err(SendError::Io(_)) => return,
+            Err(SendError::TimedOut(_)) => {
                 let marker = json!({ "v": protocol::VERSION, "dropped": "too slow: an event waited over 1 s" });
-                let _ = tokio::time::timeout(
-                    Duration::from_millis(100),
-                    write_line(&mut write, &marker),
-                )
-                .await;
+                let _ = connection.send(&marker, Duration::from_millis(100)).await;
                 return;
             }
         }

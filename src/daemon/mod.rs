@@ -9,6 +9,7 @@
 //! running mission's abort channel, watchers read a broadcast that drops
 //! whoever falls behind.
 
+pub mod connection;
 pub mod core;
 pub mod listener;
 pub mod notify;
