@@ -13,6 +13,7 @@ use clap::Args;
 use serde_json::Value;
 
 use mavlaunch::daemon::protocol::Request;
+use mavlaunch::daemon::reply::{Reply, Status};
 
 /// Where to find the daemon and how to print.
 #[derive(Debug, Args, Clone)]
@@ -87,14 +88,16 @@ fn exchange(args: &ClientArgs, request: &Request, stream: &UnixStream) -> anyhow
             }
             return Ok(ExitCode::SUCCESS);
         }
+        // The line as the daemon wrote it, for `--json`, and its meaning.
         let value: Value =
             serde_json::from_str(&reply).context("the daemon's reply is not JSON")?;
-        if first && value["ok"] == false {
+        let typed = serde_json::from_value::<Reply>(value.clone()).ok();
+        if first && let Some(Reply::Error { error, .. }) = &typed {
             if human || !args.json {
                 eprintln!(
                     "mavlaunch: {}: {}",
-                    value["error"]["code"].as_str().unwrap_or("error"),
-                    mavlaunch_hal::text::escape(value["error"]["message"].as_str().unwrap_or(""))
+                    error.code,
+                    mavlaunch_hal::text::escape(&error.message)
                 );
             } else {
                 outln!("{value}")?;
@@ -107,7 +110,7 @@ fn exchange(args: &ClientArgs, request: &Request, stream: &UnixStream) -> anyhow
             print_human(&mut super::out::stdout(), &value, first)?;
         }
         first = false;
-        if !watching || value.get("dropped").is_some() {
+        if !watching || matches!(typed, Some(Reply::Dropped { .. })) {
             return Ok(ExitCode::SUCCESS);
         }
     }
@@ -160,28 +163,11 @@ fn print_human(out: &mut impl Write, value: &Value, first: bool) -> std::io::Res
         )?;
         return Ok(());
     }
-    if first && value.get("phase").is_some() {
-        for key in [
-            "phase",
-            "mission",
-            "state_path",
-            "custody",
-            "holding",
-            "paused",
-            "progress",
-            "last_fault",
-            "run_dir",
-            "disk_full",
-            "files_failed",
-        ] {
-            match &value[key] {
-                Value::Null => {}
-                Value::Array(a) if a.is_empty() => {}
-                Value::String(s) => line(out, format_args!("{key:>11}: {s}"))?,
-                other => line(out, format_args!("{key:>11}: {other}"))?,
-            }
-        }
-        return Ok(());
+    if first
+        && value.get("phase").is_some()
+        && let Ok(status) = serde_json::from_value::<Status>(value.clone())
+    {
+        return print_status(out, &status);
     }
     let mut fields: Vec<String> = value
         .as_object()
@@ -196,6 +182,35 @@ fn print_human(out: &mut impl Write, value: &Value, first: bool) -> std::io::Res
         fields.push("ok".into());
     }
     line(out, format_args!("{}", fields.join(", ")))
+}
+
+/// The `status` reply, one field a line; what is absent is left out.
+fn print_status(out: &mut impl Write, status: &Status) -> std::io::Result<()> {
+    let text = |v: &Option<String>| v.clone();
+    let files_failed = (!status.files_failed.is_empty())
+        .then(|| Value::from(status.files_failed.clone()).to_string());
+    let fields: [(&str, Option<String>); 11] = [
+        ("phase", Some(status.phase.clone())),
+        ("mission", text(&status.mission)),
+        ("state_path", text(&status.state_path)),
+        ("custody", status.custody.map(|c| c.to_string())),
+        ("holding", text(&status.holding)),
+        ("paused", Some(status.paused.to_string())),
+        (
+            "progress",
+            status.progress.map(|p| Value::from(p).to_string()),
+        ),
+        ("last_fault", text(&status.last_fault)),
+        ("run_dir", text(&status.run_dir)),
+        ("disk_full", text(&status.disk_full)),
+        ("files_failed", files_failed),
+    ];
+    for (key, value) in fields {
+        if let Some(value) = value {
+            line(out, format_args!("{key:>11}: {value}"))?;
+        }
+    }
+    Ok(())
 }
 
 /// One line of the readable form. What the daemon reports (mission names,

@@ -121,13 +121,16 @@ impl Connection {
         }
     }
 
-    /// Writes `message` as one JSON line within `timeout`.
+    /// Writes `message` as one JSON line within `timeout`, its keys sorted
+    /// (through a JSON value), as the daemon has always written them.
     pub async fn send(
         &mut self,
         message: &impl Serialize,
         timeout: Duration,
     ) -> Result<(), SendError> {
-        let line = serde_json::to_string(message).map_err(std::io::Error::other)?;
+        let line = serde_json::to_value(message)
+            .map_err(std::io::Error::other)?
+            .to_string();
         match tokio::time::timeout(timeout, self.framed.send(line)).await {
             Ok(sent) => sent.map_err(SendError::Io),
             Err(_) => Err(SendError::TimedOut(timeout)),

@@ -12,6 +12,8 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use mavlaunch_hal::device::Devices;
 
 use super::protocol::ProtocolError;
+use super::record::{DeletedRun, JournalRecord};
+use super::reply::{Answer, Status as StatusReply};
 use crate::config::{self, Carrier};
 use crate::journal::writer::JournalWriter;
 use crate::journal::{self, Durability, Journal};
@@ -215,13 +217,15 @@ impl Shared {
     /// [`Shared::disk_full`].
     pub fn file_failed(&self, failure: &run_folder::FileFailure) {
         lock(&self.files_failed).push(failure.to_string());
-        let record = json!({
-            "kind": "file_failed",
-            "file": failure.file,
-            "error": failure.error,
-            "out_of_space": failure.out_of_space,
-        });
-        if let Err(e) = self.journal.append_blocking(record, Durability::Sync) {
+        let record = JournalRecord::FileFailed {
+            file: failure.file.clone(),
+            error: failure.error.clone(),
+            out_of_space: failure.out_of_space,
+        };
+        if let Err(e) = self
+            .journal
+            .append_blocking(record.to_value(), Durability::Sync)
+        {
             tracing::error!("journaling that {} could not be written: {e}", failure.file);
         }
         if failure.out_of_space {
@@ -260,18 +264,22 @@ impl Shared {
             .journal
             .with_file_name(journal::DAMAGED_JOURNAL_FILE);
         for record in [
-            json!({
-                "kind": "journal_damaged",
-                "run": damaged.run_id,
-                "journal": kept.display().to_string(),
-                "offset_bytes": damaged.offset_bytes,
-                "damage": damaged.damage,
-                "peer": peer,
-            }),
-            json!({ "kind": "hold_released", "reason": reason, "peer": peer, "custody": Custody::Docked }),
+            JournalRecord::JournalDamaged {
+                run: damaged.run_id.clone(),
+                journal: kept.display().to_string(),
+                offset_bytes: damaged.offset_bytes,
+                damage: damaged.damage.clone(),
+                peer: peer.to_owned(),
+            },
+            JournalRecord::HoldReleased {
+                reason: reason.to_owned(),
+                peer: peer.to_owned(),
+                custody: Some(Custody::Docked),
+                arm: None,
+            },
         ] {
             run_journal
-                .append(&record, Durability::Sync)
+                .append(&record.to_value(), Durability::Sync)
                 .map_err(|e| e.to_string())?;
         }
         // The new run is the latest now, so a restart finds the release;
@@ -290,7 +298,8 @@ impl Shared {
     /// Writes an operator's request, with its peer, durably into the
     /// journal of the run it concerns (the running mission's, else the
     /// last run's) before the request is answered.
-    pub async fn journal_operator(&self, record: &Value) -> Result<(), String> {
+    pub async fn journal_operator(&self, record: &JournalRecord) -> Result<(), String> {
+        let record = record.to_value();
         match self.journal.append(record.clone(), Durability::Sync).await {
             Ok(journal::writer::Appended::NoRun) => {
                 tracing::debug!("no run to journal {record} in");
@@ -301,8 +310,8 @@ impl Shared {
         }
     }
 
-    /// The `status` reply's fields.
-    pub fn status_json(&self) -> Value {
+    /// The `status` reply.
+    pub fn status(&self) -> StatusReply {
         let phase = self.phase();
         let status = lock(&self.status).as_ref().map(|s| s.borrow().clone());
         let paused = *self.pause.borrow();
@@ -330,20 +339,28 @@ impl Shared {
                 run_dir.clone(),
             ),
         };
-        json!({
-            "phase": phase_name,
-            "mission": mission,
-            "state": status.as_ref().map(|s| s.state),
-            "state_path": status.as_ref().map(|s| if s.step.is_empty() { s.state.name().to_owned() } else { format!("{}/{}", s.state.name(), s.step) }),
-            "custody": custody,
-            "holding": holding,
-            "paused": paused,
-            "progress": status.as_ref().and_then(|s| s.progress),
-            "last_fault": lock(&self.last_fault).clone().or_else(|| status.and_then(|s| s.last_fault)),
-            "run_dir": run_dir.map(|d| d.display().to_string()),
-            "files_failed": lock(&self.files_failed).clone(),
-            "disk_full": lock(&self.disk_full).clone(),
-        })
+        StatusReply {
+            phase: phase_name.to_owned(),
+            mission,
+            state: status.as_ref().map(|s| s.state),
+            state_path: status.as_ref().map(|s| {
+                if s.step.is_empty() {
+                    s.state.name().to_owned()
+                } else {
+                    format!("{}/{}", s.state.name(), s.step)
+                }
+            }),
+            custody,
+            holding,
+            paused,
+            progress: status.as_ref().and_then(|s| s.progress),
+            last_fault: lock(&self.last_fault)
+                .clone()
+                .or_else(|| status.and_then(|s| s.last_fault)),
+            run_dir: run_dir.map(|d| d.display().to_string()),
+            files_failed: lock(&self.files_failed).clone(),
+            disk_full: lock(&self.disk_full).clone(),
+        }
     }
 }
 
@@ -361,7 +378,7 @@ pub struct ReleaseRequest {
     pub peer: String,
     /// The MAV's custody as the operator asserts it (`--custody`).
     pub asserted: Option<Custody>,
-    pub reply: oneshot::Sender<Result<Value, ProtocolError>>,
+    pub reply: oneshot::Sender<Result<Answer, ProtocolError>>,
 }
 
 /// What the socket asks of the main loop, which owns the devices.
@@ -465,16 +482,21 @@ impl Core {
         let shared = self.shared.clone();
         folder.on_failure(Box::new(move |failure| shared.file_failed(failure)));
         if !deleted.is_empty() {
-            let record = json!({
-                "kind": "retention",
-                "deleted": deleted.iter().map(|d| json!({ "run": d.run_id, "bytes": d.bytes })).collect::<Vec<_>>(),
-                "keep_runs": self.carrier.daemon.keep_runs,
-                "keep_bytes": self.carrier.daemon.keep_bytes,
-            });
+            let record = JournalRecord::Retention {
+                deleted: deleted
+                    .iter()
+                    .map(|d| DeletedRun {
+                        run: d.run_id.clone(),
+                        bytes: d.bytes,
+                    })
+                    .collect(),
+                keep_runs: self.carrier.daemon.keep_runs,
+                keep_bytes: self.carrier.daemon.keep_bytes,
+            };
             if let Err(e) = self
                 .shared
                 .journal
-                .append_blocking(record, Durability::Buffered)
+                .append_blocking(record.to_value(), Durability::Buffered)
             {
                 tracing::error!("journaling the runs retention deleted: {e}");
             }
@@ -639,16 +661,16 @@ impl Core {
             (None, None) => None,
         };
         if let Err(e) = self.shared.journal.append_blocking(
-            json!({
-                "kind": "run_end",
-                "state": outcome.state,
-                "custody": outcome.custody,
-                "exit_code": outcome.exit_code,
-                "fault": outcome.fault.as_ref().map(ToString::to_string),
-                "hold": hold,
-                "disk_full": disk_full,
-                "run_dir": running.folder.dir().display().to_string(),
-            }),
+            JournalRecord::RunEnd {
+                state: Some(outcome.state),
+                custody: outcome.custody,
+                exit_code: outcome.exit_code,
+                fault: outcome.fault.as_ref().map(ToString::to_string),
+                hold: hold.clone(),
+                disk_full: disk_full.clone(),
+                run_dir: Some(running.folder.dir().display().to_string()),
+            }
+            .to_value(),
             Durability::Sync,
         ) {
             tracing::error!("journaling the run's end: {e}");

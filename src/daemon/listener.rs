@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
-use serde_json::{Value, json};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{Semaphore, broadcast, mpsc, watch};
 use tokio::task::JoinSet;
@@ -17,6 +16,7 @@ use tokio::task::JoinSet;
 use super::connection::{AtEof, Connection, Incoming, SendError};
 use super::core::{LoopRequest, Shared};
 use super::protocol::{self, MAX_LINE_BYTES, ProtocolError, Request, Role};
+use super::reply::{Answer, Reply};
 use super::requests::{self, handle};
 use crate::config;
 
@@ -365,23 +365,23 @@ pub async fn serve_abort(
                     );
                 }
                 let e = ProtocolError::new("forbidden", format!("{peer} may not abort"));
-                reply(&mut connection, &protocol::error(None, &e), &peer).await;
+                reply(&mut connection, &Reply::error(None, &e), &peer).await;
                 return;
             }
             let mut sent = None;
             let answer = match read_abort_line(&mut connection).await {
-                Err(e) => protocol::error(None, &e),
+                Err(e) => Reply::error(None, &e),
                 Ok(line) => match protocol::parse(&line) {
                     (id, Ok(Request::Abort { reason })) => {
                         match requests::send_abort(&shared, &reason, &peer) {
                             Ok(fields) => {
                                 sent = Some(reason);
-                                protocol::ok(id.as_ref(), fields)
+                                Reply::ok(id.as_ref(), fields)
                             }
-                            Err(e) => protocol::error(id.as_ref(), &e),
+                            Err(e) => Reply::error(id.as_ref(), &e),
                         }
                     }
-                    (id, Ok(other)) => protocol::error(
+                    (id, Ok(other)) => Reply::error(
                         id.as_ref(),
                         &ProtocolError::new(
                             "abort_only",
@@ -391,7 +391,7 @@ pub async fn serve_abort(
                             ),
                         ),
                     ),
-                    (id, Err(e)) => protocol::error(id.as_ref(), &e),
+                    (id, Err(e)) => Reply::error(id.as_ref(), &e),
                 },
             };
             // The reply first: the abort has landed; its record with the
@@ -462,13 +462,13 @@ fn identify(stream: &UnixStream, access: &AccessPolicy) -> Option<(String, Optio
 async fn refuse(stream: UnixStream, e: ProtocolError) {
     let mut connection = Connection::new(stream, MAX_LINE_BYTES, AtEof::Drop);
     let _ = connection
-        .send(&protocol::error(None, &e), REPLY_WRITE_TIMEOUT)
+        .send(&Reply::error(None, &e), REPLY_WRITE_TIMEOUT)
         .await;
 }
 
 /// A reply, within [`REPLY_WRITE_TIMEOUT`]; false when the client is to be
 /// dropped.
-async fn reply(connection: &mut Connection, value: &Value, peer: &str) -> bool {
+async fn reply(connection: &mut Connection, value: &Reply, peer: &str) -> bool {
     match connection.send(value, REPLY_WRITE_TIMEOUT).await {
         Ok(()) => true,
         Err(SendError::Io(_)) => false,
@@ -502,14 +502,14 @@ async fn client(
             r = tokio::time::timeout_at(deadline, connection.next()) => r,
             () = stopped(&mut shutdown) => {
                 let e = ProtocolError::new("shutting_down", "the daemon is shutting down");
-                reply(&mut connection, &protocol::error(None, &e), &peer).await;
+                reply(&mut connection, &Reply::error(None, &e), &peer).await;
                 return;
             }
         };
         let line = match read {
             Err(_) => {
                 let e = ProtocolError::new("idle", format!("no request for {} s", idle.as_secs()));
-                reply(&mut connection, &protocol::error(None, &e), &peer).await;
+                reply(&mut connection, &Reply::error(None, &e), &peer).await;
                 return;
             }
             Ok(None) => return,
@@ -519,7 +519,7 @@ async fn client(
                     "line_too_long",
                     format!("a request line is at most {MAX_LINE_BYTES} bytes"),
                 );
-                reply(&mut connection, &protocol::error(None, &too_long), &peer).await;
+                reply(&mut connection, &Reply::error(None, &too_long), &peer).await;
                 return;
             }
             Ok(Some(Incoming::NotUtf8)) => NOT_UTF8.to_vec(),
@@ -531,10 +531,10 @@ async fn client(
         deadline = tokio::time::Instant::now() + idle;
         let (id, parsed) = protocol::parse(&line);
         let answer = match parsed {
-            Err(e) => protocol::error(id.as_ref(), &e),
+            Err(e) => Reply::error(id.as_ref(), &e),
             Ok(request) if request.role() > role => {
                 tracing::warn!("refused `{}` from {peer}: observe only", request.name());
-                protocol::error(
+                Reply::error(
                     id.as_ref(),
                     &ProtocolError::new(
                         "forbidden",
@@ -546,7 +546,7 @@ async fn client(
                 )
             }
             Ok(Request::Watch) => {
-                let ok = protocol::ok(id.as_ref(), json!({ "watching": true }));
+                let ok = Reply::ok(id.as_ref(), Answer::Watching { watching: true });
                 if reply(&mut connection, &ok, &peer).await {
                     watch_stream(connection, shared, shutdown).await;
                 }
@@ -555,8 +555,8 @@ async fn client(
             Ok(request) => {
                 tracing::info!("{} from {peer}", request.name());
                 match handle(request, shared, &main_loop, &peer).await {
-                    Ok(fields) => protocol::ok(id.as_ref(), fields),
-                    Err(e) => protocol::error(id.as_ref(), &e),
+                    Ok(fields) => Reply::ok(id.as_ref(), fields),
+                    Err(e) => Reply::error(id.as_ref(), &e),
                 }
             }
         };
@@ -578,9 +578,9 @@ async fn watch_stream(
     loop {
         let message = tokio::select! {
             got = events.recv() => match got {
-                Ok(event) => json!({ "v": protocol::VERSION, "event": event }),
+                Ok(event) => Reply::event(event),
                 Err(broadcast::error::RecvError::Lagged(n)) => {
-                    let marker = json!({ "v": protocol::VERSION, "dropped": format!("too slow: {n} events missed") });
+                    let marker = Reply::dropped(format!("too slow: {n} events missed"));
                     let _ = connection.send(&marker, WATCH_WRITE_TIMEOUT).await;
                     return;
                 }
@@ -593,7 +593,7 @@ async fn watch_stream(
                 Some(_) => continue,
             },
             () = stopped(&mut shutdown) => {
-                let marker = json!({ "v": protocol::VERSION, "dropped": "the daemon is shutting down" });
+                let marker = Reply::dropped("the daemon is shutting down");
                 let _ = connection.send(&marker, WATCH_WRITE_TIMEOUT).await;
                 return;
             }
@@ -602,7 +602,7 @@ async fn watch_stream(
             Ok(()) => {}
             Err(SendError::Io(_)) => return,
             Err(SendError::TimedOut(_)) => {
-                let marker = json!({ "v": protocol::VERSION, "dropped": "too slow: an event waited over 1 s" });
+                let marker = Reply::dropped("too slow: an event waited over 1 s");
                 let _ = connection.send(&marker, Duration::from_millis(100)).await;
                 return;
             }

@@ -11,7 +11,7 @@
 
 use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize};
-use serde_json::{Map, Value, json};
+use serde_json::{Map, Value};
 
 use crate::supervisor::Custody;
 
@@ -280,31 +280,10 @@ fn request(mut o: Map<String, Value>) -> Result<Request, ProtocolError> {
         .map_err(|e| ProtocolError::new("bad_request", format!("`{kind}`: {e}")))
 }
 
-/// `{"v": 1, "ok": true, …fields}`.
-pub fn ok(id: Option<&Value>, fields: Value) -> Value {
-    let mut reply = json!({ "v": VERSION, "ok": true });
-    if let (Some(r), Value::Object(f)) = (reply.as_object_mut(), fields) {
-        r.extend(f);
-        if let Some(id) = id {
-            r.insert("id".into(), id.clone());
-        }
-    }
-    reply
-}
-
-/// `{"v": 1, "ok": false, "error": {code, message}}`.
-pub fn error(id: Option<&Value>, e: &ProtocolError) -> Value {
-    let mut reply =
-        json!({ "v": VERSION, "ok": false, "error": { "code": e.code, "message": e.message } });
-    if let (Some(r), Some(id)) = (reply.as_object_mut(), id) {
-        r.insert("id".into(), id.clone());
-    }
-    reply
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     fn req(text: &str) -> Result<Request, ProtocolError> {
         parse(text.as_bytes()).1
@@ -428,16 +407,5 @@ mod tests {
             assert!(FIELDS.iter().any(|(k, _, _)| *k == r.name()));
         }
         assert_eq!(FIELDS.len(), 7);
-    }
-
-    #[test]
-    fn replies_carry_the_version_and_id() {
-        let r = ok(Some(&json!("a")), json!({ "state": "Init" }));
-        assert_eq!(r, json!({ "v": 1, "ok": true, "state": "Init", "id": "a" }));
-        let e = error(None, &ProtocolError::new("forbidden", "no"));
-        assert_eq!(
-            e,
-            json!({ "v": 1, "ok": false, "error": { "code": "forbidden", "message": "no" } })
-        );
     }
 }

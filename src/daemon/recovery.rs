@@ -6,40 +6,17 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
-
 use super::core::{DamagedJournal, Phase};
+use super::record::JournalRecord;
 use crate::journal::{self, JournalError};
 use crate::supervisor::Custody;
 use crate::supervisor::events::{Event, EventKind, GRIPPER, SENT};
 use crate::supervisor::graph::StateId;
 
-/// The records the daemon itself writes into a run's journal.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum DaemonRecord {
-    /// The run ended (`hold`: why the daemon held after it).
-    RunEnd {
-        custody: Custody,
-        #[serde(default)]
-        hold: Option<String>,
-        /// Why the disk counted as full when the run ended, if it did.
-        #[serde(default)]
-        disk_full: Option<String>,
-    },
-    /// An operator released the hold (`custody`: what they asserted).
-    HoldReleased {
-        #[serde(default)]
-        custody: Option<Custody>,
-    },
-    /// An operator's request with its peer.
-    Operator {},
-}
-
 /// One record of a run's journal, typed.
 #[derive(Debug, Clone)]
 pub enum Record {
-    Daemon(DaemonRecord),
+    Daemon(JournalRecord),
     Event(Event),
     /// Well framed, but neither: a newer writer's record, shown, not used.
     Other(serde_json::Value),
@@ -47,8 +24,8 @@ pub enum Record {
 
 impl Record {
     pub fn parse(value: serde_json::Value) -> Record {
-        if let Ok(r) = serde_json::from_value::<DaemonRecord>(value.clone())
-            && (value.get("t_s").is_none() || !matches!(r, DaemonRecord::Operator {}))
+        if let Ok(r) = serde_json::from_value::<JournalRecord>(value.clone())
+            && (value.get("t_s").is_none() || !matches!(r, JournalRecord::Operator { .. }))
         {
             return Record::Daemon(r);
         }
@@ -146,8 +123,8 @@ pub fn disk_full_at_last_end(state_dir: &Path) -> Option<String> {
     let run = journal::latest_run(state_dir).ok()??;
     let records = read_typed(&run.journal).ok()?;
     records.iter().rev().find_map(|r| match r {
-        Record::Daemon(DaemonRecord::HoldReleased { .. }) => Some(None),
-        Record::Daemon(DaemonRecord::RunEnd { disk_full, .. }) => Some(disk_full.clone()),
+        Record::Daemon(JournalRecord::HoldReleased { .. }) => Some(None),
+        Record::Daemon(JournalRecord::RunEnd { disk_full, .. }) => Some(disk_full.clone()),
         _ => None,
     })?
 }
@@ -201,10 +178,10 @@ pub fn recover_last_run(state_dir: &Path) -> Result<Option<Phase>, JournalError>
     let last = records
         .iter()
         .rev()
-        .find(|r| !matches!(r, Record::Daemon(DaemonRecord::Operator {})));
+        .find(|r| !matches!(r, Record::Daemon(JournalRecord::Operator { .. })));
     match last {
-        Some(Record::Daemon(DaemonRecord::HoldReleased { .. })) => return Ok(None),
-        Some(Record::Daemon(DaemonRecord::RunEnd { custody, hold, .. })) => {
+        Some(Record::Daemon(JournalRecord::HoldReleased { .. })) => return Ok(None),
+        Some(Record::Daemon(JournalRecord::RunEnd { custody, hold, .. })) => {
             return Ok(hold.as_ref().map(|reason| Phase::Holding {
                 reason: format!("run {}: {reason}", run.run_id),
                 custody: Some(*custody).filter(|c| *c != Custody::Unknown),

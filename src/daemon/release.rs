@@ -13,13 +13,14 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use serde_json::{Value, json};
 use tokio::sync::mpsc;
 
 use mavlaunch_hal::device::Devices;
 
 use super::core::{Core, DamagedJournal, LastRun, Phase, ReleaseRequest, WatchSink, lock};
 use super::protocol::ProtocolError;
+use super::record::JournalRecord;
+use super::reply::Answer;
 use crate::config::Carrier;
 use crate::journal::Durability;
 use crate::supervisor::context::Ctx;
@@ -49,7 +50,7 @@ pub struct Home {
     result: Result<Retracted, String>,
 }
 
-fn reply(request: ReleaseRequest, answer: Result<Value, ProtocolError>) {
+fn reply(request: ReleaseRequest, answer: Result<Answer, ProtocolError>) {
     // A client that went away no longer needs the answer.
     let _ = request.reply.send(answer);
 }
@@ -131,15 +132,14 @@ impl Core {
         // new run it opens), so that one that cannot be recorded moves
         // nothing.
         if damaged.is_none() {
-            let record = json!({
-                "kind": "operator",
-                "request": format!("confirm --hold ({reason}): the arm home first"),
-                "peer": request.peer,
-            });
+            let record = JournalRecord::operator(
+                format!("confirm --hold ({reason}): the arm home first"),
+                request.peer.clone(),
+            );
             if let Err(e) = self
                 .shared
                 .journal
-                .append_blocking(record, Durability::Sync)
+                .append_blocking(record.to_value(), Durability::Sync)
             {
                 tracing::error!("journaling a hold's release: {e}");
                 let e = ProtocolError::new(
@@ -253,22 +253,37 @@ impl Core {
             Some(damaged) => self
                 .shared
                 .open_recovery_run(damaged, &reason, &peer)
-                .map(|dir| {
-                    json!({
-                        "released_hold": reason,
-                        "arm": arm,
-                        "damaged_journal": damaged.journal.with_file_name(crate::journal::DAMAGED_JOURNAL_FILE).display().to_string(),
-                        "recorded_in": dir.display().to_string(),
-                    })
+                .map(|dir| Answer::ReleasedHold {
+                    released_hold: reason.clone(),
+                    arm: arm.to_owned(),
+                    damaged_journal: Some(
+                        damaged
+                            .journal
+                            .with_file_name(crate::journal::DAMAGED_JOURNAL_FILE)
+                            .display()
+                            .to_string(),
+                    ),
+                    recorded_in: Some(dir.display().to_string()),
                 }),
             None => self
                 .shared
                 .journal
                 .append_blocking(
-                    json!({ "kind": "hold_released", "reason": reason, "peer": peer, "custody": request.asserted, "arm": arm }),
+                    JournalRecord::HoldReleased {
+                        reason: reason.clone(),
+                        peer: peer.clone(),
+                        custody: request.asserted,
+                        arm: Some(arm.to_owned()),
+                    }
+                    .to_value(),
                     Durability::Sync,
                 )
-                .map(|_| json!({ "released_hold": reason, "arm": arm }))
+                .map(|_| Answer::ReleasedHold {
+                    released_hold: reason.clone(),
+                    arm: arm.to_owned(),
+                    damaged_journal: None,
+                    recorded_in: None,
+                })
                 .map_err(|e| e.to_string()),
         };
         match released {

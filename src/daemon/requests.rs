@@ -4,11 +4,12 @@
 
 use std::path::PathBuf;
 
-use serde_json::{Value, json};
 use tokio::sync::{mpsc, oneshot};
 
 use super::core::{LoopRequest, Phase, ReleaseRequest, Shared, StartRequest, lock};
 use super::protocol::{ConfirmWhat, ProtocolError, Request};
+use super::record::JournalRecord;
+use super::reply::Answer;
 use crate::supervisor::Custody;
 use crate::supervisor::context::{Control, WAITING_FOR_CONFIRM};
 use crate::supervisor::graph::StateId;
@@ -18,7 +19,7 @@ pub const PAUSE_NOTE: &str = "the mission holds at its next step, once the curre
 
 /// Journals an operator's request durably; a request that cannot be
 /// recorded is not carried out.
-async fn journal_first(shared: &Shared, record: &Value) -> Result<(), ProtocolError> {
+async fn journal_first(shared: &Shared, record: &JournalRecord) -> Result<(), ProtocolError> {
     shared.journal_operator(record).await.map_err(|e| {
         tracing::error!("journaling an operator request: {e}");
         ProtocolError::new(
@@ -37,10 +38,12 @@ static NOTHING_TO_ABORT: crate::resources::RateLimited =
 /// record: the supervisor records the abort itself, and [`journal_abort`]
 /// adds the peer's. With nothing to abort the answer says so, and the
 /// daemon's log (not a finished run's journal) has it.
-pub fn send_abort(shared: &Shared, reason: &str, peer: &str) -> Result<Value, ProtocolError> {
+pub fn send_abort(shared: &Shared, reason: &str, peer: &str) -> Result<Answer, ProtocolError> {
     let line = lock(&shared.abort).clone();
     if line.is_some_and(|line| line.abort(reason)) {
-        return Ok(json!({ "aborting": reason }));
+        return Ok(Answer::Aborting {
+            aborting: reason.to_owned(),
+        });
     }
     let what = match shared.phase() {
         Phase::Idle => "the daemon is idle".to_owned(),
@@ -61,8 +64,8 @@ pub fn send_abort(shared: &Shared, reason: &str, peer: &str) -> Result<Value, Pr
 }
 
 /// The record of an abort that was sent, with its peer.
-fn abort_record(peer: &str, reason: &str) -> Value {
-    json!({ "kind": "operator", "request": format!("abort: {reason}"), "peer": peer })
+fn abort_record(peer: &str, reason: &str) -> JournalRecord {
+    JournalRecord::operator(format!("abort: {reason}"), peer)
 }
 
 /// Records an abort that was sent, with its peer (durably; an error is
@@ -75,10 +78,10 @@ pub async fn journal_abort(shared: &Shared, peer: &str, reason: &str) {
 
 /// [`journal_abort`] from a thread that is not a task (the ROS 2 bridge's).
 pub fn journal_abort_blocking(shared: &Shared, peer: &str, reason: &str) {
-    if let Err(e) = shared
-        .journal
-        .append_blocking(abort_record(peer, reason), crate::journal::Durability::Sync)
-    {
+    if let Err(e) = shared.journal.append_blocking(
+        abort_record(peer, reason).to_value(),
+        crate::journal::Durability::Sync,
+    ) {
         tracing::error!("journaling the abort from {peer}: {e}");
     }
 }
@@ -108,12 +111,13 @@ pub async fn handle(
     shared: &Shared,
     main_loop: &mpsc::Sender<LoopRequest>,
     peer: &str,
-) -> Result<Value, ProtocolError> {
-    let record = |request: &str| json!({ "kind": "operator", "request": request, "peer": peer });
+) -> Result<Answer, ProtocolError> {
+    let record = |request: &str| JournalRecord::operator(request, peer);
     let gone = || ProtocolError::new("shutting_down", "the daemon is shutting down");
     match request {
-        Request::Status => Ok(shared.status_json()),
-        Request::Watch => Ok(json!({})),
+        Request::Status => Ok(Answer::Status(shared.status())),
+        // The socket streams the events after this answer.
+        Request::Watch => Ok(Answer::Watching { watching: true }),
         Request::Abort { reason } => {
             let answer = send_abort(shared, &reason, peer);
             if answer.is_ok() {
@@ -132,7 +136,10 @@ pub async fn handle(
                 .await
                 .map_err(|_| gone())?;
             let run = answer.await.map_err(|_| gone())??;
-            Ok(json!({ "run": run, "run_dir": shared.status_json()["run_dir"] }))
+            Ok(Answer::Started {
+                run,
+                run_dir: shared.status().run_dir,
+            })
         }
         Request::Pause => {
             if !matches!(shared.phase(), Phase::Running { .. }) {
@@ -159,12 +166,18 @@ pub async fn handle(
             }
             journal_first(shared, &record("pause")).await?;
             shared.pause.send_replace(true);
-            Ok(json!({ "paused": true, "note": PAUSE_NOTE }))
+            Ok(Answer::Paused {
+                paused: true,
+                note: Some(PAUSE_NOTE.to_owned()),
+            })
         }
         Request::Resume => {
             journal_first(shared, &record("resume")).await?;
             shared.pause.send_replace(false);
-            Ok(json!({ "paused": false }))
+            Ok(Answer::Paused {
+                paused: false,
+                note: None,
+            })
         }
         Request::Confirm { what, custody } => {
             if let Phase::Holding { reason, .. } = shared.phase() {
@@ -198,7 +211,7 @@ async fn confirm_gate(
     shared: &Shared,
     peer: &str,
     what: Option<ConfirmWhat>,
-) -> Result<Value, ProtocolError> {
+) -> Result<Answer, ProtocolError> {
     if what == Some(ConfirmWhat::Hold) {
         return Err(ProtocolError::new(
             "not_holding",
@@ -214,11 +227,11 @@ async fn confirm_gate(
         (Some(gate), Some(tx)) => {
             journal_first(
                 shared,
-                &json!({ "kind": "operator", "request": format!("confirm: {gate}"), "peer": peer }),
+                &JournalRecord::operator(format!("confirm: {gate}"), peer),
             )
             .await?;
             if tx.send(Control::Confirm).is_ok() {
-                Ok(json!({ "confirmed": gate }))
+                Ok(Answer::Confirmed { confirmed: gate })
             } else {
                 Err(ProtocolError::new(
                     "nothing_to_confirm",

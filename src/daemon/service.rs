@@ -9,7 +9,6 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use serde_json::{Value, json};
 use tokio::net::UnixListener;
 use tokio::sync::{mpsc, watch};
 
@@ -17,6 +16,7 @@ use super::core::{Core, LoopRequest, Phase, Running, StartRequest};
 use super::listener::{self, AccessPolicy};
 use super::notify::{self, Notifier};
 use super::protocol::ProtocolError;
+use super::record::JournalRecord;
 use crate::config::{self, Mission};
 
 /// Each extension of the stop's time limit while the ladder runs.
@@ -226,11 +226,10 @@ pub async fn run(
                     ));
                 }
                 // STATUS= the current state, for `systemctl status`.
-                let now = shared.status_json();
-                let text = match (&now["phase"], &now["state_path"], &now["custody"]) {
-                    (Value::String(p), Value::String(s), Value::String(c)) if p == "running" => format!("{s} (MAV {c})"),
-                    (Value::String(p), _, _) => p.clone(),
-                    _ => String::new(),
+                let now = shared.status();
+                let text = match (now.phase.as_str(), &now.state_path, now.custody) {
+                    ("running", Some(s), Some(c)) => format!("{s} (MAV {c})"),
+                    (p, _, _) => p.to_owned(),
                 };
                 if text != shown_status {
                     status(&text);
@@ -279,11 +278,10 @@ pub async fn run(
 /// A refused start, journaled with its peer (off the loop: the journal's
 /// writer answers it).
 fn refused(core: &Core, request: &StartRequest, e: &ProtocolError) {
-    let record = json!({
-        "kind": "operator",
-        "request": format!("start {} (refused: {})", request.mission.display(), e.code),
-        "peer": request.peer,
-    });
+    let record = JournalRecord::operator(
+        format!("start {} (refused: {})", request.mission.display(), e.code),
+        request.peer.clone(),
+    );
     let shared = core.shared.clone();
     tokio::spawn(async move {
         if let Err(e) = shared.journal_operator(&record).await {
