@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
+use mavlaunch::daemon::record::JournalRecord;
+use mavlaunch::daemon::recovery::Record;
+
 pub(crate) const BIN: &str = env!("CARGO_BIN_EXE_mavlaunch");
 
 pub(crate) struct Daemon {
@@ -91,6 +94,49 @@ pub(crate) fn status(d: &Daemon) -> Value {
     ask(&d.socket, req("status"))
 }
 
+/// The latest run's journal under `state`, as `journal show --json`
+/// prints it (which must succeed: the journal verifies), each record
+/// checked to read back as the daemon's typed record or an event; `when`
+/// names the moment in a failure.
+pub(crate) fn journal_shown(state: &Path, when: &str) -> Vec<Value> {
+    let shown = Command::new(BIN)
+        .args(["journal", "show", "latest", "--json", "--state-dir"])
+        .arg(state)
+        .output()
+        .unwrap();
+    assert_eq!(
+        shown.status.code(),
+        Some(0),
+        "{when}: {}",
+        String::from_utf8_lossy(&shown.stderr)
+    );
+    let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for r in &records {
+        let daemons = ["operator", "run_end", "hold_released", "journal_damaged"];
+        if r.get("t_s").is_none() && daemons.iter().any(|k| r["kind"] == *k) {
+            assert!(
+                matches!(Record::parse(r.clone()), Record::Daemon(_)),
+                "{when}: not the daemon's record: {r}"
+            );
+        }
+    }
+    records
+}
+
+/// The operators' requests among `records`, with their peers, read as the
+/// daemon's typed records.
+pub(crate) fn operator_requests(records: &[Value]) -> Vec<(String, String)> {
+    records
+        .iter()
+        .filter_map(|r| match Record::parse(r.clone()) {
+            Record::Daemon(JournalRecord::Operator { request, peer }) => Some((request, peer)),
+            _ => None,
+        })
+        .collect()
+}
 pub(crate) fn mission() -> String {
     std::fs::canonicalize("missions/lab-mockup.toml")
         .unwrap()
@@ -247,29 +293,12 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
     }
     // The run's journal holds the whole run and verifies; the released
     // hold was journaled before the reply.
-    let shown = Command::new(BIN)
-        .args(["journal", "show", "latest", "--json", "--state-dir"])
-        .arg(&d.state)
-        .output()
-        .unwrap();
-    assert_eq!(
-        shown.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&shown.stderr)
-    );
-    let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let records = journal_shown(&d.state, "after the run");
+    let operators = operator_requests(&records);
     let operator = |prefix: &str| {
-        records.iter().any(|r| {
-            r["kind"] == "operator"
-                && r["request"].as_str().is_some_and(|q| q.starts_with(prefix))
-                && (r["peer"].as_str().is_some_and(|p| p.starts_with("uid "))
-                    || r["request"]
-                        .as_str()
-                        .is_some_and(|q| q.contains("from uid ")))
+        operators.iter().any(|(request, peer)| {
+            request.starts_with(prefix)
+                && (peer.starts_with("uid ") || request.contains("from uid "))
         })
     };
     // Each operator request is in the run, with its peer: the start first.
@@ -612,21 +641,7 @@ fn killed_anywhere_it_restarts_holding() {
         let _ = d.child.kill();
         let _ = d.child.wait();
         // The journal verifies up to its last record.
-        let shown = Command::new(BIN)
-            .args(["journal", "show", "latest", "--json", "--state-dir"])
-            .arg(&d.state)
-            .output()
-            .unwrap();
-        assert_eq!(
-            shown.status.code(),
-            Some(0),
-            "killed at {t:.1} s: {}",
-            String::from_utf8_lossy(&shown.stderr)
-        );
-        let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect();
+        let records = journal_shown(&d.state, &format!("killed at {t:.1} s"));
         let last_custody = records
             .iter()
             .rev()
@@ -722,15 +737,7 @@ fn sigterm_runs_the_abort_ladder_then_exits_and_a_second_does_not_skip_it() {
         std::thread::sleep(Duration::from_millis(100));
     };
     assert_eq!(code, Some(0));
-    let shown = Command::new(BIN)
-        .args(["journal", "show", "latest", "--json", "--state-dir"])
-        .arg(&d.state)
-        .output()
-        .unwrap();
-    let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let records = journal_shown(&d.state, "after the stop");
     let abort = records
         .iter()
         .find(|r| r["kind"] == "abort")

@@ -385,7 +385,7 @@ async fn ros2_abort_when_allowed_runs_the_abort_ladder() {
 /// the peer), with the caller's DDS GID as the peer.
 #[test]
 fn the_daemons_ros2_abort_is_journaled_as_the_sockets() {
-    use crate::daemon::{BIN, spawn_in, start, wait_status};
+    use crate::daemon::{journal_shown, spawn_in, start, wait_status};
 
     let ns = format!("/mavlaunch_it_daemon_{}", std::process::id());
     let dir = tempfile::tempdir().unwrap();
@@ -448,16 +448,7 @@ fn the_daemons_ros2_abort_is_journaled_as_the_sockets() {
         "{end}"
     );
 
-    let shown = std::process::Command::new(BIN)
-        .args(["journal", "show", "latest", "--json", "--state-dir"])
-        .arg(&d.state)
-        .output()
-        .unwrap();
-    assert_eq!(shown.status.code(), Some(0));
-    let records: Vec<Value> = String::from_utf8_lossy(&shown.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let records = journal_shown(&d.state, "after the ROS 2 abort");
     let abort = records
         .iter()
         .find(|r| {
