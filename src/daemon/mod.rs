@@ -9,13 +9,16 @@
 //! running mission's abort channel, watchers read a broadcast that drops
 //! whoever falls behind.
 
+pub mod connection;
 pub mod core;
 pub mod listener;
 pub mod notify;
 pub mod peer;
 pub mod protocol;
+pub mod record;
 pub mod recovery;
 pub mod release;
+pub mod reply;
 pub mod requests;
 pub mod retention;
 pub mod service;
