@@ -25,7 +25,9 @@ use mavlaunch_hal::sim::{
 };
 use mavlaunch_hal::{Pose, Scene};
 
-use crate::config::{ArmBackend, BaseBackend, CameraBackend, Carrier, GripperBackend, MavBackend};
+use crate::config::{
+    ArmBackend, BaseBackend, CameraBackend, Carrier, Endpoint, GripperBackend, MavBackend,
+};
 use crate::launch::REST_JOINTS;
 
 /// Why the carrier's devices did not start.
@@ -186,7 +188,7 @@ async fn base_device(
 }
 
 /// The Nav2 base: the real driver against the ROS 2 graph on the carrier
-/// file's domain, or, with `in_process_sim`, against the simulated Nav2
+/// file's domain, or, with `endpoint = "in-process"`, against the simulated Nav2
 /// started here over the simulated base, on loopback only, under a
 /// namespace of its own (so that runs side by side on one machine never
 /// answer each other's goals). It waits for the first pose and odometry.
@@ -203,7 +205,7 @@ async fn nav2_base(
     static INSTANCES: AtomicU64 = AtomicU64::new(0);
     let settings = &carrier.base.nav2;
     let mut config = settings.driver.clone();
-    if settings.in_process_sim {
+    if settings.endpoint == Endpoint::InProcess {
         let namespace = format!(
             "/mavlaunch_sim_{}_{}",
             std::process::id(),
@@ -273,7 +275,7 @@ async fn nav2_base(
 }
 
 /// The arm: the simulated one (`sim`), or the real UR driver (`ur`) at
-/// the carrier file's `host` or, with `in_process_sim`, against the UR
+/// the carrier file's `host` or, with `endpoint = "in-process"`, against the UR
 /// controller simulator started here on ephemeral loopback ports, backed
 /// by the simulated arm (powered up and brakes released, as an operator
 /// leaves a controller).
@@ -285,7 +287,7 @@ async fn arm_device(
     let settings = &carrier.arm.ur;
     let config = match carrier.arm.backend {
         ArmBackend::Sim => return Ok(Box::new(sim)),
-        ArmBackend::Ur if settings.in_process_sim => {
+        ArmBackend::Ur if settings.endpoint == Endpoint::InProcess => {
             let model = UrModel::new(&sim, UrFaults::default(), 0);
             let simulator = UrSim::bind(model, &UrSimConfig::loopback_ephemeral())
                 .await
@@ -339,7 +341,7 @@ async fn arm_device(
 
 /// The gripper: the simulated one (`sim`), or the real Robotiq driver
 /// (`robotiq-urcap`, `robotiq-rtu`) at the carrier file's address or,
-/// with `in_process_sim`, against the Robotiq simulator started here on
+/// with `endpoint = "in-process"`, against the Robotiq simulator started here on
 /// an ephemeral loopback port (the URCap socket, or RTU over TCP), backed
 /// by the simulated gripper.
 async fn gripper_device(
@@ -460,8 +462,8 @@ async fn realsense_camera(_carrier: &Carrier) -> Result<Box<dyn DepthCamera>, St
 }
 
 /// The MAV: the real Tello driver, against the Tello simulator started
-/// here on an ephemeral loopback port (`sim`), or against the drone at
-/// `[tello] drone_addr` (`tello`). The simulated drone feels the simulated
+/// here on an ephemeral loopback port (`endpoint = "in-process"`), or
+/// against the drone at `[tello] drone_addr`. The simulated drone feels the simulated
 /// gripper: held while the fingers hold it, and a takeoff in the hand
 /// starts as high above the surface under it as the arm has carried it.
 async fn mav_device(
@@ -469,14 +471,14 @@ async fn mav_device(
     sim: &SimHandles,
     seed: u64,
 ) -> Result<(Box<dyn Mav>, Option<TelloSimHandle>), StartError> {
-    match carrier.mav.backend {
-        MavBackend::Tello => {
+    match (carrier.mav.backend, carrier.mav.endpoint) {
+        (MavBackend::Tello, Endpoint::Device) => {
             let driver = TelloDriver::bind(carrier.tello.clone())
                 .await
                 .map_err(StartError::Driver)?;
             Ok((Box::new(driver), None))
         }
-        MavBackend::Sim => {
+        (MavBackend::Tello, Endpoint::InProcess) => {
             let world = sim.world();
             let grip = Grip::new(sim.mav_held(), move || world.mav_clearance_m());
             let loopback = |port| SocketAddr::from(([127, 0, 0, 1], port));

@@ -1,6 +1,6 @@
 //! The carrier file's `[arm]` keys of the UR backend (`backend = "ur"`):
 //! where the controller is, or that `run` and the daemon start the UR
-//! controller simulator in-process (`in_process_sim`), the register range
+//! controller simulator in-process (`endpoint = "in-process"`), the register range
 //! and how patient the driver is. Every key is optional; `host` is
 //! required by a real controller.
 
@@ -9,6 +9,7 @@ use std::time::Duration;
 use mavlaunch_hal::arm::ur::UrConfig;
 
 use super::choices::ArmBackend;
+use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
 use super::validate::Checker;
 
@@ -18,9 +19,10 @@ const MAX_TIMEOUT_SECS: f64 = 600.0;
 /// The validated UR settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UrSettings {
-    /// `run` and the daemon start the UR controller simulator on
-    /// loopback, backed by the simulated arm, and point the driver at it.
-    pub in_process_sim: bool,
+    /// The controller at `host`, or (`Endpoint::InProcess`) the UR
+    /// controller simulator that `run` and the daemon start on loopback,
+    /// backed by the simulated arm, with the driver pointed at it.
+    pub endpoint: Endpoint,
     /// The controller's host name or IP address.
     pub host: Option<String>,
     pub dashboard_port: u16,
@@ -39,7 +41,7 @@ impl Default for UrSettings {
     fn default() -> Self {
         let d = UrConfig::new("");
         Self {
-            in_process_sim: false,
+            endpoint: Endpoint::Device,
             host: None,
             dashboard_port: d.dashboard_port,
             rtde_port: d.rtde_port,
@@ -90,6 +92,7 @@ impl UrSettings {
 /// The `[arm]` table's UR keys, as read.
 #[derive(Debug, Default)]
 pub(super) struct RawUr {
+    pub endpoint: Option<String>,
     pub in_process_sim: Option<bool>,
     pub host: Option<String>,
     pub dashboard_port: Option<u64>,
@@ -107,6 +110,7 @@ pub(super) struct RawUr {
 impl RawUr {
     fn any_set(&self) -> Option<&'static str> {
         [
+            (self.endpoint.is_some(), "endpoint"),
             (self.in_process_sim.is_some(), "in_process_sim"),
             (self.host.is_some(), "host"),
             (self.dashboard_port.is_some(), "dashboard_port"),
@@ -162,7 +166,7 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
         }
         return d;
     }
-    let in_process_sim = raw.in_process_sim.unwrap_or(false);
+    let endpoint = endpoint(ck, at, raw.endpoint, raw.in_process_sim, Endpoint::Device);
     let host_given = raw.host.is_some();
     let host = raw.host.and_then(|h| {
         if host_ok(&h) {
@@ -175,7 +179,7 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
             None
         }
     });
-    if !in_process_sim && !host_given {
+    if endpoint == Endpoint::Device && !host_given {
         ck.required(at, "host", None::<()>);
     }
     let watchdog = duration(ck, &at.key("watchdog_secs"), raw.watchdog_secs, d.watchdog);
@@ -189,7 +193,7 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
         );
     }
     UrSettings {
-        in_process_sim,
+        endpoint,
         host,
         dashboard_port: port(
             ck,
@@ -237,7 +241,7 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
 mod tests {
     use std::time::Duration;
 
-    use crate::config::ArmBackend;
+    use crate::config::{ArmBackend, Endpoint};
 
     use crate::config::tests::carrier;
 
@@ -251,8 +255,8 @@ mod tests {
         assert_eq!(c.arm.ur.host.as_deref(), Some("192.168.1.20"));
         assert_eq!(c.arm.ur.watchdog, Duration::from_millis(30));
         assert!(c.arm.ur.upper_registers);
-        let c = carrier("[arm]\nbackend = \"ur\"\nin_process_sim = true\n").expect("valid");
-        assert!(c.arm.ur.in_process_sim);
+        let c = carrier("[arm]\nbackend = \"ur\"\nendpoint = \"in-process\"\n").expect("valid");
+        assert_eq!(c.arm.ur.endpoint, Endpoint::InProcess);
         let e = carrier("[arm]\nbackend = \"ur\"\n").expect_err("no host");
         assert!(e.contains(": arm: missing required key `host`"), "{e}");
         let e = carrier("[arm]\nbackend = \"ur\"\nhost = \"ur 5e!\"\nrtde_port = 70000\nwatchdog_secs = 0.001\n")

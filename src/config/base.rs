@@ -3,7 +3,7 @@
 //! name, the goals' frame, the pose and odometry topics, when the base
 //! counts as moving, and how patient to be, or that
 //! `run` and the daemon start the simulated Nav2 in-process on loopback
-//! (`in_process_sim`). Every key is optional.
+//! (`endpoint = "in-process"`). Every key is optional.
 
 use std::time::Duration;
 
@@ -12,6 +12,7 @@ use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_frame_id, check_ros_name};
 use serde::Deserialize;
 
 use super::choices::BaseBackend;
+use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
 use super::validate::Checker;
 
@@ -25,10 +26,11 @@ const MAX_STILL_DEG_S: f64 = 30.0;
 /// The validated Nav2 settings.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Nav2Settings {
-    /// `run` and the daemon start the simulated Nav2 (action server and
-    /// pose topic over the simulated base) on loopback, on a domain of
-    /// its own, and point the driver at it.
-    pub in_process_sim: bool,
+    /// The ROS 2 graph on the file's domain, or (`Endpoint::InProcess`)
+    /// the simulated Nav2 (action server and pose topic over the simulated
+    /// base) that `run` and the daemon start on loopback, on a domain of
+    /// its own, with the driver pointed at it.
+    pub endpoint: Endpoint,
     /// The driver's settings (`loopback_only` from `localhost_only`).
     pub driver: Nav2Config,
 }
@@ -39,6 +41,7 @@ pub struct Nav2Settings {
 pub(super) struct RawBase {
     pub backend: Option<String>,
     // The nav2 backend's keys.
+    endpoint: Option<String>,
     in_process_sim: Option<bool>,
     domain_id: Option<u64>,
     localhost_only: Option<bool>,
@@ -58,6 +61,7 @@ pub(super) struct RawBase {
 impl RawBase {
     fn any_nav2_key(&self) -> Option<&'static str> {
         [
+            (self.endpoint.is_some(), "endpoint"),
             (self.in_process_sim.is_some(), "in_process_sim"),
             (self.domain_id.is_some(), "domain_id"),
             (self.localhost_only.is_some(), "localhost_only"),
@@ -133,7 +137,7 @@ pub(super) fn nav2(
         },
     };
     Nav2Settings {
-        in_process_sim: raw.in_process_sim.unwrap_or(false),
+        endpoint: endpoint(ck, at, raw.endpoint, raw.in_process_sim, Endpoint::Device),
         driver: Nav2Config {
             domain_id,
             action: ros_name(ck, &at.key("action"), raw.action, &dd.action),
@@ -186,7 +190,7 @@ pub(super) fn nav2(
 mod tests {
     use std::time::Duration;
 
-    use crate::config::BaseBackend;
+    use crate::config::{BaseBackend, Endpoint};
 
     use crate::config::tests::carrier;
 
@@ -206,7 +210,7 @@ mod tests {
         assert_eq!(d.odom_topic, "/robot1/odom");
         assert!((d.moving_above_rad_s - 1f64.to_radians()).abs() < 1e-15);
         assert_eq!(d.moving_above_m_s, 0.005);
-        assert!(!c.base.nav2.in_process_sim);
+        assert_eq!(c.base.nav2.endpoint, Endpoint::Device);
 
         let e = carrier(
             "[base]\nbackend = \"nav2\"\ndomain_id = 233\naction = \"navigate to pose\"\nframe_id = \"/map\"\npose_max_age_secs = 0\nmoving_above_m_s = -0.1\n",

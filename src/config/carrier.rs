@@ -204,6 +204,7 @@ struct RawArm {
     base_from_arm: Option<RawPose>,
     backend: Option<String>,
     // The UR backend's keys (src/config/arm.rs).
+    endpoint: Option<String>,
     in_process_sim: Option<bool>,
     host: Option<String>,
     dashboard_port: Option<u64>,
@@ -245,6 +246,7 @@ struct RawGripper {
     max_force_n: Option<f64>,
     backend: Option<String>,
     // The Robotiq backends' keys (src/config/gripper.rs).
+    endpoint: Option<String>,
     in_process_sim: Option<bool>,
     urcap_addr: Option<String>,
     rtu_device: Option<String>,
@@ -288,6 +290,7 @@ impl Schema for Carrier {
         let gripper = raw.gripper.unwrap_or_default();
         let backend = ck.choice(&at.key("backend"), gripper.backend, d.gripper.backend);
         let robotiq_keys = RawRobotiq {
+            endpoint: gripper.endpoint,
             in_process_sim: gripper.in_process_sim,
             urcap_addr: gripper.urcap_addr,
             rtu_device: gripper.rtu_device,
@@ -403,6 +406,7 @@ impl Schema for Carrier {
 fn arm(ck: &mut Checker, at: &ConfigPath, raw: RawArm, d: &ArmConfig) -> ArmConfig {
     let backend = ck.choice(&at.key("backend"), raw.backend, d.backend);
     let ur_keys = RawUr {
+        endpoint: raw.endpoint,
         in_process_sim: raw.in_process_sim,
         host: raw.host,
         dashboard_port: raw.dashboard_port,

@@ -51,7 +51,7 @@ backends! {
         Sim => "sim",
         /// The real UR e-Series driver (RTDE, dashboard, our URScript
         /// program) at `host`, or against the UR controller simulator that
-        /// `run` and the daemon start in-process (`in_process_sim`).
+        /// `run` and the daemon start in-process (`endpoint = "in-process"`).
         Ur => "ur",
     }
 }
@@ -63,11 +63,11 @@ backends! {
         Sim => "sim",
         /// The real Robotiq 2F driver over the URCap's socket on the UR
         /// controller (`urcap_addr`), or against the Robotiq simulator that
-        /// `run` and the daemon start in-process (`in_process_sim`).
+        /// `run` and the daemon start in-process (`endpoint = "in-process"`).
         RobotiqUrcap => "robotiq-urcap",
         /// The real Robotiq 2F driver over Modbus RTU: a serial device
         /// (`rtu_device`) or RTU over TCP (`rtu_tcp_addr`), or the
-        /// in-process simulator (`in_process_sim`).
+        /// in-process simulator (`endpoint = "in-process"`).
         RobotiqRtu => "robotiq-rtu",
     }
 }
@@ -94,7 +94,7 @@ backends! {
         /// ROS 2 Nav2's `NavigateToPose` action and a pose topic, over
         /// DDS (only a build with the `ros2` feature can start it), or the
         /// simulated Nav2 that `run` and the daemon start in-process
-        /// (`in_process_sim`).
+        /// (`endpoint = "in-process"`).
         Nav2 => "nav2",
     }
 }
@@ -102,12 +102,21 @@ backends! {
 backends! {
     /// What drives the MAV.
     MavBackend {
-        /// The real Tello SDK 2.0 driver against the Tello simulator, which
-        /// `run` and the daemon start in-process on loopback, held by the
-        /// simulated gripper.
+        /// The real Tello SDK 2.0 driver: at the carrier file's
+        /// `[tello] drone_addr`, or (`endpoint = "in-process"`) against the
+        /// Tello simulator, held by the simulated gripper.
+        Tello => "tello",
+    }
+}
+
+backends! {
+    /// The words `[mav] backend` accepts: the MAV's backends, and `sim`,
+    /// the old spelling of `backend = "tello"` with
+    /// `endpoint = "in-process"`.
+    MavBackendWord {
+        /// Deprecated: the Tello driver against the in-process simulator.
         Sim => "sim",
-        /// The real Tello SDK 2.0 driver, at the carrier file's
-        /// `[tello] drone_addr`.
+        /// [`MavBackend::Tello`].
         Tello => "tello",
     }
 }

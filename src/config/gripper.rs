@@ -1,6 +1,6 @@
 //! The carrier file's `[gripper]` keys of the Robotiq backends
 //! (`robotiq-urcap`, `robotiq-rtu`): where the gripper is, or that `run`
-//! and the daemon start its simulator in-process (`in_process_sim`), and
+//! and the daemon start its simulator in-process (`endpoint = "in-process"`), and
 //! how patient the driver is. Every key is optional; the address keys are
 //! required by a real gripper's backend.
 
@@ -12,6 +12,7 @@ use mavlaunch_hal::gripper::robotiq::urcap::DEFAULT_PORT;
 use mavlaunch_hal::gripper::robotiq::{RobotiqConfig, Scale, Transport};
 
 use super::choices::GripperBackend;
+use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
 use super::validate::Checker;
 
@@ -32,9 +33,10 @@ pub enum RtuPlace {
 /// The validated Robotiq settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotiqSettings {
-    /// `run` and the daemon start the Robotiq simulator on loopback,
-    /// backed by the simulated gripper, and point the driver at it.
-    pub in_process_sim: bool,
+    /// The gripper at the address keys, or (`Endpoint::InProcess`) the
+    /// Robotiq simulator that `run` and the daemon start on loopback,
+    /// backed by the simulated gripper, with the driver pointed at it.
+    pub endpoint: Endpoint,
     /// The URCap socket (`urcap_addr`, port 63352 if none is given).
     pub urcap_addr: Option<SocketAddr>,
     /// The Modbus RTU gripper (`rtu_device` or `rtu_tcp_addr`).
@@ -52,7 +54,7 @@ impl Default for RobotiqSettings {
     fn default() -> Self {
         let d = RobotiqConfig::new(Transport::RtuTcp(SocketAddr::from(([127, 0, 0, 1], 0))));
         Self {
-            in_process_sim: false,
+            endpoint: Endpoint::Device,
             urcap_addr: None,
             rtu: None,
             device_id: d.device_id,
@@ -90,7 +92,7 @@ impl RobotiqSettings {
     pub fn transport(&self, backend: GripperBackend) -> Option<Transport> {
         match backend {
             GripperBackend::Sim => None,
-            _ if self.in_process_sim => None,
+            _ if self.endpoint == Endpoint::InProcess => None,
             GripperBackend::RobotiqUrcap => self.urcap_addr.map(Transport::Urcap),
             GripperBackend::RobotiqRtu => match self.rtu.clone()? {
                 RtuPlace::Serial(path) => Some(Transport::RtuSerial {
@@ -106,6 +108,7 @@ impl RobotiqSettings {
 /// The `[gripper]` table's Robotiq keys, as read.
 #[derive(Debug, Default)]
 pub(super) struct RawRobotiq {
+    pub endpoint: Option<String>,
     pub in_process_sim: Option<bool>,
     pub urcap_addr: Option<String>,
     pub rtu_device: Option<String>,
@@ -153,13 +156,20 @@ pub(super) fn robotiq(
     backend: GripperBackend,
 ) -> RobotiqSettings {
     let d = RobotiqSettings::default();
-    let in_process_sim = raw.in_process_sim.unwrap_or(false);
-    if in_process_sim && backend == GripperBackend::Sim {
-        ck.invalid(
-            &at.key("in_process_sim"),
-            "is for a real driver's backend (robotiq-urcap, robotiq-rtu); the sim backend is simulated already",
-        );
+    if backend == GripperBackend::Sim {
+        let real_only = if raw.endpoint.is_some() {
+            Some("endpoint")
+        } else {
+            (raw.in_process_sim == Some(true)).then_some("in_process_sim")
+        };
+        if let Some(key) = real_only {
+            ck.invalid(
+                &at.key(key),
+                "is for a real driver's backend (robotiq-urcap, robotiq-rtu); the sim backend is simulated already",
+            );
+        }
     }
+    let endpoint = endpoint(ck, at, raw.endpoint, raw.in_process_sim, Endpoint::Device);
     let urcap_addr = raw
         .urcap_addr
         .as_deref()
@@ -189,7 +199,7 @@ pub(super) fn robotiq(
         (None, Some(addr)) => Some(RtuPlace::Tcp(addr)),
         (None, None) => None,
     };
-    if !in_process_sim {
+    if endpoint == Endpoint::Device {
         match backend {
             GripperBackend::RobotiqUrcap
                 if urcap_addr.is_none() && raw_missing(&raw.urcap_addr) =>
@@ -199,14 +209,14 @@ pub(super) fn robotiq(
             GripperBackend::RobotiqRtu if rtu.is_none() && raw_missing(&raw.rtu_tcp_addr) => {
                 ck.invalid(
                     &at.key("backend"),
-                    "robotiq-rtu needs rtu_device (a serial device) or rtu_tcp_addr (RTU over TCP), or in_process_sim = true",
+                    "robotiq-rtu needs rtu_device (a serial device) or rtu_tcp_addr (RTU over TCP), or endpoint = \"in-process\"",
                 );
             }
             _ => {}
         }
     }
     RobotiqSettings {
-        in_process_sim,
+        endpoint,
         urcap_addr,
         rtu,
         device_id: raw.device_id.map_or(d.device_id, |n| {
@@ -252,7 +262,7 @@ fn raw_missing(raw: &Option<String>) -> bool {
 
 #[cfg(test)]
 mod tests {
-    use crate::config::GripperBackend;
+    use crate::config::{Endpoint, GripperBackend};
 
     use crate::config::tests::carrier;
 
@@ -273,9 +283,9 @@ mod tests {
             c.gripper.robotiq.rtu,
             Some(super::RtuPlace::Serial(_))
         ));
-        let c = carrier("[gripper]\nbackend = \"robotiq-rtu\"\nin_process_sim = true\n")
+        let c = carrier("[gripper]\nbackend = \"robotiq-rtu\"\nendpoint = \"in-process\"\n")
             .expect("valid");
-        assert!(c.gripper.robotiq.in_process_sim);
+        assert_eq!(c.gripper.robotiq.endpoint, Endpoint::InProcess);
         let e = carrier("[gripper]\nbackend = \"robotiq-urcap\"\n").expect_err("no address");
         assert!(
             e.starts_with("c.toml:1:")

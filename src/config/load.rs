@@ -113,6 +113,10 @@ pub(crate) fn load_tree_with<S: Schema>(
     if let Some(raw) = raw {
         let mut ck = Checker::default();
         let value = S::validate(raw, &mut ck);
+        for note in ck.take_deprecations() {
+            let note = locate(file, &tree, note);
+            tracing::warn!("{note}");
+        }
         if errors.is_empty() && !ck.has_problems() {
             rules(&value, &mut ck);
         }

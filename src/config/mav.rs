@@ -10,7 +10,8 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use super::carrier::MAX_MOUNT_OFFSET_M;
-use super::choices::MavBackend;
+use super::choices::{MavBackend, MavBackendWord};
+use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
 use super::validate::{Checker, RawPose, pose_from_xyz_rpy_deg};
 
@@ -66,6 +67,9 @@ pub struct MavConfig {
     /// `collision.mav_margin_m` instead.)
     pub guard_margin_m: f64,
     pub backend: MavBackend,
+    /// The drone at `[tello] drone_addr`, or (`Endpoint::InProcess`) the
+    /// Tello simulator that `run` and the daemon start on loopback.
+    pub endpoint: Endpoint,
 }
 
 impl MavConfig {
@@ -86,7 +90,8 @@ impl MavConfig {
             altitude_kd_per_s: takeoff.kd_per_s,
             drift_margin_m: takeoff.drift_margin_m,
             guard_margin_m: 0.02,
-            backend: MavBackend::Sim,
+            backend: MavBackend::Tello,
+            endpoint: Endpoint::InProcess,
         }
     }
 
@@ -127,6 +132,7 @@ pub(super) struct RawMav {
     drift_margin_m: Option<f64>,
     guard_margin_m: Option<f64>,
     backend: Option<String>,
+    endpoint: Option<String>,
 }
 
 /// Validates the `[mav]` table at `at`; absent keys take `d`'s values.
@@ -166,6 +172,7 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
         altitude_kp_per_s2,
         altitude_kd_per_s,
     );
+    let (backend, endpoint) = backend_endpoint(ck, at, raw.backend, raw.endpoint, d);
     MavConfig {
         gripper_from_mav: ck.pose(
             &at.key("gripper_from_mav"),
@@ -203,8 +210,44 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
         guard_margin_m: raw.guard_margin_m.map_or(d.guard_margin_m, |v| {
             ck.between(&at.key("guard_margin_m"), v, 0.0, MAX_GUARD_MARGIN_M)
         }),
-        backend: ck.choice(&at.key("backend"), raw.backend, d.backend),
+        backend,
+        endpoint,
     }
+}
+
+/// `backend` and `endpoint`: absent both, `d`'s; a backend without an
+/// endpoint, the real device. `backend = "sim"` is the old spelling of
+/// `backend = "tello"` with `endpoint = "in-process"`.
+fn backend_endpoint(
+    ck: &mut Checker,
+    at: &ConfigPath,
+    backend: Option<String>,
+    endpoint_raw: Option<String>,
+    d: &MavConfig,
+) -> (MavBackend, Endpoint) {
+    let word = backend.map(|raw| ck.choice(&at.key("backend"), Some(raw), MavBackendWord::Tello));
+    let backend = match word {
+        None => return (d.backend, endpoint(ck, at, endpoint_raw, None, d.endpoint)),
+        Some(MavBackendWord::Tello) => MavBackend::Tello,
+        Some(MavBackendWord::Sim) => {
+            if endpoint_raw.is_some() {
+                ck.invalid(
+                    &at.key("endpoint"),
+                    "give `backend = \"tello\"` with `endpoint`, or the old spelling `backend = \"sim\"` alone, not both",
+                );
+            } else {
+                ck.deprecated(
+                    &at.key("backend"),
+                    "`backend = \"sim\"` is deprecated; write `backend = \"tello\"` and `endpoint = \"in-process\"`",
+                );
+            }
+            return (MavBackend::Tello, Endpoint::InProcess);
+        }
+    };
+    (
+        backend,
+        endpoint(ck, at, endpoint_raw, None, Endpoint::Device),
+    )
 }
 
 /// Routh–Hurwitz for the altitude hold around the thrust lag

@@ -27,6 +27,7 @@ mod choices;
 mod collision;
 mod de;
 mod devices;
+mod endpoint;
 mod error;
 mod gripper;
 mod load;
@@ -50,6 +51,7 @@ pub use collision::{CarrierBox, CollisionConfig};
 pub use devices::{
     Access, DaemonSettings, ObstacleWhen, SimObstacle, SimSettings, TelloSimSettings,
 };
+pub use endpoint::Endpoint;
 pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use gripper::{DEFAULT_RTU_TCP_PORT, RobotiqSettings, RtuPlace};
 pub use mav::MavConfig;

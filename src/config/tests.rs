@@ -18,6 +18,36 @@ pub(crate) fn carrier(text: &str) -> Result<Carrier, String> {
     carrier_from_str(text, "c.toml", Format::Toml).map_err(|e| lines(&e).join("\n"))
 }
 
+/// [`carrier`], and the warnings it logged, one a line.
+pub(crate) fn carrier_warnings(text: &str) -> (Result<Carrier, String>, String) {
+    use std::sync::{Arc, Mutex};
+
+    #[derive(Clone, Default)]
+    struct Log(Arc<Mutex<Vec<u8>>>);
+    impl std::io::Write for Log {
+        fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+            if let Ok(mut log) = self.0.lock() {
+                log.extend_from_slice(bytes);
+            }
+            Ok(bytes.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let log = Log::default();
+    let writer = log.clone();
+    let subscriber = tracing_subscriber::fmt()
+        .with_writer(move || writer.clone())
+        .with_ansi(false)
+        .without_time()
+        .with_max_level(tracing::Level::WARN)
+        .finish();
+    let loaded = tracing::subscriber::with_default(subscriber, || carrier(text));
+    let logged = log.0.lock().map(|l| l.clone()).unwrap_or_default();
+    (loaded, String::from_utf8_lossy(&logged).into_owned())
+}
+
 fn lines(errors: &ConfigErrors) -> Vec<String> {
     errors.iter().map(ToString::to_string).collect()
 }

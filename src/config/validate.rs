@@ -24,6 +24,8 @@ pub(crate) struct Problem {
 #[derive(Debug, Default)]
 pub(crate) struct Checker {
     problems: Vec<Problem>,
+    /// Deprecated spellings that still load, with their new spelling.
+    deprecations: Vec<Problem>,
 }
 
 /// A pose as files write it: `{ xyz_m = [x, y, z], rpy_deg = [roll, pitch, yaw] }`,
@@ -56,6 +58,24 @@ impl Checker {
 
     pub(crate) fn has_problems(&self) -> bool {
         !self.problems.is_empty()
+    }
+
+    /// The deprecated spellings found, which the loader reports as
+    /// warnings; taken out, so they are reported once.
+    pub(crate) fn take_deprecations(&mut self) -> Vec<Problem> {
+        std::mem::take(&mut self.deprecations)
+    }
+
+    /// Notes that the key at `path` is an old spelling, which still loads;
+    /// `message` names the new spelling.
+    pub(crate) fn deprecated(&mut self, path: &ConfigPath, message: impl Into<String>) {
+        self.deprecations.push(Problem {
+            path: path.clone(),
+            target: Target::Key,
+            kind: ErrorKind::Invalid,
+            message: message.into(),
+            missing_key: None,
+        });
     }
 
     /// Records a problem with the value at `path`.

@@ -5,7 +5,7 @@
 //! and text. DDS runs on its own threads and real time, so these run on
 //! real time (a paused clock would race ahead of the network).
 
-use mavlaunch::config::{self, BaseBackend, Carrier};
+use mavlaunch::config::{self, BaseBackend, Carrier, Endpoint};
 use mavlaunch::supervisor::{Custody, Outcome, StateId};
 use mavlaunch_hal::Device;
 use mavlaunch_hal::sim::{CommandRecord, FaultEffect, FaultSpec};
@@ -15,7 +15,7 @@ use crate::lab_on::{AbortIn, lab_mission};
 fn nav2_carrier() -> Carrier {
     let mut carrier = Carrier::builtin();
     carrier.base.backend = BaseBackend::Nav2;
-    carrier.base.nav2.in_process_sim = true;
+    carrier.base.nav2.endpoint = Endpoint::InProcess;
     carrier
 }
 
@@ -93,7 +93,7 @@ async fn a_goal_nav2_aborts_stops_the_mission_with_its_code_and_text() {
 fn the_nav2_carrier_file_drives_the_base_through_the_simulated_nav2() {
     let c = config::load_carrier("missions/carriers/nav2.toml").unwrap();
     assert_eq!(c.base.backend, BaseBackend::Nav2);
-    assert!(c.base.nav2.in_process_sim);
+    assert_eq!(c.base.nav2.endpoint, Endpoint::InProcess);
     assert_eq!(c.base.nav2.driver.action, "/navigate_to_pose");
     assert_eq!(c.base.nav2.driver.pose_topic, "/amcl_pose");
 }
@@ -102,5 +102,5 @@ fn the_nav2_carrier_file_drives_the_base_through_the_simulated_nav2() {
 fn the_protocol_sims_carrier_drives_the_base_through_nav2_in_process() {
     let c = config::load_carrier("missions/carriers/protocol-sims.toml").unwrap();
     assert_eq!(c.base.backend, BaseBackend::Nav2);
-    assert!(c.base.nav2.in_process_sim);
+    assert_eq!(c.base.nav2.endpoint, Endpoint::InProcess);
 }

@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use mavlaunch::config::{self, Carrier, GripperBackend};
+use mavlaunch::config::{self, Carrier, Endpoint, GripperBackend};
 use mavlaunch::supervisor::{Custody, StateId};
 use mavlaunch_hal::Device;
 
@@ -15,7 +15,7 @@ use crate::lab_on::lab_mission;
 async fn mission_through(backend: GripperBackend) {
     let mut carrier = Carrier::builtin();
     carrier.gripper.backend = backend;
-    carrier.gripper.robotiq.in_process_sim = true;
+    carrier.gripper.robotiq.endpoint = Endpoint::InProcess;
     let delay_s = config::load_mission("missions/lab-mockup.toml")
         .unwrap()
         .release
@@ -73,6 +73,6 @@ async fn a_mission_through_modbus_rtu_completes_and_releases_at_the_delay() {
 fn the_protocol_sims_carrier_uses_the_robotiq_driver_in_process() {
     let c = config::load_carrier("missions/carriers/protocol-sims.toml").unwrap();
     assert_eq!(c.gripper.backend, GripperBackend::RobotiqUrcap);
-    assert!(c.gripper.robotiq.in_process_sim);
+    assert_eq!(c.gripper.robotiq.endpoint, Endpoint::InProcess);
     let _ = Duration::ZERO;
 }

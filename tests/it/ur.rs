@@ -4,7 +4,7 @@
 //! completes with every motion streamed through RTDE into our program,
 //! and an abort in ExecuteLaunch stops the arm with the program's `stopj`.
 
-use mavlaunch::config::{self, ArmBackend, Carrier};
+use mavlaunch::config::{self, ArmBackend, Carrier, Endpoint};
 use mavlaunch::launch::REST_JOINTS;
 use mavlaunch::supervisor::{Custody, Outcome, StateId};
 use mavlaunch_hal::Device;
@@ -15,7 +15,7 @@ use crate::lab_on::{AbortIn, lab_mission};
 fn ur_carrier() -> Carrier {
     let mut carrier = Carrier::builtin();
     carrier.arm.backend = ArmBackend::Ur;
-    carrier.arm.ur.in_process_sim = true;
+    carrier.arm.ur.endpoint = Endpoint::InProcess;
     carrier
 }
 
@@ -70,7 +70,7 @@ async fn an_abort_in_execute_launch_stops_the_arm_through_the_protocol() {
 fn the_protocol_sims_carrier_drives_the_arm_through_the_ur_driver_in_process() {
     let c = config::load_carrier("missions/carriers/protocol-sims.toml").unwrap();
     assert_eq!(c.arm.backend, ArmBackend::Ur);
-    assert!(c.arm.ur.in_process_sim);
+    assert_eq!(c.arm.ur.endpoint, Endpoint::InProcess);
     let c = config::load_carrier("missions/carriers/ur-arm.toml").unwrap();
     assert_eq!(c.arm.backend, ArmBackend::Ur);
 }
