@@ -8,13 +8,11 @@ use std::time::Duration;
 
 use mavlaunch_hal::arm::ur::UrConfig;
 
+use super::carrier::RawUr;
 use super::choices::ArmBackend;
 use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
 use super::validate::Checker;
-
-/// Longest timeout a file may give, in seconds.
-const MAX_TIMEOUT_SECS: f64 = 600.0;
 
 /// The validated UR settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,58 +87,6 @@ impl UrSettings {
     }
 }
 
-/// The `[arm]` table's UR keys, as read.
-#[derive(Debug, Default)]
-pub(super) struct RawUr {
-    pub endpoint: Option<String>,
-    pub in_process_sim: Option<bool>,
-    pub host: Option<String>,
-    pub dashboard_port: Option<u64>,
-    pub rtde_port: Option<u64>,
-    pub script_port: Option<u64>,
-    pub connect_timeout_secs: Option<f64>,
-    pub dashboard_timeout_secs: Option<f64>,
-    pub watchdog_secs: Option<f64>,
-    pub stop_deceleration_deg_s2: Option<f64>,
-    pub upper_registers: Option<bool>,
-    pub goal_tolerance_deg: Option<f64>,
-    pub settle_timeout_secs: Option<f64>,
-}
-
-impl RawUr {
-    fn any_set(&self) -> Option<&'static str> {
-        [
-            (self.endpoint.is_some(), "endpoint"),
-            (self.in_process_sim.is_some(), "in_process_sim"),
-            (self.host.is_some(), "host"),
-            (self.dashboard_port.is_some(), "dashboard_port"),
-            (self.rtde_port.is_some(), "rtde_port"),
-            (self.script_port.is_some(), "script_port"),
-            (self.connect_timeout_secs.is_some(), "connect_timeout_secs"),
-            (
-                self.dashboard_timeout_secs.is_some(),
-                "dashboard_timeout_secs",
-            ),
-            (self.watchdog_secs.is_some(), "watchdog_secs"),
-            (
-                self.stop_deceleration_deg_s2.is_some(),
-                "stop_deceleration_deg_s2",
-            ),
-            (self.upper_registers.is_some(), "upper_registers"),
-            (self.goal_tolerance_deg.is_some(), "goal_tolerance_deg"),
-            (self.settle_timeout_secs.is_some(), "settle_timeout_secs"),
-        ]
-        .into_iter()
-        .find_map(|(set, key)| set.then_some(key))
-    }
-}
-
-fn duration(ck: &mut Checker, path: &ConfigPath, raw: Option<f64>, default: Duration) -> Duration {
-    let Some(secs) = raw else { return default };
-    let secs = ck.positive_at_most(path, secs, MAX_TIMEOUT_SECS);
-    Duration::try_from_secs_f64(secs).unwrap_or(default)
-}
-
 fn port(ck: &mut Checker, path: &ConfigPath, raw: Option<u64>, default: u16) -> u16 {
     raw.map_or(default, |n| ck.count_between(path, n, 1, 65535) as u16)
 }
@@ -182,7 +128,7 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
     if endpoint == Endpoint::Device && !host_given {
         ck.required(at, "host", None::<()>);
     }
-    let watchdog = duration(ck, &at.key("watchdog_secs"), raw.watchdog_secs, d.watchdog);
+    let watchdog = ck.timeout(&at.key("watchdog_secs"), raw.watchdog_secs, d.watchdog);
     if watchdog < Duration::from_millis(4) || watchdog > Duration::from_secs(1) {
         ck.invalid(
             &at.key("watchdog_secs"),
@@ -203,14 +149,12 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
         ),
         rtde_port: port(ck, &at.key("rtde_port"), raw.rtde_port, d.rtde_port),
         script_port: port(ck, &at.key("script_port"), raw.script_port, d.script_port),
-        connect_timeout: duration(
-            ck,
+        connect_timeout: ck.timeout(
             &at.key("connect_timeout_secs"),
             raw.connect_timeout_secs,
             d.connect_timeout,
         ),
-        dashboard_timeout: duration(
-            ck,
+        dashboard_timeout: ck.timeout(
             &at.key("dashboard_timeout_secs"),
             raw.dashboard_timeout_secs,
             d.dashboard_timeout,
@@ -228,8 +172,7 @@ pub(super) fn ur(ck: &mut Checker, at: &ConfigPath, raw: RawUr, backend: ArmBack
             ck.positive_at_most(&at.key("goal_tolerance_deg"), v, 5.0)
                 .to_radians()
         }),
-        settle_timeout: duration(
-            ck,
+        settle_timeout: ck.timeout(
             &at.key("settle_timeout_secs"),
             raw.settle_timeout_secs,
             d.settle_timeout,

@@ -5,19 +5,15 @@
 //! `run` and the daemon start the simulated Nav2 in-process on loopback
 //! (`endpoint = "in-process"`). Every key is optional.
 
-use std::time::Duration;
-
 use mavlaunch_hal::base::nav2::Nav2Config;
 use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_frame_id, check_ros_name};
-use serde::Deserialize;
 
 use super::choices::BaseBackend;
 use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
+use super::table::backend_table;
 use super::validate::Checker;
 
-/// Longest timeout a file may give, in seconds.
-const MAX_TIMEOUT_SECS: f64 = 600.0;
 /// The largest odometry noise a base may be still within: linear (m/s)
 /// and angular (°/s).
 const MAX_STILL_M_S: f64 = 0.5;
@@ -35,60 +31,29 @@ pub struct Nav2Settings {
     pub driver: Nav2Config,
 }
 
-/// The `[base]` table, as read.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a table")]
-pub(super) struct RawBase {
-    pub backend: Option<String>,
-    // The nav2 backend's keys.
-    endpoint: Option<String>,
-    in_process_sim: Option<bool>,
-    domain_id: Option<u64>,
-    localhost_only: Option<bool>,
-    action: Option<String>,
-    frame_id: Option<String>,
-    pose_topic: Option<String>,
-    odom_topic: Option<String>,
-    odom_max_age_secs: Option<f64>,
-    moving_above_m_s: Option<f64>,
-    moving_above_deg_s: Option<f64>,
-    server_timeout_secs: Option<f64>,
-    feedback_timeout_secs: Option<f64>,
-    pose_max_age_secs: Option<f64>,
-    cancel_timeout_secs: Option<f64>,
-}
-
-impl RawBase {
-    fn any_nav2_key(&self) -> Option<&'static str> {
-        [
-            (self.endpoint.is_some(), "endpoint"),
-            (self.in_process_sim.is_some(), "in_process_sim"),
-            (self.domain_id.is_some(), "domain_id"),
-            (self.localhost_only.is_some(), "localhost_only"),
-            (self.action.is_some(), "action"),
-            (self.frame_id.is_some(), "frame_id"),
-            (self.pose_topic.is_some(), "pose_topic"),
-            (self.odom_topic.is_some(), "odom_topic"),
-            (self.odom_max_age_secs.is_some(), "odom_max_age_secs"),
-            (self.moving_above_m_s.is_some(), "moving_above_m_s"),
-            (self.moving_above_deg_s.is_some(), "moving_above_deg_s"),
-            (self.server_timeout_secs.is_some(), "server_timeout_secs"),
-            (
-                self.feedback_timeout_secs.is_some(),
-                "feedback_timeout_secs",
-            ),
-            (self.pose_max_age_secs.is_some(), "pose_max_age_secs"),
-            (self.cancel_timeout_secs.is_some(), "cancel_timeout_secs"),
-        ]
-        .into_iter()
-        .find_map(|(set, key)| set.then_some(key))
+backend_table! {
+    /// The `[base]` table, as read.
+    struct RawBase {
+        backend: String,
     }
-}
-
-fn duration(ck: &mut Checker, path: &ConfigPath, raw: Option<f64>, default: Duration) -> Duration {
-    let Some(secs) = raw else { return default };
-    let secs = ck.positive_at_most(path, secs, MAX_TIMEOUT_SECS);
-    Duration::try_from_secs_f64(secs).unwrap_or(default)
+    /// The `[base]` table's keys of the nav2 backend.
+    keys RawNav2 by nav2_keys, first by any_set {
+        endpoint: String,
+        in_process_sim: bool,
+        domain_id: u64,
+        localhost_only: bool,
+        action: String,
+        frame_id: String,
+        pose_topic: String,
+        odom_topic: String,
+        odom_max_age_secs: f64,
+        moving_above_m_s: f64,
+        moving_above_deg_s: f64,
+        server_timeout_secs: f64,
+        feedback_timeout_secs: f64,
+        pose_max_age_secs: f64,
+        cancel_timeout_secs: f64,
+    }
 }
 
 fn ros_name(ck: &mut Checker, path: &ConfigPath, raw: Option<String>, default: &str) -> String {
@@ -108,12 +73,12 @@ fn ros_name(ck: &mut Checker, path: &ConfigPath, raw: Option<String>, default: &
 pub(super) fn nav2(
     ck: &mut Checker,
     at: &ConfigPath,
-    raw: RawBase,
+    raw: RawNav2,
     backend: BaseBackend,
 ) -> Nav2Settings {
     let d = Nav2Settings::default();
     if backend == BaseBackend::Sim {
-        if let Some(key) = raw.any_nav2_key() {
+        if let Some(key) = raw.any_set() {
             ck.invalid(
                 &at.key(key),
                 "is for the nav2 backend; the sim backend is simulated already",
@@ -144,8 +109,7 @@ pub(super) fn nav2(
             frame_id,
             pose_topic: ros_name(ck, &at.key("pose_topic"), raw.pose_topic, &dd.pose_topic),
             odom_topic: ros_name(ck, &at.key("odom_topic"), raw.odom_topic, &dd.odom_topic),
-            odom_max_age: duration(
-                ck,
+            odom_max_age: ck.timeout(
                 &at.key("odom_max_age_secs"),
                 raw.odom_max_age_secs,
                 dd.odom_max_age,
@@ -157,26 +121,22 @@ pub(super) fn nav2(
                 ck.between(&at.key("moving_above_deg_s"), v, 0.0, MAX_STILL_DEG_S)
                     .to_radians()
             }),
-            server_timeout: duration(
-                ck,
+            server_timeout: ck.timeout(
                 &at.key("server_timeout_secs"),
                 raw.server_timeout_secs,
                 dd.server_timeout,
             ),
-            feedback_timeout: duration(
-                ck,
+            feedback_timeout: ck.timeout(
                 &at.key("feedback_timeout_secs"),
                 raw.feedback_timeout_secs,
                 dd.feedback_timeout,
             ),
-            pose_max_age: duration(
-                ck,
+            pose_max_age: ck.timeout(
                 &at.key("pose_max_age_secs"),
                 raw.pose_max_age_secs,
                 dd.pose_max_age,
             ),
-            cancel_timeout: duration(
-                ck,
+            cancel_timeout: ck.timeout(
                 &at.key("cancel_timeout_secs"),
                 raw.cancel_timeout_secs,
                 dd.cancel_timeout,

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use mavlaunch_hal::camera::realsense::Pace;
 
+use super::carrier::RawCameraDriver;
 use super::choices::CameraBackend;
 use super::source::ConfigPath;
 use super::validate::Checker;
@@ -71,19 +72,6 @@ impl Default for CameraDriverSettings {
             realsense: RealSenseSettings::default(),
         }
     }
-}
-
-/// The driver keys of `[camera]`, as the file writes them.
-#[derive(Debug, Default)]
-pub(super) struct RawCameraDriver {
-    pub path: Option<String>,
-    pub pace: Option<String>,
-    pub min_range_m: Option<f64>,
-    pub max_range_m: Option<f64>,
-    pub serial: Option<String>,
-    pub resolution: Option<String>,
-    pub frame_rate_hz: Option<u64>,
-    pub frame_timeout_secs: Option<f64>,
 }
 
 /// Validates the driver keys of `[camera]` (at `at`) for `backend`.

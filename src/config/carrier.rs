@@ -8,19 +8,20 @@ use mavlaunch_hal::mav::tello::TelloConfig;
 use mavlaunch_hal::models::kinematics::{ArmKinematics, DhFormError, DhParams, JointLimits};
 use serde::Deserialize;
 
-use super::arm::{RawUr, UrSettings, ur};
+use super::arm::{UrSettings, ur};
 use super::base::{Nav2Settings, RawBase, nav2};
-use super::camera::{CameraDriverSettings, RawCameraDriver, camera_driver};
+use super::camera::{CameraDriverSettings, camera_driver};
 use super::choices::{ArmBackend, ArmModel, BaseBackend, CameraBackend, GripperBackend};
 use super::collision::{CollisionConfig, RawCollision, collision};
 use super::devices::{
     DaemonSettings, RawDaemon, RawSim, RawTello, SimSettings, daemon, sim, tello,
 };
-use super::gripper::{RawRobotiq, RobotiqSettings, robotiq};
+use super::gripper::{RobotiqSettings, robotiq};
 use super::load::Schema;
 use super::mav::{MavConfig, RawMav, mav};
 use super::ros2::{RawRos2, Ros2Settings, ros2};
 use super::source::ConfigPath;
+use super::table::backend_table;
 use super::validate::{Checker, MAX_ANGLE_DEG, RawPose, pose_from_xyz_rpy_deg};
 
 /// Largest offset of any mounting pose from its parent frame.
@@ -193,30 +194,33 @@ pub(crate) struct RawCarrier {
     ros2: Option<RawRos2>,
 }
 
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a table")]
-struct RawArm {
-    model: Option<String>,
-    dh: Option<RawDh>,
-    joint_limits_deg: Option<RawJointLimits>,
-    max_velocity_deg_s: Option<[f64; 6]>,
-    max_acceleration_deg_s2: Option<[f64; 6]>,
-    base_from_arm: Option<RawPose>,
-    backend: Option<String>,
-    // The UR backend's keys (src/config/arm.rs).
-    endpoint: Option<String>,
-    in_process_sim: Option<bool>,
-    host: Option<String>,
-    dashboard_port: Option<u64>,
-    rtde_port: Option<u64>,
-    script_port: Option<u64>,
-    connect_timeout_secs: Option<f64>,
-    dashboard_timeout_secs: Option<f64>,
-    watchdog_secs: Option<f64>,
-    stop_deceleration_deg_s2: Option<f64>,
-    upper_registers: Option<bool>,
-    goal_tolerance_deg: Option<f64>,
-    settle_timeout_secs: Option<f64>,
+backend_table! {
+    /// The `[arm]` table, as read.
+    struct RawArm {
+        model: String,
+        dh: RawDh,
+        joint_limits_deg: RawJointLimits,
+        max_velocity_deg_s: [f64; 6],
+        max_acceleration_deg_s2: [f64; 6],
+        base_from_arm: RawPose,
+        backend: String,
+    }
+    /// The `[arm]` table's keys of the UR backend (src/config/arm.rs).
+    keys RawUr by ur_keys, first by any_set {
+        endpoint: String,
+        in_process_sim: bool,
+        host: String,
+        dashboard_port: u64,
+        rtde_port: u64,
+        script_port: u64,
+        connect_timeout_secs: f64,
+        dashboard_timeout_secs: f64,
+        watchdog_secs: f64,
+        stop_deceleration_deg_s2: f64,
+        upper_registers: bool,
+        goal_tolerance_deg: f64,
+        settle_timeout_secs: f64,
+    }
 }
 
 /// A whole DH table; all three keys are required.
@@ -225,7 +229,7 @@ struct RawArm {
     deny_unknown_fields,
     expecting = "a table with `d_m`, `a_m` and `alpha_deg`"
 )]
-struct RawDh {
+pub(super) struct RawDh {
     d_m: Option<[f64; 6]>,
     a_m: Option<[f64; 6]>,
     alpha_deg: Option<[f64; 6]>,
@@ -233,47 +237,55 @@ struct RawDh {
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, expecting = "a table with `min` and `max`")]
-struct RawJointLimits {
+pub(super) struct RawJointLimits {
     min: Option<[f64; 6]>,
     max: Option<[f64; 6]>,
 }
 
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a table")]
-struct RawGripper {
-    flange_from_gripper: Option<RawPose>,
-    stroke_m: Option<f64>,
-    max_force_n: Option<f64>,
-    backend: Option<String>,
-    // The Robotiq backends' keys (src/config/gripper.rs).
-    endpoint: Option<String>,
-    in_process_sim: Option<bool>,
-    urcap_addr: Option<String>,
-    rtu_device: Option<String>,
-    rtu_tcp_addr: Option<String>,
-    device_id: Option<u64>,
-    baud_rate: Option<u64>,
-    reply_timeout_secs: Option<f64>,
-    retries: Option<u64>,
-    activation_timeout_secs: Option<f64>,
-    stall_timeout_secs: Option<f64>,
-    poll_interval_secs: Option<f64>,
+backend_table! {
+    /// The `[gripper]` table, as read.
+    struct RawGripper {
+        flange_from_gripper: RawPose,
+        stroke_m: f64,
+        max_force_n: f64,
+        backend: String,
+    }
+    /// The `[gripper]` table's keys of the Robotiq backends
+    /// (src/config/gripper.rs).
+    keys RawRobotiq by robotiq_keys {
+        endpoint: String,
+        in_process_sim: bool,
+        urcap_addr: String,
+        rtu_device: String,
+        rtu_tcp_addr: String,
+        device_id: u64,
+        baud_rate: u64,
+        reply_timeout_secs: f64,
+        retries: u64,
+        activation_timeout_secs: f64,
+        stall_timeout_secs: f64,
+        poll_interval_secs: f64,
+    }
 }
 
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, expecting = "a table")]
-struct RawCamera {
-    gripper_from_camera: Option<RawPose>,
-    backend: Option<String>,
-    // The bag and realsense backends' keys (src/config/camera.rs).
-    path: Option<String>,
-    pace: Option<String>,
-    min_range_m: Option<f64>,
-    max_range_m: Option<f64>,
-    serial: Option<String>,
-    resolution: Option<String>,
-    frame_rate_hz: Option<u64>,
-    frame_timeout_secs: Option<f64>,
+backend_table! {
+    /// The `[camera]` table, as read.
+    struct RawCamera {
+        gripper_from_camera: RawPose,
+        backend: String,
+    }
+    /// The `[camera]` table's keys of the bag and realsense backends
+    /// (src/config/camera.rs).
+    keys RawCameraDriver by driver_keys {
+        path: String,
+        pace: String,
+        min_range_m: f64,
+        max_range_m: f64,
+        serial: String,
+        resolution: String,
+        frame_rate_hz: u64,
+        frame_timeout_secs: f64,
+    }
 }
 
 impl Schema for Carrier {
@@ -287,22 +299,13 @@ impl Schema for Carrier {
         let arm = arm(ck, &root.key("arm"), raw.arm.unwrap_or_default(), &d.arm);
 
         let at = root.key("gripper");
-        let gripper = raw.gripper.unwrap_or_default();
-        let backend = ck.choice(&at.key("backend"), gripper.backend, d.gripper.backend);
-        let robotiq_keys = RawRobotiq {
-            endpoint: gripper.endpoint,
-            in_process_sim: gripper.in_process_sim,
-            urcap_addr: gripper.urcap_addr,
-            rtu_device: gripper.rtu_device,
-            rtu_tcp_addr: gripper.rtu_tcp_addr,
-            device_id: gripper.device_id,
-            baud_rate: gripper.baud_rate,
-            reply_timeout_secs: gripper.reply_timeout_secs,
-            retries: gripper.retries,
-            activation_timeout_secs: gripper.activation_timeout_secs,
-            stall_timeout_secs: gripper.stall_timeout_secs,
-            poll_interval_secs: gripper.poll_interval_secs,
-        };
+        let mut gripper = raw.gripper.unwrap_or_default();
+        let backend = ck.choice(
+            &at.key("backend"),
+            gripper.backend.take(),
+            d.gripper.backend,
+        );
+        let robotiq_keys = gripper.robotiq_keys();
         let gripper = GripperConfig {
             flange_from_gripper: ck.pose(
                 &at.key("flange_from_gripper"),
@@ -321,18 +324,9 @@ impl Schema for Carrier {
         };
 
         let at = root.key("camera");
-        let camera = raw.camera.unwrap_or_default();
-        let backend = ck.choice(&at.key("backend"), camera.backend, d.camera.backend);
-        let driver = RawCameraDriver {
-            path: camera.path,
-            pace: camera.pace,
-            min_range_m: camera.min_range_m,
-            max_range_m: camera.max_range_m,
-            serial: camera.serial,
-            resolution: camera.resolution,
-            frame_rate_hz: camera.frame_rate_hz,
-            frame_timeout_secs: camera.frame_timeout_secs,
-        };
+        let mut camera = raw.camera.unwrap_or_default();
+        let backend = ck.choice(&at.key("backend"), camera.backend.take(), d.camera.backend);
+        let driver = camera.driver_keys();
         let camera = CameraConfig {
             gripper_from_camera: ck.pose(
                 &at.key("gripper_from_camera"),
@@ -351,7 +345,7 @@ impl Schema for Carrier {
         let backend = ck.choice(&at.key("backend"), base.backend.take(), d.base.backend);
         let base = BaseConfig {
             backend,
-            nav2: nav2(ck, &at, base, backend),
+            nav2: nav2(ck, &at, base.nav2_keys(), backend),
         };
 
         let collision = collision(
@@ -403,23 +397,9 @@ impl Schema for Carrier {
     }
 }
 
-fn arm(ck: &mut Checker, at: &ConfigPath, raw: RawArm, d: &ArmConfig) -> ArmConfig {
-    let backend = ck.choice(&at.key("backend"), raw.backend, d.backend);
-    let ur_keys = RawUr {
-        endpoint: raw.endpoint,
-        in_process_sim: raw.in_process_sim,
-        host: raw.host,
-        dashboard_port: raw.dashboard_port,
-        rtde_port: raw.rtde_port,
-        script_port: raw.script_port,
-        connect_timeout_secs: raw.connect_timeout_secs,
-        dashboard_timeout_secs: raw.dashboard_timeout_secs,
-        watchdog_secs: raw.watchdog_secs,
-        stop_deceleration_deg_s2: raw.stop_deceleration_deg_s2,
-        upper_registers: raw.upper_registers,
-        goal_tolerance_deg: raw.goal_tolerance_deg,
-        settle_timeout_secs: raw.settle_timeout_secs,
-    };
+fn arm(ck: &mut Checker, at: &ConfigPath, mut raw: RawArm, d: &ArmConfig) -> ArmConfig {
+    let backend = ck.choice(&at.key("backend"), raw.backend.take(), d.backend);
+    let ur_keys = raw.ur_keys();
     let model = ck.choice(&at.key("model"), raw.model, d.model);
     // The velocity default follows the model; so do the DH parameters.
     let per_joint = |ck: &mut Checker, key: &str, values: [f64; 6], max: f64| {

@@ -12,10 +12,8 @@ use mavlaunch_hal::sim::{FaultEffect, FaultSpec, SimBaseConfig, SimCameraConfig}
 use serde::Deserialize;
 
 use super::source::ConfigPath;
-use super::validate::Checker;
+use super::validate::{Checker, MAX_DEVICE_TIMEOUT_SECS};
 
-/// Longest timeout a file may give, in seconds.
-const MAX_TIMEOUT_SECS: f64 = 600.0;
 /// Most retries of an idempotent Tello command.
 const MAX_READ_RETRIES: u64 = 20;
 /// Most faults a file may inject.
@@ -188,8 +186,7 @@ pub(super) fn daemon(ck: &mut Checker, at: &ConfigPath, raw: RawDaemon) -> Daemo
         max_clients: raw.max_clients.map_or(d.max_clients, |n| {
             ck.count_between(&at.key("max_clients"), n, 1, 1024) as usize
         }),
-        idle_timeout: timeout(
-            ck,
+        idle_timeout: ck.timeout(
             &at.key("idle_timeout_secs"),
             raw.idle_timeout_secs,
             d.idle_timeout,
@@ -322,12 +319,6 @@ fn address(
     }
 }
 
-fn timeout(ck: &mut Checker, path: &ConfigPath, raw: Option<f64>, default: Duration) -> Duration {
-    let Some(secs) = raw else { return default };
-    let secs = ck.positive_at_most(path, secs, MAX_TIMEOUT_SECS);
-    Duration::try_from_secs_f64(secs).unwrap_or(default)
-}
-
 /// Validates the `[tello]` table.
 pub(super) fn tello(ck: &mut Checker, at: &ConfigPath, raw: RawTello) -> TelloConfig {
     let d = TelloConfig::default();
@@ -341,14 +332,12 @@ pub(super) fn tello(ck: &mut Checker, at: &ConfigPath, raw: RawTello) -> TelloCo
         ),
         state_bind: address(ck, &at.key("state_bind"), raw.state_bind, d.state_bind),
         video_bind: address(ck, &at.key("video_bind"), raw.video_bind, d.video_bind),
-        takeoff_land_timeout: timeout(
-            ck,
+        takeoff_land_timeout: ck.timeout(
             &at.key("takeoff_land_timeout_secs"),
             raw.takeoff_land_timeout_secs,
             d.takeoff_land_timeout,
         ),
-        command_timeout: timeout(
-            ck,
+        command_timeout: ck.timeout(
             &at.key("command_timeout_secs"),
             raw.command_timeout_secs,
             d.command_timeout,
@@ -356,20 +345,17 @@ pub(super) fn tello(ck: &mut Checker, at: &ConfigPath, raw: RawTello) -> TelloCo
         read_retries: raw.read_retries.map_or(d.read_retries, |n| {
             ck.count_between(&at.key("read_retries"), n, 0, MAX_READ_RETRIES) as u32
         }),
-        emergency_resend: timeout(
-            ck,
+        emergency_resend: ck.timeout(
             &at.key("emergency_resend_secs"),
             raw.emergency_resend_secs,
             d.emergency_resend,
         ),
-        emergency_timeout: timeout(
-            ck,
+        emergency_timeout: ck.timeout(
             &at.key("emergency_timeout_secs"),
             raw.emergency_timeout_secs,
             d.emergency_timeout,
         ),
-        telemetry_timeout: timeout(
-            ck,
+        telemetry_timeout: ck.timeout(
             &at.key("telemetry_timeout_secs"),
             raw.telemetry_timeout_secs,
             d.telemetry_timeout,
@@ -640,7 +626,7 @@ fn fault(ck: &mut Checker, at: &ConfigPath, raw: RawFault) -> Option<FaultSpec> 
     let effect = match effect.as_str() {
         "timeout" => FaultEffect::Timeout {
             after_s: raw.after_secs.map_or(1.0, |v| {
-                ck.positive_at_most(&at.key("after_secs"), v, MAX_TIMEOUT_SECS)
+                ck.positive_at_most(&at.key("after_secs"), v, MAX_DEVICE_TIMEOUT_SECS)
             }),
         },
         "disconnect" => FaultEffect::Disconnect,

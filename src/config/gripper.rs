@@ -11,6 +11,7 @@ use std::time::Duration;
 use mavlaunch_hal::gripper::robotiq::urcap::DEFAULT_PORT;
 use mavlaunch_hal::gripper::robotiq::{RobotiqConfig, Scale, Transport};
 
+use super::carrier::RawRobotiq;
 use super::choices::GripperBackend;
 use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
@@ -18,8 +19,6 @@ use super::validate::Checker;
 
 /// The RS-485 URCap's RTU-over-TCP port.
 pub const DEFAULT_RTU_TCP_PORT: u16 = 54321;
-/// Longest timeout a file may give, in seconds.
-const MAX_TIMEOUT_SECS: f64 = 600.0;
 
 /// Where a Modbus RTU gripper is.
 #[derive(Debug, Clone, PartialEq)]
@@ -105,23 +104,6 @@ impl RobotiqSettings {
     }
 }
 
-/// The `[gripper]` table's Robotiq keys, as read.
-#[derive(Debug, Default)]
-pub(super) struct RawRobotiq {
-    pub endpoint: Option<String>,
-    pub in_process_sim: Option<bool>,
-    pub urcap_addr: Option<String>,
-    pub rtu_device: Option<String>,
-    pub rtu_tcp_addr: Option<String>,
-    pub device_id: Option<u64>,
-    pub baud_rate: Option<u64>,
-    pub reply_timeout_secs: Option<f64>,
-    pub retries: Option<u64>,
-    pub activation_timeout_secs: Option<f64>,
-    pub stall_timeout_secs: Option<f64>,
-    pub poll_interval_secs: Option<f64>,
-}
-
 /// `IP:port`, or a bare IP with `default_port`.
 fn address(
     ck: &mut Checker,
@@ -140,12 +122,6 @@ fn address(
         format!("must be an IP address, with a port or without (port {default_port}), such as \"192.168.1.10:{default_port}\", got {raw:?}"),
     );
     None
-}
-
-fn duration(ck: &mut Checker, path: &ConfigPath, raw: Option<f64>, default: Duration) -> Duration {
-    let Some(secs) = raw else { return default };
-    let secs = ck.positive_at_most(path, secs, MAX_TIMEOUT_SECS);
-    Duration::try_from_secs_f64(secs).unwrap_or(default)
 }
 
 /// Validates the Robotiq keys of `[gripper]` for `backend`.
@@ -225,8 +201,7 @@ pub(super) fn robotiq(
         baud_rate: raw.baud_rate.map_or(d.baud_rate, |n| {
             ck.count_between(&at.key("baud_rate"), n, 1200, 1_000_000) as u32
         }),
-        reply_timeout: duration(
-            ck,
+        reply_timeout: ck.timeout(
             &at.key("reply_timeout_secs"),
             raw.reply_timeout_secs,
             d.reply_timeout,
@@ -234,20 +209,17 @@ pub(super) fn robotiq(
         retries: raw.retries.map_or(d.retries, |n| {
             ck.count_between(&at.key("retries"), n, 0, 20) as u32
         }),
-        activation_timeout: duration(
-            ck,
+        activation_timeout: ck.timeout(
             &at.key("activation_timeout_secs"),
             raw.activation_timeout_secs,
             d.activation_timeout,
         ),
-        stall_timeout: duration(
-            ck,
+        stall_timeout: ck.timeout(
             &at.key("stall_timeout_secs"),
             raw.stall_timeout_secs,
             d.stall_timeout,
         ),
-        poll_interval: duration(
-            ck,
+        poll_interval: ck.timeout(
             &at.key("poll_interval_secs"),
             raw.poll_interval_secs,
             d.poll_interval,

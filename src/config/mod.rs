@@ -38,6 +38,7 @@ mod pair;
 mod ros2;
 mod scene;
 mod source;
+mod table;
 mod validate;
 
 use std::path::Path;

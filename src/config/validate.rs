@@ -48,6 +48,9 @@ pub(crate) fn pose_from_xyz_rpy_deg(xyz_m: [f64; 3], [roll, pitch, yaw]: [f64; 3
     )
 }
 
+/// Longest timeout of a device's table, in seconds.
+pub(crate) const MAX_DEVICE_TIMEOUT_SECS: f64 = 600.0;
+
 /// Largest magnitude of an angle in degrees, anywhere.
 pub(crate) const MAX_ANGLE_DEG: f64 = 360.0;
 
@@ -128,6 +131,19 @@ impl Checker {
             );
         }
         value
+    }
+
+    /// A device's timeout key in seconds, in `(0, 600]`; absent,
+    /// `default`.
+    pub(crate) fn timeout(
+        &mut self,
+        path: &ConfigPath,
+        raw: Option<f64>,
+        default: std::time::Duration,
+    ) -> std::time::Duration {
+        let Some(secs) = raw else { return default };
+        let secs = self.positive_at_most(path, secs, MAX_DEVICE_TIMEOUT_SECS);
+        std::time::Duration::try_from_secs_f64(secs).unwrap_or(default)
     }
 
     /// `value` in `(0, high]`.
