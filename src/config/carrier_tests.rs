@@ -423,8 +423,8 @@ fn the_takeoff_keys_default_to_the_takeoff_model() {
 fn takeoff_keys_override() {
     let text = "\
 [mav]
-thrust_time_constant_s = 0.1
-thrust_delay_s = 0
+thrust_time_constant_secs = 0.1
+thrust_delay_secs = 0
 thrust_to_weight = 2.5
 altitude_kp_per_s2 = 25
 altitude_kd_per_s = 10
@@ -466,11 +466,49 @@ guard_margin_m = 0
 }
 
 #[test]
+fn the_takeoff_s_old_seconds_keys_load_with_a_warning() {
+    let (old, warnings) = crate::config::tests::carrier_warnings(
+        "[mav]\nthrust_time_constant_s = 0.1\nthrust_delay_s = 0.2\n",
+    );
+    let (new, none) = crate::config::tests::carrier_warnings(
+        "[mav]\nthrust_time_constant_secs = 0.1\nthrust_delay_secs = 0.2\n",
+    );
+    assert_eq!(old, new);
+    assert_eq!(
+        new.map(|c| (c.mav.thrust_time_constant_s, c.mav.thrust_delay_s)),
+        Ok((0.1, 0.2))
+    );
+    assert_eq!(none, "");
+    for (line, old, new) in [
+        (2, "thrust_time_constant_s", "thrust_time_constant_secs"),
+        (3, "thrust_delay_s", "thrust_delay_secs"),
+    ] {
+        assert!(
+            warnings.contains(&format!(
+                "c.toml:{line}:1: mav.{old}: `{old}` is deprecated; write `{new}`"
+            )),
+            "{warnings}"
+        );
+    }
+    // A bad value is reported under the key the file wrote.
+    assert_eq!(
+        errors("[mav]\nthrust_delay_s = 2.5\n"),
+        ["c.toml:2:18: mav.thrust_delay_s: must be between 0 and 2, got 2.5"]
+    );
+    assert_eq!(
+        errors("[mav]\nthrust_delay_secs = 0.1\nthrust_delay_s = 0.1\n"),
+        [
+            "c.toml:3:18: mav.thrust_delay_s: give `thrust_delay_secs` or its old spelling `thrust_delay_s`, not both"
+        ]
+    );
+}
+
+#[test]
 fn every_takeoff_rule_has_its_message() {
     let text = "\
 [mav]
-thrust_time_constant_s = 0
-thrust_delay_s = 2.5
+thrust_time_constant_secs = 0
+thrust_delay_secs = 2.5
 thrust_to_weight = 1
 altitude_kp_per_s2 = -1
 altitude_kd_per_s = inf
@@ -480,8 +518,8 @@ guard_margin_m = -0.01
     assert_eq!(
         errors(text),
         [
-            "c.toml:2:26: mav.thrust_time_constant_s: must be greater than 0 and at most 1, got 0.0",
-            "c.toml:3:18: mav.thrust_delay_s: must be between 0 and 2, got 2.5",
+            "c.toml:2:29: mav.thrust_time_constant_secs: must be greater than 0 and at most 1, got 0.0",
+            "c.toml:3:21: mav.thrust_delay_secs: must be between 0 and 2, got 2.5",
             "c.toml:4:20: mav.thrust_to_weight: must be greater than 1 and at most 5, got 1.0",
             "c.toml:5:22: mav.altitude_kp_per_s2: must be greater than 0 and at most 1000, got -1.0",
             "c.toml:6:21: mav.altitude_kd_per_s: must be a finite number, got inf",
@@ -504,21 +542,21 @@ guard_margin_m = -0.01
 fn the_altitude_hold_must_be_stable() {
     // kd = tau * kp is on the stability boundary: refused.
     let text =
-        "[mav]\nthrust_time_constant_s = 0.1\naltitude_kp_per_s2 = 40\naltitude_kd_per_s = 4\n";
+        "[mav]\nthrust_time_constant_secs = 0.1\naltitude_kp_per_s2 = 40\naltitude_kd_per_s = 4\n";
     assert_eq!(
         errors(text),
         [
-            "c.toml:4:21: mav.altitude_kd_per_s: must be greater than thrust_time_constant_s * \
+            "c.toml:4:21: mav.altitude_kd_per_s: must be greater than thrust_time_constant_secs * \
              altitude_kp_per_s2 (0.1 * 40 = 4) for a stable altitude hold (Routh-Hurwitz), got 4.0"
         ]
     );
     // The default kd is too soft for a slower lag: still reported on
     // `altitude_kd_per_s`, located at the table that leaves it out.
-    let text = "name = \"slow\"\n[mav]\nthrust_time_constant_s = 0.6\n";
+    let text = "name = \"slow\"\n[mav]\nthrust_time_constant_secs = 0.6\n";
     assert_eq!(
         errors(text),
         [
-            "c.toml:2:1: mav.altitude_kd_per_s: must be greater than thrust_time_constant_s * \
+            "c.toml:2:1: mav.altitude_kd_per_s: must be greater than thrust_time_constant_secs * \
              altitude_kp_per_s2 (0.6 * 16 = 9.6) for a stable altitude hold (Routh-Hurwitz), \
              got 8.0"
         ]
@@ -530,10 +568,9 @@ fn the_altitude_hold_must_be_stable() {
     assert_eq!(e.errors()[0].path, "mav.altitude_kd_per_s");
     assert_eq!(e.errors()[0].kind, crate::config::ErrorKind::Invalid);
     // A value out of its own range is reported once, not as unstable too.
-    assert_eq!(errors("[mav]\nthrust_time_constant_s = 2\n").len(), 1);
+    assert_eq!(errors("[mav]\nthrust_time_constant_secs = 2\n").len(), 1);
     // Just above the boundary is accepted.
-    let text =
-        "[mav]\nthrust_time_constant_s = 0.1\naltitude_kp_per_s2 = 40\naltitude_kd_per_s = 4.01\n";
+    let text = "[mav]\nthrust_time_constant_secs = 0.1\naltitude_kp_per_s2 = 40\naltitude_kd_per_s = 4.01\n";
     assert!(toml(text).is_ok());
 }
 
@@ -548,7 +585,7 @@ fn every_accepted_takeoff_is_a_valid_model() {
                 for kp in [1e-6, 1000.0] {
                     for kd in [1e-6, 100.0] {
                         let text = format!(
-                            "[mav]\nthrust_time_constant_s = {tau:?}\nthrust_delay_s = {delay:?}\n\
+                            "[mav]\nthrust_time_constant_secs = {tau:?}\nthrust_delay_secs = {delay:?}\n\
                              thrust_to_weight = {tw:?}\naltitude_kp_per_s2 = {kp:?}\n\
                              altitude_kd_per_s = {kd:?}\ndrift_margin_m = 0.5\nguard_margin_m = 0.2\n"
                         );

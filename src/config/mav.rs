@@ -20,9 +20,9 @@ const MAX_SIZE_M: f64 = 1.0;
 /// Largest MAV mass, in kilograms.
 const MAX_MASS_KG: f64 = 5.0;
 /// Longest thrust time constant, in seconds.
-const MAX_THRUST_TIME_CONSTANT_S: f64 = 1.0;
+const MAX_THRUST_TIME_CONSTANT_SECS: f64 = 1.0;
 /// Longest delay from release to thrust, in seconds.
-const MAX_THRUST_DELAY_S: f64 = 2.0;
+const MAX_THRUST_DELAY_SECS: f64 = 2.0;
 /// Thrust-to-weight must exceed this (else the MAV cannot hover)...
 const MIN_THRUST_TO_WEIGHT: f64 = 1.0;
 /// ...and be at most this.
@@ -124,8 +124,8 @@ pub(super) struct RawMav {
     base_from_dock: Option<RawPose>,
     size_m: Option<[f64; 3]>,
     mass_kg: Option<f64>,
-    thrust_time_constant_s: Option<f64>,
-    thrust_delay_s: Option<f64>,
+    thrust_time_constant_secs: Option<f64>,
+    thrust_delay_secs: Option<f64>,
     thrust_to_weight: Option<f64>,
     altitude_kp_per_s2: Option<f64>,
     altitude_kd_per_s: Option<f64>,
@@ -133,6 +133,10 @@ pub(super) struct RawMav {
     guard_margin_m: Option<f64>,
     backend: Option<String>,
     endpoint: Option<String>,
+    // The old spellings of `thrust_time_constant_secs` and
+    // `thrust_delay_secs`.
+    thrust_time_constant_s: Option<f64>,
+    thrust_delay_s: Option<f64>,
 }
 
 /// Validates the `[mav]` table at `at`; absent keys take `d`'s values.
@@ -144,14 +148,24 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
         }
         Vector3::from(size)
     });
+    let (tau_key, tau) = ck.renamed(
+        at,
+        ("thrust_time_constant_secs", raw.thrust_time_constant_secs),
+        ("thrust_time_constant_s", raw.thrust_time_constant_s),
+    );
+    let (delay_key, delay) = ck.renamed(
+        at,
+        ("thrust_delay_secs", raw.thrust_delay_secs),
+        ("thrust_delay_s", raw.thrust_delay_s),
+    );
     let mut positive = |key: &str, value: Option<f64>, default: f64, high: f64| {
         value.map_or(default, |v| ck.positive_at_most(&at.key(key), v, high))
     };
     let thrust_time_constant_s = positive(
-        "thrust_time_constant_s",
-        raw.thrust_time_constant_s,
+        tau_key,
+        tau,
         d.thrust_time_constant_s,
-        MAX_THRUST_TIME_CONSTANT_S,
+        MAX_THRUST_TIME_CONSTANT_SECS,
     );
     let altitude_kp_per_s2 = positive(
         "altitude_kp_per_s2",
@@ -191,8 +205,8 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
             ck.positive_at_most(&at.key("mass_kg"), v, MAX_MASS_KG)
         }),
         thrust_time_constant_s,
-        thrust_delay_s: raw.thrust_delay_s.map_or(d.thrust_delay_s, |v| {
-            ck.between(&at.key("thrust_delay_s"), v, 0.0, MAX_THRUST_DELAY_S)
+        thrust_delay_s: delay.map_or(d.thrust_delay_s, |v| {
+            ck.between(&at.key(delay_key), v, 0.0, MAX_THRUST_DELAY_SECS)
         }),
         thrust_to_weight: raw.thrust_to_weight.map_or(d.thrust_to_weight, |v| {
             ck.above_at_most(
@@ -256,14 +270,14 @@ fn backend_endpoint(
 /// out), once the three values are each in range.
 fn stable_altitude_hold(ck: &mut Checker, at: &ConfigPath, tau_s: f64, kp: f64, kd: f64) {
     let in_range = |v: f64, high: f64| v.is_finite() && v > 0.0 && v <= high;
-    let each_valid = in_range(tau_s, MAX_THRUST_TIME_CONSTANT_S)
+    let each_valid = in_range(tau_s, MAX_THRUST_TIME_CONSTANT_SECS)
         && in_range(kp, MAX_ALTITUDE_KP_PER_S2)
         && in_range(kd, MAX_ALTITUDE_KD_PER_S);
     if each_valid && kd <= tau_s * kp {
         ck.invalid(
             &at.key("altitude_kd_per_s"),
             format!(
-                "must be greater than thrust_time_constant_s * altitude_kp_per_s2 \
+                "must be greater than thrust_time_constant_secs * altitude_kp_per_s2 \
                  ({tau_s} * {kp} = {}) for a stable altitude hold (Routh-Hurwitz), got {kd:?}",
                 tau_s * kp
             ),

@@ -73,7 +73,7 @@ pub enum OnAbortGripped {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReleaseConfig {
     /// From the takeoff command to the gripper's opening; `None`: the
-    /// carrier's `mav.thrust_delay_s`, so the release is timed to the
+    /// carrier's `mav.thrust_delay_secs`, so the release is timed to the
     /// thrust.
     pub delay_secs: Option<f64>,
     /// What an abort does with a gripped MAV.

@@ -69,6 +69,34 @@ impl Checker {
         std::mem::take(&mut self.deprecations)
     }
 
+    /// A key renamed from `old_key` to `new_key` in `table`: the value
+    /// given and the key it was given under. The old spelling still loads,
+    /// with a deprecation note; both given is an error naming both.
+    pub(crate) fn renamed<T>(
+        &mut self,
+        table: &ConfigPath,
+        (new_key, new): (&'static str, Option<T>),
+        (old_key, old): (&'static str, Option<T>),
+    ) -> (&'static str, Option<T>) {
+        match (new, old) {
+            (Some(_), Some(_)) => {
+                self.invalid(
+                    &table.key(old_key),
+                    format!("give `{new_key}` or its old spelling `{old_key}`, not both"),
+                );
+                (new_key, None)
+            }
+            (None, Some(old)) => {
+                self.deprecated(
+                    &table.key(old_key),
+                    format!("`{old_key}` is deprecated; write `{new_key}`"),
+                );
+                (old_key, Some(old))
+            }
+            (new, None) => (new_key, new),
+        }
+    }
+
     /// Notes that the key at `path` is an old spelling, which still loads;
     /// `message` names the new spelling.
     pub(crate) fn deprecated(&mut self, path: &ConfigPath, message: impl Into<String>) {
