@@ -1,6 +1,6 @@
 //! The carrier file's `[gripper]` keys of the Robotiq backends
 //! (`robotiq-urcap`, `robotiq-rtu`): where the gripper is, or that `run`
-//! and the daemon start its simulator in-process (`in_process_sim`), and
+//! and the daemon start its simulator in-process (`endpoint = "in-process"`), and
 //! how patient the driver is. Every key is optional; the address keys are
 //! required by a real gripper's backend.
 
@@ -11,14 +11,14 @@ use std::time::Duration;
 use mavlaunch_hal::gripper::robotiq::urcap::DEFAULT_PORT;
 use mavlaunch_hal::gripper::robotiq::{RobotiqConfig, Scale, Transport};
 
+use super::carrier::RawRobotiq;
 use super::choices::GripperBackend;
+use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
 use super::validate::Checker;
 
 /// The RS-485 URCap's RTU-over-TCP port.
 pub const DEFAULT_RTU_TCP_PORT: u16 = 54321;
-/// Longest timeout a file may give, in seconds.
-const MAX_TIMEOUT_SECS: f64 = 600.0;
 
 /// Where a Modbus RTU gripper is.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,9 +32,10 @@ pub enum RtuPlace {
 /// The validated Robotiq settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotiqSettings {
-    /// `run` and the daemon start the Robotiq simulator on loopback,
-    /// backed by the simulated gripper, and point the driver at it.
-    pub in_process_sim: bool,
+    /// The gripper at the address keys, or (`Endpoint::InProcess`) the
+    /// Robotiq simulator that `run` and the daemon start on loopback,
+    /// backed by the simulated gripper, with the driver pointed at it.
+    pub endpoint: Endpoint,
     /// The URCap socket (`urcap_addr`, port 63352 if none is given).
     pub urcap_addr: Option<SocketAddr>,
     /// The Modbus RTU gripper (`rtu_device` or `rtu_tcp_addr`).
@@ -52,7 +53,7 @@ impl Default for RobotiqSettings {
     fn default() -> Self {
         let d = RobotiqConfig::new(Transport::RtuTcp(SocketAddr::from(([127, 0, 0, 1], 0))));
         Self {
-            in_process_sim: false,
+            endpoint: Endpoint::Device,
             urcap_addr: None,
             rtu: None,
             device_id: d.device_id,
@@ -90,7 +91,7 @@ impl RobotiqSettings {
     pub fn transport(&self, backend: GripperBackend) -> Option<Transport> {
         match backend {
             GripperBackend::Sim => None,
-            _ if self.in_process_sim => None,
+            _ if self.endpoint == Endpoint::InProcess => None,
             GripperBackend::RobotiqUrcap => self.urcap_addr.map(Transport::Urcap),
             GripperBackend::RobotiqRtu => match self.rtu.clone()? {
                 RtuPlace::Serial(path) => Some(Transport::RtuSerial {
@@ -101,22 +102,6 @@ impl RobotiqSettings {
             },
         }
     }
-}
-
-/// The `[gripper]` table's Robotiq keys, as read.
-#[derive(Debug, Default)]
-pub(super) struct RawRobotiq {
-    pub in_process_sim: Option<bool>,
-    pub urcap_addr: Option<String>,
-    pub rtu_device: Option<String>,
-    pub rtu_tcp_addr: Option<String>,
-    pub device_id: Option<u64>,
-    pub baud_rate: Option<u64>,
-    pub reply_timeout_secs: Option<f64>,
-    pub retries: Option<u64>,
-    pub activation_timeout_secs: Option<f64>,
-    pub stall_timeout_secs: Option<f64>,
-    pub poll_interval_secs: Option<f64>,
 }
 
 /// `IP:port`, or a bare IP with `default_port`.
@@ -139,12 +124,6 @@ fn address(
     None
 }
 
-fn duration(ck: &mut Checker, path: &ConfigPath, raw: Option<f64>, default: Duration) -> Duration {
-    let Some(secs) = raw else { return default };
-    let secs = ck.positive_at_most(path, secs, MAX_TIMEOUT_SECS);
-    Duration::try_from_secs_f64(secs).unwrap_or(default)
-}
-
 /// Validates the Robotiq keys of `[gripper]` for `backend`.
 pub(super) fn robotiq(
     ck: &mut Checker,
@@ -153,13 +132,20 @@ pub(super) fn robotiq(
     backend: GripperBackend,
 ) -> RobotiqSettings {
     let d = RobotiqSettings::default();
-    let in_process_sim = raw.in_process_sim.unwrap_or(false);
-    if in_process_sim && backend == GripperBackend::Sim {
-        ck.invalid(
-            &at.key("in_process_sim"),
-            "is for a real driver's backend (robotiq-urcap, robotiq-rtu); the sim backend is simulated already",
-        );
+    if backend == GripperBackend::Sim {
+        let real_only = if raw.endpoint.is_some() {
+            Some("endpoint")
+        } else {
+            (raw.in_process_sim == Some(true)).then_some("in_process_sim")
+        };
+        if let Some(key) = real_only {
+            ck.invalid(
+                &at.key(key),
+                "is for a real driver's backend (robotiq-urcap, robotiq-rtu); the sim backend is simulated already",
+            );
+        }
     }
+    let endpoint = endpoint(ck, at, raw.endpoint, raw.in_process_sim, Endpoint::Device);
     let urcap_addr = raw
         .urcap_addr
         .as_deref()
@@ -189,7 +175,7 @@ pub(super) fn robotiq(
         (None, Some(addr)) => Some(RtuPlace::Tcp(addr)),
         (None, None) => None,
     };
-    if !in_process_sim {
+    if endpoint == Endpoint::Device {
         match backend {
             GripperBackend::RobotiqUrcap
                 if urcap_addr.is_none() && raw_missing(&raw.urcap_addr) =>
@@ -199,14 +185,14 @@ pub(super) fn robotiq(
             GripperBackend::RobotiqRtu if rtu.is_none() && raw_missing(&raw.rtu_tcp_addr) => {
                 ck.invalid(
                     &at.key("backend"),
-                    "robotiq-rtu needs rtu_device (a serial device) or rtu_tcp_addr (RTU over TCP), or in_process_sim = true",
+                    "robotiq-rtu needs rtu_device (a serial device) or rtu_tcp_addr (RTU over TCP), or endpoint = \"in-process\"",
                 );
             }
             _ => {}
         }
     }
     RobotiqSettings {
-        in_process_sim,
+        endpoint,
         urcap_addr,
         rtu,
         device_id: raw.device_id.map_or(d.device_id, |n| {
@@ -215,8 +201,7 @@ pub(super) fn robotiq(
         baud_rate: raw.baud_rate.map_or(d.baud_rate, |n| {
             ck.count_between(&at.key("baud_rate"), n, 1200, 1_000_000) as u32
         }),
-        reply_timeout: duration(
-            ck,
+        reply_timeout: ck.timeout(
             &at.key("reply_timeout_secs"),
             raw.reply_timeout_secs,
             d.reply_timeout,
@@ -224,20 +209,17 @@ pub(super) fn robotiq(
         retries: raw.retries.map_or(d.retries, |n| {
             ck.count_between(&at.key("retries"), n, 0, 20) as u32
         }),
-        activation_timeout: duration(
-            ck,
+        activation_timeout: ck.timeout(
             &at.key("activation_timeout_secs"),
             raw.activation_timeout_secs,
             d.activation_timeout,
         ),
-        stall_timeout: duration(
-            ck,
+        stall_timeout: ck.timeout(
             &at.key("stall_timeout_secs"),
             raw.stall_timeout_secs,
             d.stall_timeout,
         ),
-        poll_interval: duration(
-            ck,
+        poll_interval: ck.timeout(
             &at.key("poll_interval_secs"),
             raw.poll_interval_secs,
             d.poll_interval,
@@ -252,7 +234,7 @@ fn raw_missing(raw: &Option<String>) -> bool {
 
 #[cfg(test)]
 mod tests {
-    use crate::config::GripperBackend;
+    use crate::config::{Endpoint, GripperBackend};
 
     use crate::config::tests::carrier;
 
@@ -273,9 +255,9 @@ mod tests {
             c.gripper.robotiq.rtu,
             Some(super::RtuPlace::Serial(_))
         ));
-        let c = carrier("[gripper]\nbackend = \"robotiq-rtu\"\nin_process_sim = true\n")
+        let c = carrier("[gripper]\nbackend = \"robotiq-rtu\"\nendpoint = \"in-process\"\n")
             .expect("valid");
-        assert!(c.gripper.robotiq.in_process_sim);
+        assert_eq!(c.gripper.robotiq.endpoint, Endpoint::InProcess);
         let e = carrier("[gripper]\nbackend = \"robotiq-urcap\"\n").expect_err("no address");
         assert!(
             e.starts_with("c.toml:1:")

@@ -10,7 +10,8 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use super::carrier::MAX_MOUNT_OFFSET_M;
-use super::choices::MavBackend;
+use super::choices::{MavBackend, MavBackendWord};
+use super::endpoint::{Endpoint, endpoint};
 use super::source::ConfigPath;
 use super::validate::{Checker, RawPose, pose_from_xyz_rpy_deg};
 
@@ -19,9 +20,9 @@ const MAX_SIZE_M: f64 = 1.0;
 /// Largest MAV mass, in kilograms.
 const MAX_MASS_KG: f64 = 5.0;
 /// Longest thrust time constant, in seconds.
-const MAX_THRUST_TIME_CONSTANT_S: f64 = 1.0;
+const MAX_THRUST_TIME_CONSTANT_SECS: f64 = 1.0;
 /// Longest delay from release to thrust, in seconds.
-const MAX_THRUST_DELAY_S: f64 = 2.0;
+const MAX_THRUST_DELAY_SECS: f64 = 2.0;
 /// Thrust-to-weight must exceed this (else the MAV cannot hover)...
 const MIN_THRUST_TO_WEIGHT: f64 = 1.0;
 /// ...and be at most this.
@@ -66,6 +67,9 @@ pub struct MavConfig {
     /// `collision.mav_margin_m` instead.)
     pub guard_margin_m: f64,
     pub backend: MavBackend,
+    /// The drone at `[tello] drone_addr`, or (`Endpoint::InProcess`) the
+    /// Tello simulator that `run` and the daemon start on loopback.
+    pub endpoint: Endpoint,
 }
 
 impl MavConfig {
@@ -86,7 +90,8 @@ impl MavConfig {
             altitude_kd_per_s: takeoff.kd_per_s,
             drift_margin_m: takeoff.drift_margin_m,
             guard_margin_m: 0.02,
-            backend: MavBackend::Sim,
+            backend: MavBackend::Tello,
+            endpoint: Endpoint::InProcess,
         }
     }
 
@@ -119,14 +124,19 @@ pub(super) struct RawMav {
     base_from_dock: Option<RawPose>,
     size_m: Option<[f64; 3]>,
     mass_kg: Option<f64>,
-    thrust_time_constant_s: Option<f64>,
-    thrust_delay_s: Option<f64>,
+    thrust_time_constant_secs: Option<f64>,
+    thrust_delay_secs: Option<f64>,
     thrust_to_weight: Option<f64>,
     altitude_kp_per_s2: Option<f64>,
     altitude_kd_per_s: Option<f64>,
     drift_margin_m: Option<f64>,
     guard_margin_m: Option<f64>,
     backend: Option<String>,
+    endpoint: Option<String>,
+    // The old spellings of `thrust_time_constant_secs` and
+    // `thrust_delay_secs`.
+    thrust_time_constant_s: Option<f64>,
+    thrust_delay_s: Option<f64>,
 }
 
 /// Validates the `[mav]` table at `at`; absent keys take `d`'s values.
@@ -138,14 +148,24 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
         }
         Vector3::from(size)
     });
+    let (tau_key, tau) = ck.renamed(
+        at,
+        ("thrust_time_constant_secs", raw.thrust_time_constant_secs),
+        ("thrust_time_constant_s", raw.thrust_time_constant_s),
+    );
+    let (delay_key, delay) = ck.renamed(
+        at,
+        ("thrust_delay_secs", raw.thrust_delay_secs),
+        ("thrust_delay_s", raw.thrust_delay_s),
+    );
     let mut positive = |key: &str, value: Option<f64>, default: f64, high: f64| {
         value.map_or(default, |v| ck.positive_at_most(&at.key(key), v, high))
     };
     let thrust_time_constant_s = positive(
-        "thrust_time_constant_s",
-        raw.thrust_time_constant_s,
+        tau_key,
+        tau,
         d.thrust_time_constant_s,
-        MAX_THRUST_TIME_CONSTANT_S,
+        MAX_THRUST_TIME_CONSTANT_SECS,
     );
     let altitude_kp_per_s2 = positive(
         "altitude_kp_per_s2",
@@ -166,6 +186,7 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
         altitude_kp_per_s2,
         altitude_kd_per_s,
     );
+    let (backend, endpoint) = backend_endpoint(ck, at, raw.backend, raw.endpoint, d);
     MavConfig {
         gripper_from_mav: ck.pose(
             &at.key("gripper_from_mav"),
@@ -184,8 +205,8 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
             ck.positive_at_most(&at.key("mass_kg"), v, MAX_MASS_KG)
         }),
         thrust_time_constant_s,
-        thrust_delay_s: raw.thrust_delay_s.map_or(d.thrust_delay_s, |v| {
-            ck.between(&at.key("thrust_delay_s"), v, 0.0, MAX_THRUST_DELAY_S)
+        thrust_delay_s: delay.map_or(d.thrust_delay_s, |v| {
+            ck.between(&at.key(delay_key), v, 0.0, MAX_THRUST_DELAY_SECS)
         }),
         thrust_to_weight: raw.thrust_to_weight.map_or(d.thrust_to_weight, |v| {
             ck.above_at_most(
@@ -203,8 +224,44 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
         guard_margin_m: raw.guard_margin_m.map_or(d.guard_margin_m, |v| {
             ck.between(&at.key("guard_margin_m"), v, 0.0, MAX_GUARD_MARGIN_M)
         }),
-        backend: ck.choice(&at.key("backend"), raw.backend, d.backend),
+        backend,
+        endpoint,
     }
+}
+
+/// `backend` and `endpoint`: absent both, `d`'s; a backend without an
+/// endpoint, the real device. `backend = "sim"` is the old spelling of
+/// `backend = "tello"` with `endpoint = "in-process"`.
+fn backend_endpoint(
+    ck: &mut Checker,
+    at: &ConfigPath,
+    backend: Option<String>,
+    endpoint_raw: Option<String>,
+    d: &MavConfig,
+) -> (MavBackend, Endpoint) {
+    let word = backend.map(|raw| ck.choice(&at.key("backend"), Some(raw), MavBackendWord::Tello));
+    let backend = match word {
+        None => return (d.backend, endpoint(ck, at, endpoint_raw, None, d.endpoint)),
+        Some(MavBackendWord::Tello) => MavBackend::Tello,
+        Some(MavBackendWord::Sim) => {
+            if endpoint_raw.is_some() {
+                ck.invalid(
+                    &at.key("endpoint"),
+                    "give `backend = \"tello\"` with `endpoint`, or the old spelling `backend = \"sim\"` alone, not both",
+                );
+            } else {
+                ck.deprecated(
+                    &at.key("backend"),
+                    "`backend = \"sim\"` is deprecated; write `backend = \"tello\"` and `endpoint = \"in-process\"`",
+                );
+            }
+            return (MavBackend::Tello, Endpoint::InProcess);
+        }
+    };
+    (
+        backend,
+        endpoint(ck, at, endpoint_raw, None, Endpoint::Device),
+    )
 }
 
 /// Routh–Hurwitz for the altitude hold around the thrust lag
@@ -213,14 +270,14 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
 /// out), once the three values are each in range.
 fn stable_altitude_hold(ck: &mut Checker, at: &ConfigPath, tau_s: f64, kp: f64, kd: f64) {
     let in_range = |v: f64, high: f64| v.is_finite() && v > 0.0 && v <= high;
-    let each_valid = in_range(tau_s, MAX_THRUST_TIME_CONSTANT_S)
+    let each_valid = in_range(tau_s, MAX_THRUST_TIME_CONSTANT_SECS)
         && in_range(kp, MAX_ALTITUDE_KP_PER_S2)
         && in_range(kd, MAX_ALTITUDE_KD_PER_S);
     if each_valid && kd <= tau_s * kp {
         ck.invalid(
             &at.key("altitude_kd_per_s"),
             format!(
-                "must be greater than thrust_time_constant_s * altitude_kp_per_s2 \
+                "must be greater than thrust_time_constant_secs * altitude_kp_per_s2 \
                  ({tau_s} * {kp} = {}) for a stable altitude hold (Routh-Hurwitz), got {kd:?}",
                 tau_s * kp
             ),

@@ -27,6 +27,7 @@ mod choices;
 mod collision;
 mod de;
 mod devices;
+mod endpoint;
 mod error;
 mod gripper;
 mod load;
@@ -37,6 +38,7 @@ mod pair;
 mod ros2;
 mod scene;
 mod source;
+mod table;
 mod validate;
 
 use std::path::Path;
@@ -50,6 +52,7 @@ pub use collision::{CarrierBox, CollisionConfig};
 pub use devices::{
     Access, DaemonSettings, ObstacleWhen, SimObstacle, SimSettings, TelloSimSettings,
 };
+pub use endpoint::Endpoint;
 pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use gripper::{DEFAULT_RTU_TCP_PORT, RobotiqSettings, RtuPlace};
 pub use mav::MavConfig;

@@ -24,6 +24,8 @@ pub(crate) struct Problem {
 #[derive(Debug, Default)]
 pub(crate) struct Checker {
     problems: Vec<Problem>,
+    /// Deprecated spellings that still load, with their new spelling.
+    deprecations: Vec<Problem>,
 }
 
 /// A pose as files write it: `{ xyz_m = [x, y, z], rpy_deg = [roll, pitch, yaw] }`,
@@ -46,6 +48,9 @@ pub(crate) fn pose_from_xyz_rpy_deg(xyz_m: [f64; 3], [roll, pitch, yaw]: [f64; 3
     )
 }
 
+/// Longest timeout of a device's table, in seconds.
+pub(crate) const MAX_DEVICE_TIMEOUT_SECS: f64 = 600.0;
+
 /// Largest magnitude of an angle in degrees, anywhere.
 pub(crate) const MAX_ANGLE_DEG: f64 = 360.0;
 
@@ -56,6 +61,52 @@ impl Checker {
 
     pub(crate) fn has_problems(&self) -> bool {
         !self.problems.is_empty()
+    }
+
+    /// The deprecated spellings found, which the loader reports as
+    /// warnings; taken out, so they are reported once.
+    pub(crate) fn take_deprecations(&mut self) -> Vec<Problem> {
+        std::mem::take(&mut self.deprecations)
+    }
+
+    /// A key renamed from `old_key` to `new_key` in `table`: the value
+    /// given and the key it was given under. The old spelling still loads,
+    /// with a deprecation note; both given is an error naming both.
+    pub(crate) fn renamed<T>(
+        &mut self,
+        table: &ConfigPath,
+        (new_key, new): (&'static str, Option<T>),
+        (old_key, old): (&'static str, Option<T>),
+    ) -> (&'static str, Option<T>) {
+        match (new, old) {
+            (Some(_), Some(_)) => {
+                self.invalid(
+                    &table.key(old_key),
+                    format!("give `{new_key}` or its old spelling `{old_key}`, not both"),
+                );
+                (new_key, None)
+            }
+            (None, Some(old)) => {
+                self.deprecated(
+                    &table.key(old_key),
+                    format!("`{old_key}` is deprecated; write `{new_key}`"),
+                );
+                (old_key, Some(old))
+            }
+            (new, None) => (new_key, new),
+        }
+    }
+
+    /// Notes that the key at `path` is an old spelling, which still loads;
+    /// `message` names the new spelling.
+    pub(crate) fn deprecated(&mut self, path: &ConfigPath, message: impl Into<String>) {
+        self.deprecations.push(Problem {
+            path: path.clone(),
+            target: Target::Key,
+            kind: ErrorKind::Invalid,
+            message: message.into(),
+            missing_key: None,
+        });
     }
 
     /// Records a problem with the value at `path`.
@@ -108,6 +159,19 @@ impl Checker {
             );
         }
         value
+    }
+
+    /// A device's timeout key in seconds, in `(0, 600]`; absent,
+    /// `default`.
+    pub(crate) fn timeout(
+        &mut self,
+        path: &ConfigPath,
+        raw: Option<f64>,
+        default: std::time::Duration,
+    ) -> std::time::Duration {
+        let Some(secs) = raw else { return default };
+        let secs = self.positive_at_most(path, secs, MAX_DEVICE_TIMEOUT_SECS);
+        std::time::Duration::try_from_secs_f64(secs).unwrap_or(default)
     }
 
     /// `value` in `(0, high]`.
