@@ -16,9 +16,10 @@ pub mod motion;
 pub mod poll_time;
 pub mod products;
 pub mod reposition;
-pub mod retract;
 pub mod runner;
 pub mod runtime;
 pub mod states;
 
+// By its old path too: the daemon releases holds through it.
+pub use motion::retract;
 pub use runner::{Interrupt, Outcome, guarded, run_mission};

@@ -16,7 +16,7 @@ use super::context::{Ctx, Fault, Heartbeat, HoldClock};
 use super::custody::Custody;
 use super::events::EventKind;
 use super::graph::StateId;
-use super::retract::{Retracted, retract};
+use super::motion::{retract_in_ladder, return_to_dock};
 use super::runtime::ComputeCost;
 use super::states::{Aborted, Done, HoverReport, Init, Stage};
 use crate::config::Timeouts;
@@ -277,43 +277,47 @@ pub async fn run_mission(ctx: &mut Ctx, mut aborts: mpsc::UnboundedReceiver<Stri
                 s.holding.clone_from(&hold);
             });
             Outcome {
-                state: StateId::Aborted,
-                custody: ctx.custody,
                 fault: Some(aborted.fault),
                 abort: Some(plan),
-                durations_s,
-                compute,
-                repositions: ctx.repositions.clone(),
-                last_looks: ctx.last_looks.clone(),
-                hover: None,
-                launch_xyz_m: None,
-                launch_yaw_rad: None,
-                predicted_dip_m: None,
-                video_frames: None,
-                video_bytes: None,
                 exit_code,
                 hold,
+                ..bare_outcome(ctx, StateId::Aborted, durations_s, compute)
             }
         }
         // The loop only ends at a terminal stage.
         other => Outcome {
-            state: other.id(),
-            custody: ctx.custody,
-            fault: None,
-            abort: None,
-            durations_s,
-            compute,
-            repositions: ctx.repositions.clone(),
-            last_looks: ctx.last_looks.clone(),
-            hover: None,
-            launch_xyz_m: None,
-            launch_yaw_rad: None,
-            predicted_dip_m: None,
-            video_frames: None,
-            video_bytes: None,
-            exit_code: EXIT_FAULT,
             hold: Some("the supervisor stopped outside a terminal state".into()),
+            ..bare_outcome(ctx, other.id(), durations_s, compute)
         },
+    }
+}
+
+/// The outcome of a mission that ended in `state` with what the context
+/// recorded and nothing else (no fault, no launch, exit [`EXIT_FAULT`]):
+/// what each ending fills in.
+fn bare_outcome(
+    ctx: &Ctx,
+    state: StateId,
+    durations_s: Vec<(StateId, f64)>,
+    compute: Vec<(StateId, ComputeCost)>,
+) -> Outcome {
+    Outcome {
+        state,
+        custody: ctx.custody,
+        fault: None,
+        abort: None,
+        durations_s,
+        compute,
+        repositions: ctx.repositions.clone(),
+        last_looks: ctx.last_looks.clone(),
+        hover: None,
+        launch_xyz_m: None,
+        launch_yaw_rad: None,
+        predicted_dip_m: None,
+        video_frames: None,
+        video_bytes: None,
+        exit_code: EXIT_FAULT,
+        hold: None,
     }
 }
 
@@ -351,14 +355,6 @@ fn done_outcome(
     let launch = done.launch.as_ref();
     let pose = launch.map(|l| l.plan.candidate.world_from_mav);
     Outcome {
-        state: StateId::Done,
-        custody: ctx.custody,
-        fault: None,
-        abort: None,
-        durations_s,
-        compute,
-        repositions: ctx.repositions.clone(),
-        last_looks: ctx.last_looks.clone(),
         hover: done.hover,
         launch_xyz_m: pose.map(|p| {
             let t = p.translation.vector;
@@ -370,6 +366,7 @@ fn done_outcome(
         video_bytes: done.video.map(|v| v.bytes),
         exit_code: EXIT_DONE,
         hold: hold_reason(ctx.custody, done.hold, StateId::Done),
+        ..bare_outcome(ctx, StateId::Done, durations_s, compute)
     }
 }
 
@@ -495,7 +492,7 @@ async fn ladder_motion(
     let interrupted = {
         let work = async {
             match action {
-                SafeAction::ReturnToDock => return_to_dock(ctx).await.err(),
+                SafeAction::ReturnToDock => return_to_dock(ctx).await.err().map(|e| e.to_string()),
                 _ => retract_in_ladder(ctx).await,
             }
         };
@@ -526,24 +523,6 @@ async fn ladder_motion(
             ctx.note(format!("{what} failed: {why}"), json!({}));
             Some(format!("{what} failed: {why}"))
         }
-    }
-}
-
-/// The ladder's retract: only with the gripper known empty (a released MAV
-/// must have landed first); what it leaves for a person, if anything.
-async fn retract_in_ladder(ctx: &mut Ctx) -> Option<String> {
-    match ctx.custody {
-        Custody::Docked | Custody::Landed => {}
-        c => {
-            return Some(format!(
-                "the arm was not retracted: the MAV is {c}, not known to be clear of the gripper"
-            ));
-        }
-    }
-    match retract(ctx).await {
-        Ok(Retracted::AtRest | Retracted::Moved) => None,
-        Ok(Retracted::Stays(why)) => Some(why),
-        Err(fault) => Some(fault.to_string()),
     }
 }
 
@@ -602,56 +581,6 @@ async fn beating<T>(work: impl Future<Output = T>, heartbeat: &Heartbeat) -> T {
             r = &mut work => return r,
             _ = pulse.tick() => heartbeat.beat(),
         }
-    }
-}
-
-/// Carries the gripped MAV back along a planned path to above its dock,
-/// down into it, opens, backs out: the mission's `return_to_dock`.
-async fn return_to_dock(ctx: &mut Ctx) -> Result<(), String> {
-    use super::states::{arm_joints, checker, execute, planner_params, straight, to_hal};
-    use crate::site::{DockPlate, Tool};
-    let (Some(site), Some(map), Some(j)) = (
-        ctx.recovery.site.clone(),
-        ctx.recovery.map.clone(),
-        ctx.recovery.pick_up,
-    ) else {
-        return Err("no pick-up was planned, so no way back is known".into());
-    };
-    let attached = checker(ctx, &site, &map, Tool::ClosedWithMav, DockPlate::Included)
-        .await
-        .map_err(|f| f.to_string())?;
-    let q = arm_joints(ctx).await.map_err(|f| f.to_string())?;
-    let params = planner_params(ctx);
-    let path = ctx
-        .compute("plan the way back to the dock", move |cancel| {
-            crate::planning::plan(&attached, &q, &[j.lift], &params, Some(cancel))
-        })
-        .await
-        .map_err(|f| f.to_string())?
-        .map_err(|e| format!("no path back above the dock: {e}"))?;
-    let back = to_hal(ctx, "time the way back", &path.trajectory).map_err(|f| f.to_string())?;
-    execute(ctx, &back, "carry the MAV back above its dock")
-        .await
-        .map_err(|f| f.to_string())?;
-    let down = straight(ctx, &[j.lift, j.grasp]).map_err(|f| f.to_string())?;
-    execute(ctx, &down, "set the MAV on its dock")
-        .await
-        .map_err(|f| f.to_string())?;
-    ctx.call(mavlaunch_hal::Device::Gripper, "open (at the dock)", |d| {
-        d.gripper.open()
-    })
-    .await
-    .map_err(|f| f.to_string())?;
-    ctx.set_custody(Custody::Docked);
-    let out = straight(ctx, &[j.grasp, j.pregrasp]).map_err(|f| f.to_string())?;
-    execute(ctx, &out, "back out of the dock")
-        .await
-        .map_err(|f| f.to_string())?;
-    // Then home: the gripper is empty now.
-    match retract(ctx).await {
-        Ok(Retracted::AtRest | Retracted::Moved) => Ok(()),
-        Ok(Retracted::Stays(why)) => Err(why),
-        Err(f) => Err(f.to_string()),
     }
 }
 

@@ -17,7 +17,7 @@ use mavlaunch_hal::models::kinematics::Joints;
 use nalgebra::Point3;
 use serde_json::json;
 
-use super::{ExecuteLaunchNext, LaunchChoice, Release, arm_joints, at_joints, execute, to_hal};
+use super::{ExecuteLaunchNext, LaunchChoice, Release};
 use crate::config::CameraBackend;
 use crate::launch::last_look::{self, LookPoint};
 use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, search, verify_launch};
@@ -25,6 +25,7 @@ use crate::map::OccupancyMap;
 use crate::site::MapCoverage;
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault};
+use crate::supervisor::motion::{arm_joints, at_joints, execute, to_hal};
 
 /// Carries the MAV along ξref to the launch pose.
 #[derive(Debug)]
@@ -433,36 +434,51 @@ impl ExecuteLaunch {
         ctx: &mut Ctx,
         map: Arc<OccupancyMap>,
         q: Joints,
-    ) -> Result<Result<(LaunchSetup, LaunchPlan), String>, Fault> {
+    ) -> Result<Result<(LaunchSetup, LaunchPlan), ReplanError>, Fault> {
         let site = self.choice.site.clone();
         let seed = ctx.seed;
         ctx.compute("plan the launch again", move |cancel| {
             let env = site
                 .environment(&map, MapCoverage::LaunchRegion)
-                .map_err(|e| format!("no collision model in the new map: {e}"))?;
-            let mut setup = LaunchSetup::in_environment(&site, env, Some(q))
-                .map_err(|e| format!("no launch from where the arm stands: {e}"))?;
+                .map_err(ReplanError::Model)?;
+            let mut setup =
+                LaunchSetup::in_environment(&site, env, Some(q)).map_err(ReplanError::Start)?;
             setup.planner.rrt.seed = seed;
             let found = search(&setup.problem(), false, Some(cancel)).found;
             let plan = match found {
                 Ok(plan) => plan,
                 Err(LaunchError::NoFeasibleLaunch { examined, rejected }) => {
-                    return Err(format!(
-                        "no feasible launch from where the arm stands among {examined} candidates ({rejected})"
-                    ));
+                    return Err(ReplanError::NoFeasibleLaunch { examined, rejected });
                 }
-                Err(e @ LaunchError::Cancelled { .. }) => return Err(e.to_string()),
+                Err(e @ LaunchError::Cancelled { .. }) => return Err(ReplanError::Cancelled(e)),
             };
             let unknown = site.unknown_rule(MapCoverage::LaunchRegion);
             let verdict = verify_launch(&setup, &map, &unknown, &plan);
             if !verdict.free {
-                return Err(format!(
-                    "the second opinion refuses the new launch: {}",
-                    verdict.first_hit.unwrap_or_default()
-                ));
+                return Err(ReplanError::Refused(verdict.first_hit.unwrap_or_default()));
             }
             Ok((setup, plan))
         })
         .await
     }
+}
+
+/// Why the launch could not be planned again after the last look.
+#[derive(Debug, thiserror::Error)]
+enum ReplanError {
+    #[error("no collision model in the new map: {0}")]
+    Model(crate::site::SiteError),
+    #[error("no launch from where the arm stands: {0}")]
+    Start(crate::launch::LaunchSetupError),
+    #[error(
+        "no feasible launch from where the arm stands among {examined} candidates ({rejected})"
+    )]
+    NoFeasibleLaunch {
+        examined: usize,
+        rejected: crate::launch::RejectionCounts,
+    },
+    #[error("{0}")]
+    Cancelled(LaunchError),
+    #[error("the second opinion refuses the new launch: {0}")]
+    Refused(String),
 }

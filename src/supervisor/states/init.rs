@@ -5,9 +5,10 @@ use mavlaunch_hal::Device;
 use mavlaunch_hal::device::SafetyStatus;
 use serde_json::json;
 
-use super::{InitNext, Navigate, at_joints, rest_joints};
+use super::{InitNext, Navigate};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault};
+use crate::supervisor::motion::{at_joints, rest_joints};
 
 /// Preflight: devices linked, arm at rest and not stopped, gripper active,
 /// MAV docked with enough battery.

@@ -20,7 +20,7 @@ impl Navigate {
             .await
             .map_err(|e| ctx.device_fault("drive to the site", 1, &e))?;
         let site = Site::new(ctx.carrier.clone(), ctx.mission.clone(), reached)
-            .with_rest_joints(super::rest_joints(ctx));
+            .with_rest_joints(crate::supervisor::motion::rest_joints(ctx));
         ctx.recovery.site = Some(site.clone());
         Ok(NavigateNext::Reconstruct(Reconstruct { site, map: None }))
     }

@@ -8,15 +8,13 @@ use mavlaunch_hal::Device;
 use mavlaunch_hal::device::GraspOutcome;
 use serde_json::json;
 
-use super::{
-    ExecuteLaunch, LaunchChoice, PickUpNext, checker, execute, plan_path, rest_joints, straight,
-    to_hal,
-};
+use super::{ExecuteLaunch, LaunchChoice, PickUpNext};
 use crate::map::OccupancyMap;
 use crate::site::{DockPlate, Tool};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault};
 use crate::supervisor::custody::Custody;
+use crate::supervisor::motion::{checker, execute, plan_path, rest_joints, straight, to_hal};
 
 /// Takes the MAV from its dock.
 #[derive(Debug)]

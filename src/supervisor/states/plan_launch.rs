@@ -5,13 +5,13 @@ use std::sync::Arc;
 
 use serde_json::json;
 
-use super::{Aborted, PickUp, PlanLaunchNext, Reposition, rest_joints};
+use super::{Aborted, PickUp, PlanLaunchNext, Reposition};
 use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, search};
 use crate::map::OccupancyMap;
 use crate::site::{DockPlate, MapCoverage, Site, Tool};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault, error_chain};
-use crate::supervisor::motion::{self, MotionError, PickUpJoints};
+use crate::supervisor::motion::{self, MotionError, PickUpJoints, rest_joints};
 use crate::supervisor::products::{LaunchProducts, Product};
 
 use super::reconstruct::MappingReport;

@@ -10,14 +10,13 @@ use mavlaunch_hal::Device;
 use nalgebra::Point3;
 use serde_json::json;
 
-use super::{
-    PlanLaunch, ReconstructNext, at_joints, checker, move_arm, planner_params, rest_joints,
-};
+use super::{PlanLaunch, ReconstructNext};
 use crate::map::OccupancyMap;
 use crate::planning::{ViewpointRequest, plan_viewpoints, unknown_in_view};
 use crate::site::{DockPlate, Site, Tool};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault};
+use crate::supervisor::motion::{at_joints, checker, move_arm, planner_params, rest_joints};
 
 /// Depth camera captures tried per viewpoint.
 const CAPTURE_ATTEMPTS: u32 = 3;

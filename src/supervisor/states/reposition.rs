@@ -10,11 +10,12 @@ use serde::Serialize;
 use serde_json::json;
 
 use super::navigate::{arrival_error, drive_once, send_again, within_tolerance};
-use super::{Aborted, Reconstruct, RepositionNext, rest_joints};
+use super::{Aborted, Reconstruct, RepositionNext};
 use crate::map::OccupancyMap;
 use crate::site::{Site, nominal_world_from_base};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault};
+use crate::supervisor::motion::rest_joints;
 use crate::supervisor::reposition::{
     BasePoseReport, BasePoseRequest, offers_launch, search_base_pose,
 };

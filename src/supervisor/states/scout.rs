@@ -8,7 +8,7 @@ use serde_json::json;
 use super::{Done, HoverReport, LaunchChoice, ScoutNext};
 use crate::supervisor::context::{Ctx, Fault};
 use crate::supervisor::custody::Custody;
-use crate::supervisor::retract::{Retracted, retract};
+use crate::supervisor::motion::{Retracted, retract};
 
 /// The scouting flight: waypoints, video, then land.
 #[derive(Debug)]

@@ -9,10 +9,11 @@
 use mavlaunch_hal::models::kinematics::Joints;
 use serde_json::json;
 
-use super::context::{Ctx, Fault};
-use super::states::{arm_joints, at_joints, checker, execute, planner_params, rest_joints, to_hal};
+use super::{arm_joints, at_joints, checker, execute, planner_params, rest_joints, to_hal};
 use crate::planning::plan_from_contact;
 use crate::site::{DockPlate, Tool};
+use crate::supervisor::context::{Ctx, Fault};
+use crate::supervisor::custody::Custody;
 
 /// How a retract ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -114,5 +115,23 @@ pub async fn retract(ctx: &mut Ctx) -> Result<Retracted, Fault> {
             ctx.note(why.clone(), json!({}));
             Ok(Retracted::Stays(why))
         }
+    }
+}
+
+/// The ladder's retract: only with the gripper known empty (a released MAV
+/// must have landed first); what it leaves for a person, if anything.
+pub async fn retract_in_ladder(ctx: &mut Ctx) -> Option<String> {
+    match ctx.custody {
+        Custody::Docked | Custody::Landed => {}
+        c => {
+            return Some(format!(
+                "the arm was not retracted: the MAV is {c}, not known to be clear of the gripper"
+            ));
+        }
+    }
+    match retract(ctx).await {
+        Ok(Retracted::AtRest | Retracted::Moved) => None,
+        Ok(Retracted::Stays(why)) => Some(why),
+        Err(fault) => Some(fault.to_string()),
     }
 }
