@@ -72,7 +72,10 @@ pub enum SimConfigError {
     #[error("the MAV ({width_m} m wide) does not fit the gripper's {stroke_m} m stroke")]
     MavTooWide { width_m: f64, stroke_m: f64 },
     #[error("fault {index}: {reason}")]
-    Fault { index: usize, reason: String },
+    Fault {
+        index: usize,
+        reason: FaultSpecError,
+    },
 }
 
 fn positive(what: &'static str, value: f64) -> Result<(), SimConfigError> {
@@ -105,37 +108,56 @@ fn fraction(what: &'static str, value: f64) -> Result<(), SimConfigError> {
     }
 }
 
+/// Why a fault spec is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FaultSpecError {
+    #[error("the simulated {device} has no call `{call}`")]
+    NoSuchCall { device: Device, call: String },
+    #[error("nth counts from 1")]
+    NthFromOne,
+    #[error("a timeout after {after_s} s")]
+    Timeout { after_s: f64 },
+    #[error("a protective stop needs the arm's execute or move_to_named and a fraction in [0, 1]")]
+    ProtectiveStop,
+    #[error("a grasp miss needs the gripper's close")]
+    GraspMiss,
+    #[error("a slip needs the gripper's grip_status")]
+    Slip,
+    #[error("a dropped frame needs the camera's capture")]
+    DropFrame,
+}
+
 /// Checks one fault spec: a known call, `nth` ≥ 1, sane parameters, an
 /// effect that fits the device.
-pub fn check_fault(spec: &FaultSpec) -> Result<(), String> {
+pub fn check_fault(spec: &FaultSpec) -> Result<(), FaultSpecError> {
     if !faults::known_calls(spec.device).contains(&spec.call.as_str()) {
-        return Err(format!(
-            "the simulated {} has no call `{}`",
-            spec.device, spec.call
-        ));
+        return Err(FaultSpecError::NoSuchCall {
+            device: spec.device,
+            call: spec.call.clone(),
+        });
     }
     if spec.nth == 0 {
-        return Err("nth counts from 1".into());
+        return Err(FaultSpecError::NthFromOne);
     }
     match spec.effect {
         FaultEffect::Timeout { after_s } if !(after_s.is_finite() && after_s >= 0.0) => {
-            Err(format!("a timeout after {after_s} s"))
+            Err(FaultSpecError::Timeout { after_s })
         }
         FaultEffect::ProtectiveStop { at_fraction }
             if !(spec.device == Device::Arm
                 && (spec.call == "execute" || spec.call == "move_to_named")
                 && (0.0..=1.0).contains(&at_fraction)) =>
         {
-            Err("a protective stop needs the arm's execute or move_to_named and a fraction in [0, 1]".into())
+            Err(FaultSpecError::ProtectiveStop)
         }
         FaultEffect::GraspMiss if !(spec.device == Device::Gripper && spec.call == "close") => {
-            Err("a grasp miss needs the gripper's close".into())
+            Err(FaultSpecError::GraspMiss)
         }
         FaultEffect::Slip if !(spec.device == Device::Gripper && spec.call == "grip_status") => {
-            Err("a slip needs the gripper's grip_status".into())
+            Err(FaultSpecError::Slip)
         }
         FaultEffect::DropFrame if !(spec.device == Device::Camera && spec.call == "capture") => {
-            Err("a dropped frame needs the camera's capture".into())
+            Err(FaultSpecError::DropFrame)
         }
         _ => Ok(()),
     }
