@@ -418,6 +418,7 @@ fn unreachable_fault(error: String) -> mavlaunch::supervisor::context::Fault {
         state_path: "bench".into(),
         action: "execute".into(),
         attempt: 1,
+        kind: None,
         chain: vec!["the benchmark's work failed".into(), error],
     }
 }

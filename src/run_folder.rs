@@ -442,7 +442,7 @@ pub fn summary(
         "final_custody": outcome.custody,
         "exit_code": outcome.exit_code,
         "hold": outcome.hold,
-        "fault": outcome.fault.as_ref().map(|f| json!({ "cause": f.cause, "state_path": f.state_path, "action": f.action, "attempt": f.attempt, "chain": f.chain })),
+        "fault": outcome.fault.as_ref().map(|f| json!({ "cause": f.cause, "state_path": f.state_path, "action": f.action, "attempt": f.attempt, "kind": f.kind, "chain": f.chain })),
         "abort": outcome.abort,
         "durations_s": outcome.durations_s.iter().zip(&outcome.compute).map(|((s, d), (_, c))| json!({ "state": s, "seconds": d, "compute_cpu_s": c.cpu_s, "compute_wall_s": c.wall_s })).collect::<Vec<_>>(),
         "custody_history": custody,

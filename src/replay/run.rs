@@ -114,6 +114,11 @@ pub fn comparable(mut event: Value) -> Value {
         if o.get("kind").and_then(Value::as_str) == Some("transition") {
             o.remove("duration_s");
         }
+        // Older builds did not write a fault's `error_kind`; the error's
+        // text, compared, names the kind already.
+        if o.get("kind").and_then(Value::as_str) == Some("fault") {
+            o.remove("error_kind");
+        }
     }
     event
 }

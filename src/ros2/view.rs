@@ -380,6 +380,7 @@ mod tests {
             cause: AbortCause::DeviceFault { arm_stopped: false },
             action: "grasp".into(),
             attempt: 1,
+            error_kind: None,
             error: "timeout".into(),
         }));
         assert_eq!(v.devices()[2].health, Health::Error);

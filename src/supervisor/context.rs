@@ -17,6 +17,8 @@ use tokio::sync::{mpsc, watch};
 use super::abort::AbortCause;
 use super::custody::Custody;
 use super::events::{EventKind, GRIPPER, Recorder, SENT};
+use super::fault::device_fault_at;
+pub use super::fault::{Fault, error_chain, error_kind};
 use super::graph::StateId;
 use super::motion::PickUpJoints;
 use super::products::{Discard, ProductSink};
@@ -49,41 +51,6 @@ pub struct Status {
     /// Progress of the current step in [0, 1], when it has one.
     pub progress: Option<f64>,
     pub last_fault: Option<String>,
-}
-
-/// A fault with its provenance: where, doing what, which attempt, and the
-/// error chain.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Fault {
-    pub cause: AbortCause,
-    pub state_path: String,
-    pub action: String,
-    pub attempt: u32,
-    pub chain: Vec<String>,
-}
-
-impl std::fmt::Display for Fault {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}: {}", self.state_path, self.action)?;
-        if self.attempt > 1 {
-            write!(f, " (attempt {})", self.attempt)?;
-        }
-        for c in &self.chain {
-            write!(f, ": {c}")?;
-        }
-        Ok(())
-    }
-}
-
-/// The error chain of `e`, outermost first.
-pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> Vec<String> {
-    let mut chain = vec![e.to_string()];
-    let mut source = e.source();
-    while let Some(s) = source {
-        chain.push(s.to_string());
-        source = s.source();
-    }
-    chain
 }
 
 /// [`Ctx::set_custody`] on the context's fields, for a state that holds a
@@ -142,25 +109,6 @@ async fn recorded<T>(
         },
     );
     r
-}
-
-/// A device error as a fault at `state_path`: an arm that reports a fault
-/// is stopped by its own safety system.
-fn device_fault_at(
-    state_path: String,
-    action: String,
-    attempt: u32,
-    e: &mavlaunch_hal::Error,
-) -> Fault {
-    let arm_stopped =
-        e.device() == mavlaunch_hal::Device::Arm && e.kind() == mavlaunch_hal::ErrorKind::Fault;
-    Fault {
-        cause: AbortCause::DeviceFault { arm_stopped },
-        state_path,
-        action,
-        attempt,
-        chain: error_chain(e),
-    }
 }
 
 /// What the abort ladder needs to move the arm safely once the state that
@@ -550,7 +498,22 @@ impl Ctx {
             state_path: self.state_path(),
             action: action.into(),
             attempt,
+            kind: None,
             chain,
+        }
+    }
+
+    /// A fault of `cause` at the current state path for the error `e`: its
+    /// chain, and the kind of the device error in it, if one is.
+    pub fn error_fault(
+        &self,
+        cause: AbortCause,
+        action: impl Into<String>,
+        e: &(dyn std::error::Error + 'static),
+    ) -> Fault {
+        Fault {
+            kind: error_kind(e),
+            ..self.fault(cause, action, 1, error_chain(e))
         }
     }
 

@@ -63,6 +63,12 @@ pub enum EventKind {
         cause: AbortCause,
         action: String,
         attempt: u32,
+        /// The kind of the device error behind the fault (`"timeout"`),
+        /// when a device's error caused it: [`crate::supervisor::fault::Fault::kind`].
+        /// Not `kind`, which names the event's own kind; absent in records
+        /// older builds wrote.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        error_kind: Option<mavlaunch_hal::ErrorKind>,
         error: String,
     },
     /// The abort ladder's plan: its actions as an operator reads them.
@@ -254,5 +260,53 @@ impl Recorder {
 
     pub fn write_error(&self) -> Option<&str> {
         self.write_error.as_deref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fault_record_of_an_older_build_reads_without_its_error_kind() {
+        let old = r#"{"t_s":23.1,"state":"Release/Open","kind":"fault","cause":{"device_fault":{"arm_stopped":false}},"action":"open the gripper at release","attempt":1,"error":"gripper: timeout: open"}"#;
+        let event: Event = serde_json::from_str(old).unwrap();
+        let EventKind::Fault {
+            error_kind, error, ..
+        } = &event.what
+        else {
+            panic!("not a fault: {event:?}");
+        };
+        assert_eq!(*error_kind, None);
+        assert_eq!(error, "gripper: timeout: open");
+        // Written back, it is what it was: no kind is made up.
+        let back: Value = serde_json::to_value(&event).unwrap();
+        assert_eq!(back, serde_json::from_str::<Value>(old).unwrap());
+    }
+
+    #[test]
+    fn a_fault_record_carries_its_error_kind_beside_its_own_kind() {
+        let event = Event {
+            t_s: 1.0,
+            state: "Navigate".into(),
+            what: EventKind::Fault {
+                cause: AbortCause::DeviceFault { arm_stopped: false },
+                action: "drive".into(),
+                attempt: 1,
+                error_kind: Some(mavlaunch_hal::ErrorKind::Timeout),
+                error: "base: timeout: drive".into(),
+            },
+        };
+        let v = serde_json::to_value(&event).unwrap();
+        assert_eq!(v["kind"], "fault");
+        assert_eq!(v["error_kind"], "timeout");
+        let read: Event = serde_json::from_value(v).unwrap();
+        assert!(matches!(
+            read.what,
+            EventKind::Fault {
+                error_kind: Some(mavlaunch_hal::ErrorKind::Timeout),
+                ..
+            }
+        ));
     }
 }

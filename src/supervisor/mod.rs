@@ -12,6 +12,7 @@ pub use custody::Custody;
 pub use graph::{StateId, mermaid};
 pub mod context;
 pub mod events;
+pub mod fault;
 pub mod motion;
 pub mod poll_time;
 pub mod products;

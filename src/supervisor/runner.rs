@@ -151,6 +151,7 @@ fn interrupt_fault(ctx: &mut Ctx, interrupt: Interrupt, id: StateId, timeout: Du
         cause: fault.cause,
         action: fault.action.clone(),
         attempt: fault.attempt,
+        error_kind: fault.kind,
         error: fault.chain.join(": "),
     });
     fault

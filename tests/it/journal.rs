@@ -69,6 +69,7 @@ fn events() -> Vec<Event> {
                 cause: AbortCause::DeviceFault { arm_stopped: false },
                 action: "retry".into(),
                 attempt: 2,
+                error_kind: None,
                 error: "timeout".into(),
             },
         ),

@@ -476,6 +476,11 @@ async fn a_failed_open_at_the_release_cuts_the_motors() {
     assert_eq!(r.outcome.state, StateId::Aborted);
     let fault = r.outcome.fault.as_ref().unwrap();
     assert!(fault.state_path.starts_with("Release"), "{fault:?}");
+    assert_eq!(
+        fault.kind,
+        Some(mavlaunch_hal::ErrorKind::Timeout),
+        "{fault:?}"
+    );
     let history = r.custody_history();
     assert_eq!(
         history[history.len() - 2..],
@@ -495,6 +500,51 @@ async fn a_failed_open_at_the_release_cuts_the_motors() {
     assert!(r.tello_ran("takeoff"));
     assert!(r.tello_ran("emergency"), "{:?}", r.tello);
     assert!(!r.tello_ran("land"), "{:?}", r.tello);
+}
+
+/// A device's timeout keeps its kind up to the run folder: the fault in
+/// `summary.json` and the fault event in `events.jsonl` say `timeout`
+/// beside the error's text.
+#[tokio::test(start_paused = true)]
+async fn a_device_timeout_is_a_fault_of_kind_timeout_in_the_summary() {
+    let (mut carrier, mission) = lab();
+    // The gripper's second open is the release's.
+    carrier.sim.faults.push(FaultSpec {
+        device: Device::Gripper,
+        call: "open".into(),
+        nth: 2,
+        effect: FaultEffect::Timeout { after_s: 1.0 },
+    });
+    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let outcome = mavlaunch::local_run::run_local(carrier, mission, scene, &out, 1, |_, _| {})
+        .await
+        .unwrap();
+    assert_eq!(outcome.state, StateId::Aborted);
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let fault = &summary["fault"];
+    assert_eq!(fault["kind"], "timeout", "{fault}");
+    assert!(
+        fault["state_path"].as_str().unwrap().starts_with("Release"),
+        "{fault}"
+    );
+    assert!(
+        fault["chain"][0]
+            .as_str()
+            .unwrap()
+            .contains("gripper: timeout"),
+        "{fault}"
+    );
+    let events = std::fs::read_to_string(out.join("events.jsonl")).unwrap();
+    let faults: Vec<serde_json::Value> = events
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["kind"] == "fault")
+        .collect();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["error_kind"], "timeout", "{}", faults[0]);
 }
 
 #[tokio::test(start_paused = true)]

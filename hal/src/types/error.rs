@@ -25,8 +25,10 @@ impl fmt::Display for Device {
     }
 }
 
-/// What went wrong, as far as the supervisor's decisions go.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// What went wrong, as far as the supervisor's decisions go. Serialized
+/// by its lower-case name (`"timeout"`), as [`fmt::Display`] writes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum ErrorKind {
     /// The device did not answer or finish in time. The outcome of the
     /// command may be unknown.
@@ -130,5 +132,20 @@ mod tests {
         assert_eq!(e.kind(), ErrorKind::Disconnected);
         let source = std::error::Error::source(&e).map(|s| s.to_string());
         assert_eq!(source.as_deref(), Some("refused"));
+    }
+
+    #[test]
+    fn kinds_serialize_by_the_names_display_writes() {
+        for kind in [
+            ErrorKind::Timeout,
+            ErrorKind::Disconnected,
+            ErrorKind::Rejected,
+            ErrorKind::Fault,
+            ErrorKind::Cancelled,
+        ] {
+            let json = serde_json::to_string(&kind).unwrap();
+            assert_eq!(json, format!("\"{kind}\""));
+            assert_eq!(serde_json::from_str::<ErrorKind>(&json).unwrap(), kind);
+        }
     }
 }

@@ -10,7 +10,7 @@ use crate::launch::{LaunchError, LaunchPlan, LaunchSetup, search};
 use crate::map::OccupancyMap;
 use crate::site::{DockPlate, MapCoverage, Site, Tool};
 use crate::supervisor::abort::AbortCause;
-use crate::supervisor::context::{Ctx, Fault, error_chain};
+use crate::supervisor::context::{Ctx, Fault};
 use crate::supervisor::motion::{self, MotionError, PickUpJoints, rest_joints};
 use crate::supervisor::products::{LaunchProducts, Product};
 
@@ -114,12 +114,7 @@ impl PlanLaunch {
             })
             .await?;
         let (setup, searched, setup_s, search_s) = searched.map_err(|e| {
-            ctx.fault(
-                AbortCause::NoFeasibleLaunch,
-                "set up the launch search",
-                1,
-                error_chain(&e),
-            )
+            ctx.error_fault(AbortCause::NoFeasibleLaunch, "set up the launch search", &e)
         })?;
         let crate::launch::Search {
             found,
