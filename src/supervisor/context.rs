@@ -232,6 +232,8 @@ impl Ctx {
     /// telemetry as it comes (from a task of the tape's own).
     pub fn with_tape(mut self, tape: crate::recording::Tape) -> Self {
         if tape.is_on() {
+            // False once the recording ended, which its own report says:
+            // the run goes on without it.
             let _ = tape.send(crate::recording::Sample::Setup {
                 carrier: self.carrier.clone(),
                 mission: self.mission.name.clone(),

@@ -235,6 +235,8 @@ impl Recorder {
             }
         }
         if self.tape.is_on() {
+            // False once the recording ended, which its own report says:
+            // the run goes on without it.
             let _ = self
                 .tape
                 .send(crate::recording::Sample::Event(event.clone()));

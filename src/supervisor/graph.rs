@@ -143,6 +143,7 @@ pub fn substep_branches(state: StateId) -> &'static [(&'static str, &'static str
 /// also abort (operator, timeout, device fault) into the abort ladder.
 pub fn mermaid(transitions: &[(StateId, &[StateId])]) -> String {
     let mut out = String::from("stateDiagram-v2\n    [*] --> Init\n");
+    // Each `writeln!` below writes to a `String`, which cannot fail.
     for (from, tos) in transitions {
         let steps = substeps(*from);
         if !steps.is_empty() {

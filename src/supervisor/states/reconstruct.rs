@@ -277,6 +277,8 @@ impl Reconstruct {
                     );
                     if tape.is_on() {
                         // The frame as captured, in the camera's frame.
+                        // False once the recording ended, which its own
+                        // report says: the run goes on without it.
                         let _ = tape.send(crate::recording::Sample::Scan {
                             t_s: captured_s,
                             points_in_camera: cloud.points,
