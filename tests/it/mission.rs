@@ -456,6 +456,16 @@ async fn a_protective_stop_while_carrying_holds_the_mav() {
     assert!(!r.tello_ran("takeoff"));
 }
 
+/// The gripper's `nth` open times out after a second.
+fn open_times_out(nth: u32) -> FaultSpec {
+    FaultSpec {
+        device: Device::Gripper,
+        call: "open".into(),
+        nth,
+        effect: FaultEffect::Timeout { after_s: 1.0 },
+    }
+}
+
 /// The gripper's open at the release fails and the fingers stay round the
 /// MAV, its motors already spinning: it is gripped, so the abort cuts the
 /// motors (and never lands a drone that is still in the hand).
@@ -466,12 +476,7 @@ async fn a_failed_open_at_the_release_cuts_the_motors() {
     // The release's open is the last open of a clean run.
     let clean = run(c, m, None).await;
     let opens = clean.count(Device::Gripper, "open") as u32;
-    carrier.sim.faults.push(FaultSpec {
-        device: Device::Gripper,
-        call: "open".into(),
-        nth: opens,
-        effect: FaultEffect::Timeout { after_s: 1.0 },
-    });
+    carrier.sim.faults.push(open_times_out(opens));
     let r = run(carrier, mission, None).await;
     assert_eq!(r.outcome.state, StateId::Aborted);
     let fault = r.outcome.fault.as_ref().unwrap();
@@ -509,12 +514,7 @@ async fn a_failed_open_at_the_release_cuts_the_motors() {
 async fn a_device_timeout_is_a_fault_of_kind_timeout_in_the_summary() {
     let (mut carrier, mission) = lab();
     // The gripper's second open is the release's.
-    carrier.sim.faults.push(FaultSpec {
-        device: Device::Gripper,
-        call: "open".into(),
-        nth: 2,
-        effect: FaultEffect::Timeout { after_s: 1.0 },
-    });
+    carrier.sim.faults.push(open_times_out(2));
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
