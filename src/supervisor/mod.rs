@@ -12,14 +12,16 @@ pub use custody::Custody;
 pub use graph::{StateId, mermaid};
 pub mod context;
 pub mod events;
+pub mod fault;
 pub mod motion;
 pub mod poll_time;
 pub mod products;
 pub mod reposition;
-pub mod retract;
 pub mod runner;
 pub mod runtime;
 pub mod states;
 pub mod tape;
 
+// By its old path too: the daemon releases holds through it.
+pub use motion::retract;
 pub use runner::{Interrupt, Outcome, guarded, run_mission};

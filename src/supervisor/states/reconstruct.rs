@@ -10,14 +10,13 @@ use mavlaunch_hal::Device;
 use nalgebra::Point3;
 use serde_json::json;
 
-use super::{
-    PlanLaunch, ReconstructNext, at_joints, checker, move_arm, planner_params, rest_joints,
-};
+use super::{PlanLaunch, ReconstructNext};
 use crate::map::OccupancyMap;
 use crate::planning::{ViewpointRequest, plan_viewpoints, unknown_in_view};
 use crate::site::{DockPlate, Site, Tool};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault};
+use crate::supervisor::motion::{at_joints, checker, move_arm, planner_params, rest_joints};
 
 /// Depth camera captures tried per viewpoint.
 const CAPTURE_ATTEMPTS: u32 = 3;
@@ -278,6 +277,8 @@ impl Reconstruct {
                     );
                     if tape.is_on() {
                         // The frame as captured, in the camera's frame.
+                        // False once the recording ended, which its own
+                        // report says: the run goes on without it.
                         let _ = tape.send(crate::supervisor::tape::Sample::Scan {
                             t_s: captured_s,
                             points_in_camera: cloud.points,
