@@ -400,8 +400,8 @@ fn the_takeoff_keys_default_to_the_takeoff_model() {
     assert_eq!(mav, crate::config::MavConfig::builtin());
     assert_eq!(
         (
-            mav.thrust_time_constant_s,
-            mav.thrust_delay_s,
+            mav.thrust_time_constant_secs,
+            mav.thrust_delay_secs,
             mav.thrust_to_weight
         ),
         (0.07, 0.15, 1.8)
@@ -435,8 +435,8 @@ guard_margin_m = 0
     let m = &c.mav;
     assert_eq!(
         (
-            m.thrust_time_constant_s,
-            m.thrust_delay_s,
+            m.thrust_time_constant_secs,
+            m.thrust_delay_secs,
             m.thrust_to_weight
         ),
         (0.1, 0.0, 2.5)
@@ -475,7 +475,7 @@ fn the_takeoff_s_old_seconds_keys_load_with_a_warning() {
     );
     assert_eq!(old, new);
     assert_eq!(
-        new.map(|c| (c.mav.thrust_time_constant_s, c.mav.thrust_delay_s)),
+        new.map(|c| (c.mav.thrust_time_constant_secs, c.mav.thrust_delay_secs)),
         Ok((0.1, 0.2))
     );
     assert_eq!(none, "");

@@ -49,16 +49,16 @@ pub struct MavConfig {
     pub size_m: Vector3<f64>,
     pub mass_kg: f64,
     /// The thrust's first-order time constant `τ_T`, in seconds.
-    pub thrust_time_constant_s: f64,
+    pub thrust_time_constant_secs: f64,
     /// From release (and the takeoff command) to the first thrust, in
     /// seconds; the MAV falls freely meanwhile.
-    pub thrust_delay_s: f64,
+    pub thrust_delay_secs: f64,
     /// Largest thrust over weight (above 1).
     pub thrust_to_weight: f64,
     /// The altitude hold's proportional gain, in 1/s².
     pub altitude_kp_per_s2: f64,
     /// The altitude hold's derivative gain, in 1/s; above
-    /// `thrust_time_constant_s · altitude_kp_per_s2` (stability).
+    /// `thrust_time_constant_secs · altitude_kp_per_s2` (stability).
     pub altitude_kd_per_s: f64,
     /// Horizontal drift allowed for during the takeoff, in metres.
     pub drift_margin_m: f64,
@@ -83,8 +83,8 @@ impl MavConfig {
             base_from_dock: pose_from_xyz_rpy_deg([-0.25, 0.0, 0.47], [0.0, 0.0, 90.0]),
             size_m: Vector3::new(0.098, 0.0925, 0.041),
             mass_kg: 0.080,
-            thrust_time_constant_s: takeoff.thrust_time_constant_s,
-            thrust_delay_s: takeoff.thrust_delay_s,
+            thrust_time_constant_secs: takeoff.thrust_time_constant_s,
+            thrust_delay_secs: takeoff.thrust_delay_s,
             thrust_to_weight: takeoff.thrust_to_weight,
             altitude_kp_per_s2: takeoff.kp_per_s2,
             altitude_kd_per_s: takeoff.kd_per_s,
@@ -100,8 +100,8 @@ impl MavConfig {
     /// always pass [`TakeoffParams::validate`].
     pub fn takeoff_params(&self) -> TakeoffParams {
         TakeoffParams {
-            thrust_time_constant_s: self.thrust_time_constant_s,
-            thrust_delay_s: self.thrust_delay_s,
+            thrust_time_constant_s: self.thrust_time_constant_secs,
+            thrust_delay_s: self.thrust_delay_secs,
             thrust_to_weight: self.thrust_to_weight,
             kp_per_s2: self.altitude_kp_per_s2,
             kd_per_s: self.altitude_kd_per_s,
@@ -161,10 +161,10 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
     let mut positive = |key: &str, value: Option<f64>, default: f64, high: f64| {
         value.map_or(default, |v| ck.positive_at_most(&at.key(key), v, high))
     };
-    let thrust_time_constant_s = positive(
+    let thrust_time_constant_secs = positive(
         tau_key,
         tau,
-        d.thrust_time_constant_s,
+        d.thrust_time_constant_secs,
         MAX_THRUST_TIME_CONSTANT_SECS,
     );
     let altitude_kp_per_s2 = positive(
@@ -182,7 +182,7 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
     stable_altitude_hold(
         ck,
         at,
-        thrust_time_constant_s,
+        thrust_time_constant_secs,
         altitude_kp_per_s2,
         altitude_kd_per_s,
     );
@@ -204,8 +204,8 @@ pub(super) fn mav(ck: &mut Checker, at: &ConfigPath, raw: RawMav, d: &MavConfig)
         mass_kg: raw.mass_kg.map_or(d.mass_kg, |v| {
             ck.positive_at_most(&at.key("mass_kg"), v, MAX_MASS_KG)
         }),
-        thrust_time_constant_s,
-        thrust_delay_s: delay.map_or(d.thrust_delay_s, |v| {
+        thrust_time_constant_secs,
+        thrust_delay_secs: delay.map_or(d.thrust_delay_secs, |v| {
             ck.between(&at.key(delay_key), v, 0.0, MAX_THRUST_DELAY_SECS)
         }),
         thrust_to_weight: raw.thrust_to_weight.map_or(d.thrust_to_weight, |v| {

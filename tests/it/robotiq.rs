@@ -20,7 +20,7 @@ async fn mission_through(backend: GripperBackend) {
         .unwrap()
         .release
         .delay_secs
-        .unwrap_or(carrier.mav.thrust_delay_s);
+        .unwrap_or(carrier.mav.thrust_delay_secs);
     let ran = lab_mission(carrier, "Robotiq gripper", None).await;
     let (outcome, sim) = (&ran.outcome, &ran.sim);
     let tello = ran.simulators.tello.as_ref().expect("the Tello simulator");

@@ -53,7 +53,7 @@ impl Release {
             .mission
             .release
             .delay_secs
-            .unwrap_or(ctx.carrier.mav.thrust_delay_s);
+            .unwrap_or(ctx.carrier.mav.thrust_delay_secs);
         let delay = Duration::try_from_secs_f64(delay_s).unwrap_or(Duration::ZERO);
         ctx.motors_commanded = true;
         ctx.record(EventKind::Command {
