@@ -11,6 +11,21 @@
 //! [`Notifier::from_env`] returns `Ok(None)` and the daemon runs the same.
 //! Sending never panics; failures come back as [`NotifyError`] for the
 //! caller to log.
+//!
+//! The assignments themselves are spelled by the `sd-notify` crate
+//! ([`NotifyState`]). Three parts stay here because the crate does not cover
+//! them:
+//! - the socket: `sd_notify::notify` connects with a path only, so an
+//!   abstract `NOTIFY_SOCKET` (`@name`) is not reached; it reads the address
+//!   from the environment on every call, so a notifier cannot be aimed at a
+//!   given socket; and it reports failures as a bare `io::Error` without the
+//!   address or the message;
+//! - the datagram: the crate ends every assignment with a newline, ours
+//!   separates them, as `sd_notify(3)` callers do;
+//! - the watchdog interval: `sd_notify::watchdog_enabled` returns a zero
+//!   interval for `WATCHDOG_USEC=0` (a zero timer period) and treats a
+//!   malformed `WATCHDOG_PID` as ours; [`parse_watchdog`] returns `None` for
+//!   both.
 
 use std::ffi::OsStr;
 use std::os::linux::net::SocketAddrExt;
@@ -18,6 +33,8 @@ use std::os::unix::ffi::OsStrExt;
 use std::os::unix::net::{SocketAddr, UnixDatagram};
 use std::path::Path;
 use std::time::Duration;
+
+use sd_notify::NotifyState;
 
 /// The environment variable naming the notification socket.
 pub const NOTIFY_SOCKET: &str = "NOTIFY_SOCKET";
@@ -148,13 +165,22 @@ impl Notifier {
         }
     }
 
+    /// Sends `states` as one datagram, one assignment a line.
+    ///
+    /// # Errors
+    /// As [`Notifier::send`].
+    pub fn send_states(&self, states: &[NotifyState<'_>]) -> Result<(), NotifyError> {
+        let lines: Vec<String> = states.iter().map(ToString::to_string).collect();
+        self.send(&lines.join("\n"))
+    }
+
     /// `READY=1`: start-up is complete; the service manager now reports the
     /// unit active.
     ///
     /// # Errors
     /// As [`Notifier::send`].
     pub fn ready(&self) -> Result<(), NotifyError> {
-        self.send("READY=1")
+        self.send_states(&[NotifyState::Ready])
     }
 
     /// `READY=1` with a status line, in one datagram.
@@ -162,7 +188,8 @@ impl Notifier {
     /// # Errors
     /// As [`Notifier::send`].
     pub fn ready_with_status(&self, status: &str) -> Result<(), NotifyError> {
-        self.send(&format!("READY=1\nSTATUS={}", one_line(status)))
+        let status = one_line(status);
+        self.send_states(&[NotifyState::Ready, NotifyState::Status(&status)])
     }
 
     /// `STATUS=…`: a one-line status shown by `systemctl status`. Line breaks
@@ -172,7 +199,7 @@ impl Notifier {
     /// # Errors
     /// As [`Notifier::send`].
     pub fn status(&self, status: &str) -> Result<(), NotifyError> {
-        self.send(&format!("STATUS={}", one_line(status)))
+        self.send_states(&[NotifyState::Status(&one_line(status))])
     }
 
     /// `WATCHDOG=1`: the heartbeat; send it at least every half of
@@ -181,7 +208,7 @@ impl Notifier {
     /// # Errors
     /// As [`Notifier::send`].
     pub fn watchdog(&self) -> Result<(), NotifyError> {
-        self.send("WATCHDOG=1")
+        self.send_states(&[NotifyState::Watchdog])
     }
 
     /// `STOPPING=1`: shutdown has begun (the abort ladder runs).
@@ -189,17 +216,19 @@ impl Notifier {
     /// # Errors
     /// As [`Notifier::send`].
     pub fn stopping(&self) -> Result<(), NotifyError> {
-        self.send("STOPPING=1")
+        self.send_states(&[NotifyState::Stopping])
     }
 
     /// `EXTEND_TIMEOUT_USEC=…`: asks for `by` more time in the current
     /// start-up or stop phase (e.g. a slow abort ladder), whatever the
-    /// unit's timeout.
+    /// unit's timeout. The crate carries the value as a `u32` of
+    /// microseconds, so `by` saturates at about 71 minutes.
     ///
     /// # Errors
     /// As [`Notifier::send`].
     pub fn extend_timeout(&self, by: Duration) -> Result<(), NotifyError> {
-        self.send(&format!("EXTEND_TIMEOUT_USEC={}", by.as_micros()))
+        let usec = u32::try_from(by.as_micros()).unwrap_or(u32::MAX);
+        self.send_states(&[NotifyState::ExtendTimeoutUsec(usec)])
     }
 }
 
@@ -221,7 +250,9 @@ pub fn watchdog_interval() -> Option<Duration> {
 }
 
 /// [`watchdog_interval`] from explicit values of `WATCHDOG_USEC` and
-/// `WATCHDOG_PID`, for a process whose pid is `our_pid`.
+/// `WATCHDOG_PID`, for a process whose pid is `our_pid`. Kept rather than
+/// `sd_notify::watchdog_enabled`, which answers a zero interval for `0` and
+/// ignores a malformed `WATCHDOG_PID`.
 #[must_use]
 pub fn parse_watchdog(usec: Option<&OsStr>, pid: Option<&OsStr>, our_pid: u32) -> Option<Duration> {
     if let Some(pid) = pid {
@@ -279,6 +310,8 @@ mod tests {
         assert_eq!(recv(&sock), "EXTEND_TIMEOUT_USEC=30000000");
         n.ready_with_status("idle").unwrap();
         assert_eq!(recv(&sock), "READY=1\nSTATUS=idle");
+        n.extend_timeout(Duration::from_secs(u64::MAX)).unwrap();
+        assert_eq!(recv(&sock), format!("EXTEND_TIMEOUT_USEC={}", u32::MAX));
     }
 
     #[test]
