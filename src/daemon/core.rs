@@ -15,12 +15,12 @@ use super::protocol::ProtocolError;
 use super::record::{DeletedRun, JournalRecord};
 use super::reply::{Answer, Status as StatusReply};
 use crate::config::{self, Carrier};
-use crate::journal::writer::JournalWriter;
-use crate::journal::{self, Durability, Journal};
+use crate::journal::writer::{JournalWriter, WriteError};
+use crate::journal::{self, Durability, Journal, JournalError};
 use crate::mission_run::{self, Gates, Setup};
 use crate::run_folder::{self, RunFolder};
 use crate::supervisor::context::{Control, Heartbeat, Status};
-use crate::supervisor::events::{Event, EventSink};
+use crate::supervisor::events::{Event, EventSink, SinkError};
 use crate::supervisor::{AbortLine, Custody};
 
 /// The mission name of the run that records an operator's way out of a
@@ -63,7 +63,7 @@ impl Watchers {
 pub struct WatchSink(pub Watchers);
 
 impl EventSink for WatchSink {
-    fn write(&mut self, event: &Event, _durable: bool) -> Result<(), String> {
+    fn write(&mut self, event: &Event, _durable: bool) -> Result<(), SinkError> {
         self.0
             .publish(serde_json::to_value(event).unwrap_or(Value::Null));
         Ok(())
@@ -102,8 +102,8 @@ pub struct DamagedJournal {
 pub(crate) struct JournalSink(pub(crate) JournalWriter);
 
 impl EventSink for JournalSink {
-    fn write(&mut self, event: &Event, durable: bool) -> Result<(), String> {
-        let value = serde_json::to_value(event).map_err(|e| e.to_string())?;
+    fn write(&mut self, event: &Event, durable: bool) -> Result<(), SinkError> {
+        let value = serde_json::to_value(event)?;
         let durability = if durable {
             Durability::Sync
         } else {
@@ -112,23 +112,48 @@ impl EventSink for JournalSink {
         self.0
             .append_blocking(value, durability)
             .map(|_| ())
-            .map_err(|e| e.to_string())
+            .map_err(|e| SinkError::Storage(Box::new(e)))
     }
+}
+
+/// Why a run could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenRunError {
+    /// Its journal could not be created.
+    #[error(transparent)]
+    Journal(#[from] WriteError),
+    /// Its folder (or the folder's event record) could not be made.
+    #[error("{}: {}", .0.path.display(), crate::resources::describe_io(&.0.source))]
+    Folder(#[from] run_folder::RunFolderError),
 }
 
 pub(crate) fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
+/// The daemon's mutable state, behind [`Shared`]'s one lock. Its guard is
+/// only ever held inside [`Shared`]'s methods, never across an `.await`.
+struct State {
+    phase: Phase,
+    /// The running mission's status, if any.
+    status: Option<watch::Receiver<Status>>,
+    last_fault: Option<String>,
+    /// The running mission's (or a release's) abort channel.
+    abort: Option<AbortLine>,
+    /// The running mission's control channel.
+    control: Option<mpsc::UnboundedSender<Control>>,
+    /// Why the disk counts as full (the journal's reserve could not be
+    /// renewed, or a product found no space), until a hold is released
+    /// with space back.
+    disk_full: Option<String>,
+    /// The product files of the current (or last) run that could not be
+    /// written.
+    files_failed: Vec<String>,
+}
+
 /// State shared by the socket and the core.
 pub struct Shared {
-    pub phase: Mutex<Phase>,
-    /// The running mission's status, if any.
-    pub status: Mutex<Option<watch::Receiver<Status>>>,
-    pub last_fault: Mutex<Option<String>>,
-    /// The running mission's abort and control channels.
-    pub abort: Mutex<Option<AbortLine>>,
-    pub control: Mutex<Option<mpsc::UnboundedSender<Control>>>,
+    state: Mutex<State>,
     pub pause: watch::Sender<bool>,
     pub watchers: Watchers,
     pub heartbeat: Arc<Heartbeat>,
@@ -136,15 +161,10 @@ pub struct Shared {
     /// The one writer of the journals: the running mission's, else the
     /// last run's.
     pub journal: JournalWriter,
-    /// Why the disk counts as full (the journal's reserve could not be
-    /// renewed, or a product found no space), until a hold is released
-    /// with space back.
-    disk_full: Mutex<Option<String>>,
-    /// The product files of the current (or last) run that could not be
-    /// written.
-    files_failed: Mutex<Vec<String>>,
     /// What releasing a hold does to the world: on the simulated carrier,
     /// the person's part (the MAV taken out of the hand, back on its dock).
+    /// A hook set once at start-up, not the daemon's state, so it has a
+    /// lock of its own.
     pub on_release_hold: Mutex<Option<Box<dyn Fn() + Send>>>,
 }
 
@@ -160,18 +180,20 @@ impl Shared {
             .map_err(|e| std::io::Error::other(e.to_string()))?
             .map(|r| r.journal);
         Ok(Arc::new(Self {
-            phase: Mutex::new(initial),
-            status: Mutex::new(None),
-            last_fault: Mutex::new(None),
-            abort: Mutex::new(None),
-            control: Mutex::new(None),
+            state: Mutex::new(State {
+                phase: initial,
+                status: None,
+                last_fault: None,
+                abort: None,
+                control: None,
+                disk_full: None,
+                files_failed: Vec::new(),
+            }),
             pause: watch::channel(false).0,
             watchers: Watchers::default(),
             heartbeat: Arc::new(Heartbeat::default()),
             state_dir: state_dir.to_owned(),
             journal: JournalWriter::spawn(latest)?,
-            disk_full: Mutex::new(None),
-            files_failed: Mutex::new(Vec::new()),
             on_release_hold: Mutex::new(None),
         }))
     }
@@ -185,18 +207,18 @@ impl Shared {
     /// daemon holds after it.
     pub fn disk_full(&self, why: &str) {
         let first = {
-            let mut reason = lock(&self.disk_full);
+            let mut state = lock(&self.state);
             // The first reason stays: what filled the disk, not what failed
             // after it.
-            let first = reason.is_none();
+            let first = state.disk_full.is_none();
             if first {
-                *reason = Some(why.to_owned());
+                state.disk_full = Some(why.to_owned());
             }
-            first
+            first.then(|| state.abort.clone())
         };
-        if first {
+        if let Some(abort) = first {
             tracing::error!("disk full: {why}");
-            if let Some(line) = lock(&self.abort).clone() {
+            if let Some(line) = abort {
                 line.abort(&format!("disk full: {why}"));
             }
         }
@@ -204,19 +226,19 @@ impl Shared {
 
     /// Why the disk counts as full, if it does.
     pub fn disk_full_reason(&self) -> Option<String> {
-        lock(&self.disk_full).clone()
+        lock(&self.state).disk_full.clone()
     }
 
     /// Space is back (checked by whoever calls).
     pub(crate) fn clear_disk_full(&self) {
-        *lock(&self.disk_full) = None;
+        lock(&self.state).disk_full = None;
     }
 
     /// A product file that could not be written: journaled (from the run
     /// folder's thread, so blocking), shown in `status`; a full disk is
     /// [`Shared::disk_full`].
     pub fn file_failed(&self, failure: &run_folder::FileFailure) {
-        lock(&self.files_failed).push(failure.to_string());
+        lock(&self.state).files_failed.push(failure.to_string());
         let record = JournalRecord::FileFailed {
             file: failure.file.clone(),
             error: failure.error.clone(),
@@ -237,11 +259,62 @@ impl Shared {
     }
 
     pub fn phase(&self) -> Phase {
-        lock(&self.phase).clone()
+        lock(&self.state).phase.clone()
     }
 
     pub fn set_phase(&self, phase: Phase) {
-        *lock(&self.phase) = phase;
+        lock(&self.state).phase = phase;
+    }
+
+    /// The running mission's status now, if a mission has run.
+    pub fn live_status(&self) -> Option<Status> {
+        lock(&self.state)
+            .status
+            .as_ref()
+            .map(|s| s.borrow().clone())
+    }
+
+    /// The abort channel of what moves now (a mission, or a release
+    /// bringing the arm home), if anything does.
+    pub fn abort_line(&self) -> Option<AbortLine> {
+        lock(&self.state).abort.clone()
+    }
+
+    /// Sets (or, with `None`, clears) the abort channel of a release.
+    pub(crate) fn set_abort_line(&self, line: Option<AbortLine>) {
+        lock(&self.state).abort = line;
+    }
+
+    /// The running mission's control channel, if one runs.
+    pub fn control(&self) -> Option<mpsc::UnboundedSender<Control>> {
+        lock(&self.state).control.clone()
+    }
+
+    /// A mission starts: its status, its channels, no fault yet, and the
+    /// phase `running`, all at once.
+    fn begin_run(
+        &self,
+        status: watch::Receiver<Status>,
+        abort: AbortLine,
+        control: mpsc::UnboundedSender<Control>,
+        phase: Phase,
+    ) {
+        let mut state = lock(&self.state);
+        state.status = Some(status);
+        state.abort = Some(abort);
+        state.control = Some(control);
+        state.last_fault = None;
+        state.phase = phase;
+    }
+
+    /// A mission has ended: its channels closed, its fault kept for
+    /// `status`, and the phase it leaves, all at once.
+    fn end_run(&self, last_fault: Option<String>, phase: Phase) {
+        let mut state = lock(&self.state);
+        state.abort = None;
+        state.control = None;
+        state.last_fault = last_fault;
+        state.phase = phase;
     }
 
     /// The way out of a damaged journal's hold: a new run whose journal
@@ -254,12 +327,11 @@ impl Shared {
         damaged: &DamagedJournal,
         reason: &str,
         peer: &str,
-    ) -> Result<PathBuf, String> {
+    ) -> Result<PathBuf, JournalError> {
         let now_s = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs());
-        let (mut run_journal, run) = Journal::create_next(&self.state_dir, now_s, RECOVERY_RUN)
-            .map_err(|e| e.to_string())?;
+        let (mut run_journal, run) = Journal::create_next(&self.state_dir, now_s, RECOVERY_RUN)?;
         let kept = damaged
             .journal
             .with_file_name(journal::DAMAGED_JOURNAL_FILE);
@@ -278,9 +350,7 @@ impl Shared {
                 arm: None,
             },
         ] {
-            run_journal
-                .append(&record.to_value(), Durability::Sync)
-                .map_err(|e| e.to_string())?;
+            run_journal.append(&record.to_value(), Durability::Sync)?;
         }
         // The new run is the latest now, so a restart finds the release;
         // setting the damaged journal aside only keeps it from being read as
@@ -298,7 +368,7 @@ impl Shared {
     /// Writes an operator's request, with its peer, durably into the
     /// journal of the run it concerns (the running mission's, else the
     /// last run's) before the request is answered.
-    pub async fn journal_operator(&self, record: &JournalRecord) -> Result<(), String> {
+    pub async fn journal_operator(&self, record: &JournalRecord) -> Result<(), WriteError> {
         let record = record.to_value();
         match self.journal.append(record.clone(), Durability::Sync).await {
             Ok(journal::writer::Appended::NoRun) => {
@@ -306,16 +376,17 @@ impl Shared {
                 Ok(())
             }
             Ok(_) => Ok(()),
-            Err(e) => Err(e.to_string()),
+            Err(e) => Err(e),
         }
     }
 
     /// The `status` reply.
     pub fn status(&self) -> StatusReply {
-        let phase = self.phase();
-        let status = lock(&self.status).as_ref().map(|s| s.borrow().clone());
+        let state = lock(&self.state);
+        let phase = &state.phase;
+        let status = state.status.as_ref().map(|s| s.borrow().clone());
         let paused = *self.pause.borrow();
-        let (phase_name, mission, holding, custody, run_dir) = match &phase {
+        let (phase_name, mission, holding, custody, run_dir) = match phase {
             // Idle means the MAV is on its dock (a hold is released only
             // once an operator has put it back).
             Phase::Idle => ("idle", None, None, Some(Custody::Docked), None),
@@ -354,12 +425,13 @@ impl Shared {
             holding,
             paused,
             progress: status.as_ref().and_then(|s| s.progress),
-            last_fault: lock(&self.last_fault)
+            last_fault: state
+                .last_fault
                 .clone()
                 .or_else(|| status.and_then(|s| s.last_fault)),
             run_dir: run_dir.map(|d| d.display().to_string()),
-            files_failed: lock(&self.files_failed).clone(),
-            disk_full: lock(&self.disk_full).clone(),
+            files_failed: state.files_failed.clone(),
+            disk_full: state.disk_full.clone(),
         }
     }
 }
@@ -483,7 +555,7 @@ impl Core {
             }
         };
         self.shared.journal.switch(journal);
-        lock(&self.shared.files_failed).clear();
+        lock(&self.shared.state).files_failed.clear();
         let shared = self.shared.clone();
         folder.on_failure(Box::new(move |failure| shared.file_failed(failure)));
         if !deleted.is_empty() {
@@ -523,14 +595,15 @@ impl Core {
         prepared.ctx.pause = self.shared.pause.subscribe();
         prepared.ctx.heartbeat = self.shared.heartbeat.clone();
         self.shared.pause.send_replace(false);
-        *lock(&self.shared.status) = Some(prepared.status.clone());
-        *lock(&self.shared.abort) = Some(prepared.abort_line.clone());
-        *lock(&self.shared.control) = Some(control_tx);
-        *lock(&self.shared.last_fault) = None;
-        self.shared.set_phase(Phase::Running {
-            mission: mission.name.clone(),
-            run_dir: folder.dir().to_owned(),
-        });
+        self.shared.begin_run(
+            prepared.status.clone(),
+            prepared.abort_line.clone(),
+            control_tx,
+            Phase::Running {
+                mission: mission.name.clone(),
+                run_dir: folder.dir().to_owned(),
+            },
+        );
         let task = tokio::spawn(prepared.run());
         Ok(Running {
             task,
@@ -611,33 +684,20 @@ impl Core {
             RunFolder,
             crate::supervisor::events::Recorder,
         ),
-        String,
+        OpenRunError,
     > {
         let now_s = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs());
         // The run id's sequence number, not its time, orders the runs.
         let (journal, run) = Journal::create_next(&self.state_dir, now_s, mission)
-            .map_err(|e| journal::writer::WriteError::from(&e).message)?;
+            .map_err(|e| WriteError::from(&e))?;
         let record = self
             .live
             .clone()
             .map_or(run_folder::Record::File, run_folder::Record::Live);
-        let folder =
-            RunFolder::create_tapped(run.dir(), record, self.tap.clone()).map_err(|e| {
-                format!(
-                    "{}: {}",
-                    e.path.display(),
-                    crate::resources::describe_io(&e.source)
-                )
-            })?;
-        let recorder = folder.recorder().map_err(|e| {
-            format!(
-                "{}: {}",
-                e.path.display(),
-                crate::resources::describe_io(&e.source)
-            )
-        })?;
+        let folder = RunFolder::create_tapped(run.dir(), record, self.tap.clone())?;
+        let recorder = folder.recorder()?;
         Ok((run.run_id, journal, folder, recorder))
     }
 
@@ -692,9 +752,6 @@ impl Core {
         if let Err(e) = running.folder.finish(summary) {
             tracing::error!("the run folder of {}: {e}", running.run_id);
         }
-        *lock(&self.shared.abort) = None;
-        *lock(&self.shared.control) = None;
-        *lock(&self.shared.last_fault) = outcome.fault.as_ref().map(ToString::to_string);
         let phase = match hold {
             Some(reason) => Phase::Holding {
                 reason,
@@ -704,7 +761,8 @@ impl Core {
             },
             None => Phase::Idle,
         };
-        self.shared.set_phase(phase);
+        self.shared
+            .end_run(outcome.fault.as_ref().map(ToString::to_string), phase);
         self.last = Some(LastRun {
             mission: ctx.mission.clone(),
             ended_in: outcome.state,

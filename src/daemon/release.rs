@@ -47,7 +47,32 @@ pub struct Releasing {
 pub struct Home {
     devices: Devices,
     last: Option<LastRun>,
-    result: Result<Retracted, String>,
+    result: Result<Retracted, HomeError>,
+}
+
+/// Why the arm could not be brought home.
+#[derive(Debug, thiserror::Error)]
+pub enum HomeError {
+    /// The arm did not say where it is.
+    #[error("reading the arm's state: {0}")]
+    ArmState(#[source] mavlaunch_hal::Error),
+    /// The arm did not answer in time.
+    #[error("the arm did not say where it is within {} s", .0.as_secs())]
+    ArmStateTimeout(Duration),
+    /// The retract faulted.
+    #[error("{0}")]
+    Fault(crate::supervisor::fault::Fault),
+}
+
+/// Why a hold's release could not be recorded.
+#[derive(Debug, thiserror::Error)]
+enum RecordError {
+    /// The recovery run's journal could not be made or written.
+    #[error(transparent)]
+    RecoveryRun(#[from] crate::journal::JournalError),
+    /// The last run's journal did not take the release.
+    #[error(transparent)]
+    Journal(#[from] crate::journal::writer::WriteError),
 }
 
 fn reply(request: ReleaseRequest, answer: Result<Answer, ProtocolError>) {
@@ -166,7 +191,7 @@ impl Core {
             f();
         }
         let (line, aborts) = AbortLine::channel(devices.arm.stop_line().into_iter().collect());
-        *lock(&self.shared.abort) = Some(line);
+        self.shared.set_abort_line(Some(line));
         let task = tokio::spawn(bring_home(
             devices,
             self.carrier.clone(),
@@ -186,8 +211,12 @@ impl Core {
 
     /// Settles a release's end: idle with the arm at rest, recorded, or
     /// the hold kept with what to do.
-    pub fn finish_release(&mut self, releasing: Releasing, home: Result<Home, String>) {
-        *lock(&self.shared.abort) = None;
+    pub fn finish_release(
+        &mut self,
+        releasing: Releasing,
+        home: Result<Home, tokio::task::JoinError>,
+    ) {
+        self.shared.set_abort_line(None);
         let Releasing {
             request,
             reason,
@@ -253,6 +282,7 @@ impl Core {
             Some(damaged) => self
                 .shared
                 .open_recovery_run(damaged, &reason, &peer)
+                .map_err(RecordError::from)
                 .map(|dir| Answer::ReleasedHold {
                     released_hold: reason.clone(),
                     arm: arm.to_owned(),
@@ -284,7 +314,7 @@ impl Core {
                     damaged_journal: None,
                     recorded_in: None,
                 })
-                .map_err(|e| e.to_string()),
+                .map_err(RecordError::from),
         };
         match released {
             Ok(answer) => {
@@ -337,17 +367,14 @@ async fn bring_home(
             return Home {
                 devices,
                 last,
-                result: Err(format!("reading the arm's state: {e}")),
+                result: Err(HomeError::ArmState(e)),
             };
         }
         Err(_) => {
             return Home {
                 devices,
                 last,
-                result: Err(format!(
-                    "the arm did not say where it is within {} s",
-                    ARM_STATE_TIMEOUT.as_secs()
-                )),
+                result: Err(HomeError::ArmStateTimeout(ARM_STATE_TIMEOUT)),
             };
         }
     };
@@ -383,7 +410,7 @@ async fn bring_home(
         let work = retract_after_hold(&mut ctx, last.ended_in);
         tokio::pin!(work);
         tokio::select! {
-            r = &mut work => Ok(r.map_err(|f| f.to_string())),
+            r = &mut work => Ok(r.map_err(HomeError::Fault)),
             Some(reason) = aborts.recv() => Err(reason),
         }
     };
@@ -406,9 +433,11 @@ async fn bring_home(
 }
 
 /// The release's end (never, when none is under way).
-pub async fn wait_releasing(releasing: &mut Option<Releasing>) -> Result<Home, String> {
+pub async fn wait_releasing(
+    releasing: &mut Option<Releasing>,
+) -> Result<Home, tokio::task::JoinError> {
     match releasing {
-        Some(r) => (&mut r.task).await.map_err(|e| e.to_string()),
+        Some(r) => (&mut r.task).await,
         None => std::future::pending().await,
     }
 }

@@ -6,13 +6,11 @@ use std::path::PathBuf;
 
 use tokio::sync::{mpsc, oneshot};
 
-use super::core::{LoopRequest, Phase, ReleaseRequest, Shared, StartRequest, lock};
+use super::core::{LoopRequest, Phase, ReleaseRequest, Shared, StartRequest};
 use super::protocol::{ConfirmWhat, ProtocolError, Request};
 use super::record::JournalRecord;
 use super::reply::Answer;
-use crate::supervisor::Custody;
-use crate::supervisor::context::{Control, WAITING_FOR_CONFIRM};
-use crate::supervisor::graph::StateId;
+use crate::supervisor::context::{Control, WAITING_FOR_CONFIRM, pause_allowed};
 
 /// What a `pause` reply says about when it takes effect.
 pub const PAUSE_NOTE: &str = "the mission holds at its next step, once the current motion ends, the arm stopped; abort stops at once";
@@ -39,7 +37,7 @@ static NOTHING_TO_ABORT: crate::resources::RateLimited =
 /// adds the peer's. With nothing to abort the answer says so, and the
 /// daemon's log (not a finished run's journal) has it.
 pub fn send_abort(shared: &Shared, reason: &str, peer: &str) -> Result<Answer, ProtocolError> {
-    let line = lock(&shared.abort).clone();
+    let line = shared.abort_line();
     if line.is_some_and(|line| line.abort(reason)) {
         return Ok(Answer::Aborting {
             aborting: reason.to_owned(),
@@ -147,18 +145,15 @@ pub async fn handle(
             }
             // A flying MAV cannot wait on the ground's pause: it would land
             // by itself within 15 s while the mission believed it airborne;
-            // nor can a launch, once its motors may spin in the hand. (The
-            // supervisor holds only where `Ctx::may_pause` says it may.)
-            let now = lock(&shared.status)
-                .as_ref()
-                .map(|s| (s.borrow().custody, s.borrow().state));
-            if let Some((custody, state)) = now
-                && (matches!(custody, Custody::Released | Custody::Airborne)
-                    || matches!(
-                        state,
-                        StateId::Release | StateId::ConfirmHover | StateId::Scout
-                    ))
-            {
+            // nor can a launch, once its motors may spin in the hand. The
+            // rule is the supervisor's own (`pause_allowed`). The motors are
+            // the supervisor's to know: they are commanded from the release
+            // on, in states and custodies the rule refuses anyway, and the
+            // supervisor checks them again before it holds.
+            let refused = shared
+                .live_status()
+                .is_some_and(|s| !pause_allowed(s.state, s.custody, false));
+            if refused {
                 return Err(ProtocolError::new(
                     "flying",
                     "the launch is under way or the MAV is flying: a pause is refused; abort lands it",
@@ -218,11 +213,11 @@ async fn confirm_gate(
             "the daemon holds for nothing; a gate is confirmed with `confirm`",
         ));
     }
-    let waiting = lock(&shared.status)
-        .as_ref()
-        .and_then(|s| s.borrow().holding.clone())
+    let waiting = shared
+        .live_status()
+        .and_then(|s| s.holding)
         .filter(|h| h.starts_with(WAITING_FOR_CONFIRM));
-    let sender = lock(&shared.control).clone();
+    let sender = shared.control();
     match (waiting, sender) {
         (Some(gate), Some(tx)) => {
             journal_first(

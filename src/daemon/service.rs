@@ -352,7 +352,7 @@ fn stop_requested(
         tracing::warn!("notify: {e}");
     }
     tracing::warn!("stopping ({why}): aborting the mission through the abort ladder");
-    if let Some(line) = super::core::lock(&shared.abort).clone() {
+    if let Some(line) = shared.abort_line() {
         line.abort(&format!("the service is stopping ({why})"));
     }
     false

@@ -53,6 +53,24 @@ pub struct Status {
     pub last_fault: Option<String>,
 }
 
+/// The one rule for when an operator's pause may hold a mission, asked by
+/// the supervisor ([`Ctx::may_pause`]) and by the daemon before it accepts
+/// a pause: not once the launch is committed. That is while the MAV's
+/// motors are commanded, while its custody is anything but on its dock or
+/// in the gripper (released, airborne, landed somewhere, or not known),
+/// and in the states of the launch itself (release, the hover check and
+/// the scout flight), where waiting would leave a spinning drone in the
+/// hand or a flying one without its keep-alive.
+#[must_use]
+pub fn pause_allowed(state: StateId, custody: Custody, motors_commanded: bool) -> bool {
+    !motors_commanded
+        && matches!(custody, Custody::Docked | Custody::Gripped)
+        && !matches!(
+            state,
+            StateId::Release | StateId::ConfirmHover | StateId::Scout
+        )
+}
+
 /// [`Ctx::set_custody`] on the context's fields, for a state that holds a
 /// device's future meanwhile.
 pub fn set_custody_fields(
@@ -301,12 +319,10 @@ impl Ctx {
         Ok(())
     }
 
-    /// Whether a pause may hold the mission here: not once the launch is
-    /// committed (the MAV's motors commanded, or the MAV released or
-    /// flying), where waiting would leave a spinning drone in the hand or
-    /// a flying one without its keep-alive.
+    /// Whether a pause may hold the mission here: [`pause_allowed`] for
+    /// this state, custody and the MAV's motors.
     pub fn may_pause(&self) -> bool {
-        !self.motors_commanded && matches!(self.custody, Custody::Docked | Custody::Gripped)
+        pause_allowed(self.state, self.custody, self.motors_commanded)
     }
 
     /// Holds while the operator has paused the mission and a pause may
@@ -565,6 +581,57 @@ impl Ctx {
                 1,
                 vec!["the operator channel closed".into()],
             )),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pause_holds_before_the_launch_with_the_mav_docked_or_gripped() {
+        for state in [StateId::Navigate, StateId::PickUp, StateId::ExecuteLaunch] {
+            assert!(pause_allowed(state, Custody::Docked, false), "{state:?}");
+            assert!(pause_allowed(state, Custody::Gripped, false), "{state:?}");
+        }
+    }
+
+    /// The supervisor's old rule allowed these; the daemon's refused them.
+    #[test]
+    fn no_pause_in_the_launch_states_even_with_the_mav_in_the_gripper() {
+        for state in [StateId::Release, StateId::ConfirmHover, StateId::Scout] {
+            assert!(!pause_allowed(state, Custody::Gripped, false), "{state:?}");
+            assert!(!pause_allowed(state, Custody::Docked, false), "{state:?}");
+        }
+    }
+
+    /// The daemon's old rule allowed these; the supervisor's refused them.
+    #[test]
+    fn no_pause_with_the_mav_landed_or_its_custody_unknown() {
+        for custody in [Custody::Landed, Custody::Unknown] {
+            assert!(!pause_allowed(StateId::PickUp, custody, false), "{custody}");
+        }
+    }
+
+    /// Only the supervisor knows the motors; it refuses whatever the state.
+    #[test]
+    fn no_pause_once_the_motors_are_commanded() {
+        assert!(!pause_allowed(
+            StateId::ExecuteLaunch,
+            Custody::Gripped,
+            true
+        ));
+        assert!(!pause_allowed(StateId::PickUp, Custody::Docked, true));
+    }
+
+    #[test]
+    fn no_pause_with_the_mav_released_or_flying() {
+        for custody in [Custody::Released, Custody::Airborne] {
+            assert!(
+                !pause_allowed(StateId::Navigate, custody, false),
+                "{custody}"
+            );
         }
     }
 }

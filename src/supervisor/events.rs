@@ -125,7 +125,37 @@ mod state_name {
 pub trait EventSink: Send {
     /// Writes one event; `durable` ones must be on stable storage when this
     /// returns. An error stops the mission safely: it is not retried.
-    fn write(&mut self, event: &Event, durable: bool) -> Result<(), String>;
+    ///
+    /// # Errors
+    /// The event could not be encoded or stored.
+    fn write(&mut self, event: &Event, durable: bool) -> Result<(), SinkError>;
+}
+
+/// Why an [`EventSink`] did not take an event.
+#[derive(Debug, thiserror::Error)]
+pub enum SinkError {
+    /// The event could not be encoded.
+    #[error(transparent)]
+    Encode(#[from] serde_json::Error),
+    /// The sink's storage did not take it (e.g. the journal's writer),
+    /// with the storage's own error.
+    #[error(transparent)]
+    Storage(Box<dyn std::error::Error + Send + Sync>),
+    /// A failure the sink describes in words only.
+    #[error("{0}")]
+    Other(String),
+}
+
+impl From<&str> for SinkError {
+    fn from(message: &str) -> Self {
+        Self::Other(message.to_owned())
+    }
+}
+
+impl From<String> for SinkError {
+    fn from(message: String) -> Self {
+        Self::Other(message)
+    }
 }
 
 /// Where events go: memory always, a file when the run has a folder, and
@@ -231,7 +261,7 @@ impl Recorder {
             if let Err(e) = sink.write(&event, durable) {
                 tracing::error!("the durable record failed: {e}");
                 self.failed_sinks.push(i);
-                self.sink_error.get_or_insert(e);
+                self.sink_error.get_or_insert(e.to_string());
             }
         }
         if self.tape.is_on() {

@@ -793,7 +793,7 @@ impl mavlaunch::supervisor::events::EventSink for FailingSink {
         &mut self,
         _event: &mavlaunch::supervisor::events::Event,
         durable: bool,
-    ) -> Result<(), String> {
+    ) -> Result<(), mavlaunch::supervisor::events::SinkError> {
         if !durable {
             return Ok(());
         }
