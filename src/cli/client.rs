@@ -2,7 +2,7 @@
 //! abort [--reason R] | pause | resume | confirm`, over the daemon's socket.
 //! Human-readable on a terminal, JSON lines with `--json`.
 
-use super::out::outln;
+use super::out::{errln, outln};
 use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
@@ -45,14 +45,14 @@ pub fn request(args: &ClientArgs, request: &Request) -> anyhow::Result<ExitCode>
                 std::io::ErrorKind::NotFound | std::io::ErrorKind::ConnectionRefused
             ) =>
         {
-            eprintln!(
+            errln!(
                 "mavlaunch: the daemon is not running (nothing listens at {})",
                 args.socket.display()
             );
             return Ok(ExitCode::FAILURE);
         }
         Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {
-            eprintln!(
+            errln!(
                 "mavlaunch: {}: permission denied (is this user in the daemon's group?)",
                 args.socket.display()
             );
@@ -83,7 +83,7 @@ fn exchange(args: &ClientArgs, request: &Request, stream: &UnixStream) -> anyhow
         let mut reply = String::new();
         if reader.read_line(&mut reply).context("reading the reply")? == 0 {
             if first {
-                eprintln!("mavlaunch: the daemon closed the connection without a reply");
+                errln!("mavlaunch: the daemon closed the connection without a reply");
                 return Ok(ExitCode::FAILURE);
             }
             return Ok(ExitCode::SUCCESS);
@@ -94,7 +94,7 @@ fn exchange(args: &ClientArgs, request: &Request, stream: &UnixStream) -> anyhow
         let typed = serde_json::from_value::<Reply>(value.clone()).ok();
         if first && let Some(Reply::Error { error, .. }) = &typed {
             if human || !args.json {
-                eprintln!(
+                errln!(
                     "mavlaunch: {}: {}",
                     error.code,
                     mavlaunch_hal::text::escape(&error.message)

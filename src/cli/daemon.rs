@@ -19,7 +19,7 @@ use mavlaunch::daemon::notify::Notifier;
 use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
 use mavlaunch::devices;
 
-use super::out::BAD_INPUT;
+use super::out::{BAD_INPUT, errln};
 
 #[derive(Debug, Args)]
 pub struct DaemonArgs {
@@ -80,7 +80,7 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
             Ok(c) => c,
             Err(errors) => {
                 for e in errors.iter() {
-                    eprintln!("{e}");
+                    errln!("{e}");
                 }
                 return Ok(ExitCode::from(BAD_INPUT));
             }
@@ -95,7 +95,7 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
                 text,
             }),
             Err(e) => {
-                eprintln!("{}: {e}", p.display());
+                errln!("{}: {e}", p.display());
                 return Ok(ExitCode::from(BAD_INPUT));
             }
         },
@@ -106,7 +106,7 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
             Ok(s) => s,
             Err(errors) => {
                 for e in errors.iter() {
-                    eprintln!("{e}");
+                    errln!("{e}");
                 }
                 return Ok(ExitCode::from(BAD_INPUT));
             }
@@ -271,12 +271,25 @@ async fn serve(
     drop(ros2);
     signals.abort();
     simulators.shutdown().await;
-    let _ = std::fs::remove_file(&args.socket);
-    let _ = std::fs::remove_file(&abort_path);
+    let mut left = vec![args.socket.clone(), abort_path];
     if args.live.is_some() {
-        let _ = std::fs::remove_file(live_token_file(&args.socket));
+        left.push(live_token_file(&args.socket));
+    }
+    for path in left {
+        remove_left_file(&path);
     }
     Ok(())
+}
+
+/// Removes a file the daemon leaves at exit (its sockets, the token); one
+/// already gone is fine, any other failure is logged: the next start
+/// replaces it.
+fn remove_left_file(path: &std::path::Path) {
+    match std::fs::remove_file(path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => tracing::warn!("removing {}: {e}", path.display()),
+    }
 }
 
 /// The live view's token, beside the control socket (`live.token`).
@@ -291,6 +304,8 @@ fn write_live_token(path: &std::path::Path, token: &str) -> anyhow::Result<()> {
         mavlaunch::state_fs::create_dir_all(dir)
             .with_context(|| format!("creating {}", dir.display()))?;
     }
+    // A token left by an earlier run goes first; the atomic write below
+    // replaces it anyway, and says why when it cannot.
     let _ = std::fs::remove_file(path);
     mavlaunch::state_fs::write_atomically(path, |f| {
         use std::io::Write as _;

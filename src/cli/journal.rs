@@ -11,7 +11,7 @@ use serde_json::Value;
 
 use mavlaunch::journal::{self, Damage, Ending, JournalError};
 
-use super::out::BAD_INPUT;
+use super::out::{BAD_INPUT, errln};
 
 #[derive(Debug, Args)]
 pub struct JournalArgs {
@@ -102,14 +102,14 @@ fn show(args: &ShowArgs) -> anyhow::Result<ExitCode> {
     let path = match resolve(&args.run, &args.state_dir) {
         Ok(p) => p,
         Err(msg) => {
-            eprintln!("mavlaunch: {msg}");
+            errln!("mavlaunch: {msg}");
             return Ok(ExitCode::from(BAD_INPUT));
         }
     };
     let scan = match journal::scan_file(&path) {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("mavlaunch: {e}");
+            errln!("mavlaunch: {e}");
             return Ok(ExitCode::from(BAD_INPUT));
         }
     };
@@ -122,7 +122,7 @@ fn show(args: &ShowArgs) -> anyhow::Result<ExitCode> {
             }
         )
     {
-        eprintln!(
+        errln!(
             "mavlaunch: {}: not a journal (no record at its start)",
             path.display()
         );
@@ -144,7 +144,7 @@ fn show(args: &ShowArgs) -> anyhow::Result<ExitCode> {
             })
             .unwrap_or_default();
         files.sort();
-        eprintln!(
+        errln!(
             "mavlaunch: run folder {}: {}",
             dir.display(),
             if files.is_empty() {
@@ -170,7 +170,7 @@ fn show(args: &ShowArgs) -> anyhow::Result<ExitCode> {
             offset_bytes,
             damage,
         } => {
-            eprintln!(
+            errln!(
                 "mavlaunch: {}: torn tail at byte {offset_bytes} ({} bytes: {damage}); the {} records before it are shown; not repaired here (recovery cuts it off)",
                 path.display(),
                 scan.file_len_bytes - offset_bytes,
@@ -182,7 +182,7 @@ fn show(args: &ShowArgs) -> anyhow::Result<ExitCode> {
             offset_bytes,
             damage,
         } => {
-            eprintln!(
+            errln!(
                 "mavlaunch: {}; the {} records before the damage are shown, what follows it is not; the file is not changed here",
                 JournalError::Corrupt {
                     path,

@@ -14,7 +14,7 @@ use mavlaunch::config::{self, Carrier};
 use mavlaunch::daemon::retention::{self, RunOnDisk, Verdict};
 use mavlaunch::journal;
 
-use super::out::BAD_INPUT;
+use super::out::{BAD_INPUT, errln};
 
 #[derive(Debug, Args)]
 pub struct ListArgs {
@@ -70,7 +70,7 @@ pub fn list(args: &ListArgs) -> anyhow::Result<ExitCode> {
             Ok(c) => c,
             Err(errors) => {
                 for e in errors.iter() {
-                    eprintln!("{e}");
+                    errln!("{e}");
                 }
                 return Ok(ExitCode::from(BAD_INPUT));
             }
@@ -81,7 +81,7 @@ pub fn list(args: &ListArgs) -> anyhow::Result<ExitCode> {
     let runs = match retention::runs_on_disk(&args.state_dir) {
         Ok(r) => r,
         Err(e) => {
-            eprintln!(
+            errln!(
                 "mavlaunch: {}: {e}",
                 args.state_dir.join(journal::RUNS_DIR).display()
             );

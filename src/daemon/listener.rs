@@ -184,6 +184,7 @@ pub fn abort_socket_beside(control: &Path) -> std::path::PathBuf {
 
 /// Until the shutdown flag turns true (or its sender goes).
 async fn stopped(shutdown: &mut watch::Receiver<bool>) {
+    // An error is the sender gone, which means stopping as well.
     let _ = shutdown.wait_for(|stop| *stop).await.map(|_| ());
 }
 
@@ -461,6 +462,7 @@ fn identify(stream: &UnixStream, access: &AccessPolicy) -> Option<(String, Optio
 
 async fn refuse(stream: UnixStream, e: ProtocolError) {
     let mut connection = Connection::new(stream, MAX_LINE_BYTES, AtEof::Drop);
+    // A refused peer that cannot take the refusal is gone already.
     let _ = connection
         .send(&Reply::error(None, &e), REPLY_WRITE_TIMEOUT)
         .await;
@@ -581,6 +583,7 @@ async fn watch_stream(
                 Ok(event) => Reply::event(event),
                 Err(broadcast::error::RecvError::Lagged(n)) => {
                     let marker = Reply::dropped(format!("too slow: {n} events missed"));
+                    // The watcher is dropped either way; the marker is a courtesy.
                     let _ = connection.send(&marker, WATCH_WRITE_TIMEOUT).await;
                     return;
                 }
@@ -594,6 +597,7 @@ async fn watch_stream(
             },
             () = stopped(&mut shutdown) => {
                 let marker = Reply::dropped("the daemon is shutting down");
+                // The watcher is dropped either way; the marker is a courtesy.
                 let _ = connection.send(&marker, WATCH_WRITE_TIMEOUT).await;
                 return;
             }
@@ -603,6 +607,7 @@ async fn watch_stream(
             Err(SendError::Io(_)) => return,
             Err(SendError::TimedOut(_)) => {
                 let marker = Reply::dropped("too slow: an event waited over 1 s");
+                // The watcher is dropped either way; the marker is a courtesy.
                 let _ = connection.send(&marker, Duration::from_millis(100)).await;
                 return;
             }

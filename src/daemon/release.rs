@@ -418,7 +418,7 @@ async fn bring_home(
         Ok(r) => r,
         Err(reason) => {
             // The stop line stopped the arm already; the motion's future,
-            // dropped, commanded its stop too.
+            // dropped, commanded its stop too: this one's answer adds nothing.
             let _ = tokio::time::timeout(ARM_STATE_TIMEOUT, ctx.devices.arm.stop()).await;
             Ok(Retracted::Stays(format!(
                 "the way home was aborted ({reason}): the arm stopped where it was; `confirm --hold` tries again"

@@ -112,21 +112,21 @@ pub async fn run(
             Some(request) = start_rx.recv() => match request {
                 LoopRequest::ReleaseHold(request) => {
                     if stopping {
-                        let _ = request.reply.send(Err(ProtocolError::new("shutting_down", "the daemon is stopping")));
+                        answer(request.reply, Err(ProtocolError::new("shutting_down", "the daemon is stopping")));
                     } else if releasing.is_some() {
-                        let _ = request.reply.send(Err(ProtocolError::new("busy", "the hold's release is under way: the arm is on its way home")));
+                        answer(request.reply, Err(ProtocolError::new("busy", "the hold's release is under way: the arm is on its way home")));
                     } else {
                         releasing = core.begin_release(request);
                     }
                 }
                 LoopRequest::Start(request) => {
                     if stopping {
-                        let _ = request.reply.send(Err(ProtocolError::new("shutting_down", "the daemon is stopping")));
+                        answer(request.reply, Err(ProtocolError::new("shutting_down", "the daemon is stopping")));
                     } else if loading.is_some() {
-                        let _ = request.reply.send(Err(ProtocolError::new("busy", "another start is being read")));
+                        answer(request.reply, Err(ProtocolError::new("busy", "another start is being read")));
                     } else if let Err(e) = core.check_idle() {
                         refused(&core, &request, &e);
-                        let _ = request.reply.send(Err(e));
+                        answer(request.reply, Err(e));
                     } else {
                         let (path, carrier) = (request.mission.clone(), core.carrier.clone());
                         let task = tokio::task::spawn_blocking(move || {
@@ -170,7 +170,7 @@ pub async fn run(
                     if let Err(e) = &result {
                         refused(&core, &request, e);
                     }
-                    let _ = request.reply.send(result);
+                    answer(request.reply, result);
                 }
             }
             done = wait_running(&mut running), if running.is_some() => {
@@ -259,8 +259,9 @@ pub async fn run(
     }
     if let Some(n) = &notifier
         && !stopping
+        && let Err(e) = n.stopping()
     {
-        let _ = n.stopping();
+        tracing::warn!("notify: {e}");
     }
     shutdown_tx.send_replace(true);
     if let Err(e) = server.await {
@@ -356,6 +357,12 @@ fn stop_requested(
         line.abort(&format!("the service is stopping ({why})"));
     }
     false
+}
+
+/// Sends a request's answer; a client that went away no longer needs it.
+fn answer<T>(reply: tokio::sync::oneshot::Sender<T>, answer: T) {
+    // The only error is the receiver gone, with the client.
+    let _ = reply.send(answer);
 }
 
 #[cfg(test)]
