@@ -21,12 +21,16 @@ use std::sync::OnceLock;
 use nalgebra::{Point3, Vector3};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::{FontStyle, RGBAColor, register_font};
+use plotters::style::{FontStyle, register_font};
 use serde_json::json;
 
 use mavlaunch_hal::Pose;
 
 use super::search::{Candidate, CandidateClass, Classified};
+
+mod legend;
+
+use legend::draw_legend;
 
 /// DejaVu Sans 2.37, unmodified (licence in `fonts/` beside this file).
 static FONT_TTF: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
@@ -463,135 +467,6 @@ pub fn wrapped_deg(angle_rad: f64) -> f64 {
     if d <= -180.0 { d + 360.0 } else { d }
 }
 
-fn draw_legend(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    classified: &[Classified],
-    view: &RegionView,
-    chosen: Option<&Candidate>,
-    err: &impl Fn(&dyn std::fmt::Display) -> FigureError,
-) -> Result<(), FigureError> {
-    let font = |size: u32| (FONT_FAMILY, size).into_font().color(&BLACK);
-    let x0 = 14;
-    let mut y = 40;
-    let row = 34;
-    area.draw_text("Legend", &font(22), (x0, y))
-        .map_err(|e| err(&e))?;
-    y += row + 6;
-    let swatch = |y: i32| [(x0, y), (x0 + 22, y + 22)];
-    for class in CLASSES {
-        let style = if class == CandidateClass::Blocked {
-            class_color(class).stroke_width(2)
-        } else {
-            class_color(class).filled()
-        };
-        area.draw(&Rectangle::new(swatch(y), style))
-            .map_err(|e| err(&e))?;
-        area.draw_text(class_label(class), &font(16), (x0 + 34, y + 2))
-            .map_err(|e| err(&e))?;
-        y += row;
-    }
-    area.draw(&Circle::new(
-        (x0 + 11, y + 11),
-        7,
-        class_color(CandidateClass::Valid).filled(),
-    ))
-    .map_err(|e| err(&e))?;
-    for (k, line) in [
-        "valid off the slice: at another z (top view),",
-        "at another y (side view)",
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        area.draw_text(line, &font(16), (x0 + 34, y + 2 + 20 * k as i32))
-            .map_err(|e| err(&e))?;
-    }
-    y += row + 20;
-    let items: [(RGBAColor, &str); 2] = [
-        (SLICE_GREY.to_rgba(), "occupied voxel in the slice"),
-        (OFF_SLICE_GREY.to_rgba(), "occupied voxel off the slice"),
-    ];
-    for (color, label) in items {
-        area.draw(&Rectangle::new(swatch(y), color.filled()))
-            .map_err(|e| err(&e))?;
-        area.draw_text(label, &font(16), (x0 + 34, y + 2))
-            .map_err(|e| err(&e))?;
-        y += row;
-    }
-    area.draw(&Rectangle::new(swatch(y), BLACK.stroke_width(1)))
-        .map_err(|e| err(&e))?;
-    area.draw_text("search region", &font(16), (x0 + 34, y + 2))
-        .map_err(|e| err(&e))?;
-    y += row;
-    area.draw(&Cross::new((x0 + 11, y + 11), 10, BLACK.stroke_width(4)))
-        .map_err(|e| err(&e))?;
-    area.draw_text("L0, the nominal launch pose", &font(16), (x0 + 34, y + 2))
-        .map_err(|e| err(&e))?;
-    y += row;
-    area.draw(&Circle::new((x0 + 11, y + 11), 10, CHOSEN.stroke_width(4)))
-        .map_err(|e| err(&e))?;
-    area.draw_text(
-        "chosen launch pose (tick: MAV forward)",
-        &font(16),
-        (x0 + 34, y + 2),
-    )
-    .map_err(|e| err(&e))?;
-    y += row + 20;
-
-    let total = classified.len();
-    let (searched, beyond) = classified.split_at(view.examined.min(total));
-    let count = |part: &[Classified], class| part.iter().filter(|c| c.class == class).count();
-    let mut lines = vec![
-        format!("{total} candidates (cells × yaws)"),
-        format!("examined by the search: {}", searched.len()),
-    ];
-    for class in CLASSES {
-        let n = count(searched, class);
-        let name = if class == CandidateClass::Valid {
-            "chosen".to_owned()
-        } else {
-            class_name(class).replace('_', " ")
-        };
-        lines.push(format!("    {name}: {n}"));
-    }
-    if !beyond.is_empty() {
-        lines.push(format!("beyond the chosen (checks 1–3): {}", beyond.len()));
-        for class in CLASSES {
-            let n = count(beyond, class);
-            if n > 0 {
-                lines.push(format!("    {}: {n}", class_name(class).replace('_', " ")));
-            }
-        }
-    }
-    lines.push(String::new());
-    match chosen {
-        Some(c) => {
-            let l = c.lattice;
-            let off = l.map(|i| f64::from(i) * view.voxel_m);
-            let p = c.world_from_mav.translation.vector;
-            lines.push("Chosen launch pose:".to_owned());
-            lines.push(format!(
-                "    from L0: x {:+.2}, y {:+.2}, z {:+.2} m",
-                off[0], off[1], off[2]
-            ));
-            lines.push(format!("    world: ({:.2}, {:.2}, {:.2}) m", p.x, p.y, p.z));
-            lines.push(format!(
-                "    yaw {:.0}° (world), {:.3} m from L0",
-                wrapped_deg(c.yaw_rad),
-                c.distance_m
-            ));
-            lines.push("    (ring projected onto both views)".to_owned());
-        }
-        None => lines.push("No feasible launch pose.".to_owned()),
-    }
-    for line in &lines {
-        area.draw_text(line, &font(16), (x0, y))
-            .map_err(|e| err(&e))?;
-        y += 26;
-    }
-    Ok(())
-}
-
 /// Writes the classification as JSON (`mavlaunch-launch-region/1`): every
 /// candidate's lattice offset, world position, yaw (degrees) and class.
 ///
@@ -629,108 +504,4 @@ pub fn write_region_json(path: &Path, classified: &[Classified]) -> Result<(), F
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::{Translation3, UnitQuaternion};
-
-    fn candidate(lattice: [i32; 3], yaw_rad: f64) -> Candidate {
-        let p = Vector3::new(1.0, 0.0, 0.5) + Vector3::from(lattice.map(f64::from)) * 0.05;
-        Candidate {
-            lattice,
-            distance_m: (Vector3::from(lattice.map(f64::from)) * 0.05).norm(),
-            yaw_rad,
-            world_from_mav: Pose::from_parts(
-                Translation3::from(p),
-                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rad),
-            ),
-        }
-    }
-
-    fn region() -> Vec<Classified> {
-        let mut out = Vec::new();
-        for k in -2..=2 {
-            for j in -2..=2 {
-                for i in -3..=3 {
-                    for (n, yaw) in [0.0, std::f64::consts::FRAC_PI_2].into_iter().enumerate() {
-                        let class = match (i + j + k + n as i32).rem_euclid(5) {
-                            0 => CandidateClass::Valid,
-                            1 => CandidateClass::Blocked,
-                            2 => CandidateClass::TakeoffUnsafe,
-                            3 => CandidateClass::Unreachable,
-                            _ => CandidateClass::PathInfeasible,
-                        };
-                        out.push(Classified {
-                            candidate: candidate([i, j, k], yaw),
-                            class,
-                        });
-                    }
-                }
-            }
-        }
-        out
-    }
-
-    #[test]
-    fn the_best_class_over_yaws_wins_per_cell() {
-        let r = region();
-        let best = best_per_cell(&r, TOP, false);
-        assert_eq!(best.len(), 7 * 5);
-        // Cell (0, 0): yaw 0 is valid (0 mod 5).
-        assert_eq!(best[&(0, 0)], CandidateClass::Valid);
-        // Cell (1, 0): classes 1 (blocked) and 2 (takeoff-unsafe).
-        assert_eq!(best[&(1, 0)], CandidateClass::TakeoffUnsafe);
-        let side = best_per_cell(&r, SIDE, false);
-        assert_eq!(side.len(), 7 * 5);
-        // Over the whole column every cell has a valid yaw somewhere.
-        let column = best_per_cell(&r, TOP, true);
-        assert!(column.values().all(|&c| c == CandidateClass::Valid));
-    }
-
-    #[test]
-    fn a_figure_and_its_json_are_written() {
-        let dir = tempfile::tempdir().unwrap();
-        let r = region();
-        let view = RegionView {
-            title: "test region".into(),
-            world_from_lattice: Pose::from_parts(
-                Translation3::new(1.0, 0.0, 0.5),
-                UnitQuaternion::identity(),
-            ),
-            voxel_m: 0.05,
-            map_voxel_m: 0.05,
-            examined: 40,
-        };
-        let occupied = (0..10).map(|i| Point3::new(1.0 + 0.05 * f64::from(i), 0.1, 0.5));
-        let png = dir.path().join("region.png");
-        write_region_png(&png, &r, &view, occupied, Some(&r[0].candidate)).unwrap();
-        let bytes = std::fs::read(&png).unwrap();
-        assert_eq!(&bytes[1..4], b"PNG");
-        let json_path = dir.path().join("region.json");
-        write_region_json(&json_path, &r).unwrap();
-        let doc: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(&json_path).unwrap()).unwrap();
-        assert_eq!(doc["candidates"].as_array().unwrap().len(), r.len());
-        assert_eq!(doc["candidates"][0]["class"], class_name(r[0].class));
-        assert_eq!(doc["candidates"][0]["lattice"], json!([-3, -2, -2]));
-        let valid = r
-            .iter()
-            .filter(|c| c.class == CandidateClass::Valid)
-            .count();
-        assert_eq!(doc["counts"]["valid"], valid);
-    }
-
-    #[test]
-    fn an_unwritable_path_is_an_error_not_a_panic() {
-        let dir = tempfile::tempdir().unwrap();
-        let missing = dir.path().join("no/such/dir/region.png");
-        let view = RegionView {
-            title: "t".into(),
-            world_from_lattice: Pose::identity(),
-            voxel_m: 0.05,
-            map_voxel_m: 0.05,
-            examined: 40,
-        };
-        assert!(write_region_png(&missing, &region(), &view, [], None).is_err());
-        assert!(write_region_json(&missing.with_extension("json"), &region()).is_err());
-    }
-}
+mod tests;
