@@ -22,6 +22,8 @@ pub mod config;
 pub mod cpu_time;
 pub mod daemon;
 pub mod devices;
+#[doc(hidden)]
+pub mod harness;
 pub mod input;
 pub mod journal;
 pub mod launch;

@@ -15,7 +15,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context as _;
@@ -25,9 +24,10 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::UnixStream;
 
 use mavlaunch::config::{self, Carrier};
+use mavlaunch::daemon::Phase;
 use mavlaunch::daemon::protocol::{ConfirmWhat, Request};
-use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
-use mavlaunch::devices::{self, CarrierDevices};
+use mavlaunch::devices::CarrierDevices;
+use mavlaunch::harness;
 use mavlaunch::supervisor::Custody;
 
 use super::out::errln;
@@ -236,44 +236,26 @@ async fn soak(
     mission: &Path,
 ) -> anyhow::Result<Vec<Value>> {
     let dir = tempfile::tempdir().context("a directory for the soak")?;
-    let state_dir = dir.path().join("state");
-    mavlaunch::state_fs::create_dir_all(&state_dir)?;
-    let socket = dir.path().join("control.sock");
     let CarrierDevices {
-        mut devices,
+        devices,
         sim,
         simulators,
-    } = devices::start(&carrier, scene, mavlaunch_hal::Pose::identity(), args.seed)
-        .await
-        .context("starting the simulated carrier")?;
-    devices.mav.connect().await.context("connecting the MAV")?;
-    let listener = daemon::bind(&socket).await?;
-    let shared = Shared::new(Phase::Idle, &state_dir)?;
+    } = harness::start_carrier(&carrier, scene, args.seed).await?;
     let world = sim.world();
-    if let Ok(mut f) = shared.on_release_hold.lock() {
-        *f = Some(Box::new(move || world.hand_back_to_dock()));
-    }
-    let access = AccessPolicy {
-        carrier: carrier.daemon.clone(),
-        own_uid: rustix::process::getuid().as_raw(),
-        own_gid: rustix::process::getgid().as_raw(),
-    };
-    let core = Core::new(Arc::new(carrier), devices, shared.clone(), args.seed);
-    let (stop_tx, stops) = tokio::sync::mpsc::unbounded_channel();
-    let daemon = tokio::spawn(daemon::run(
-        listener,
-        core,
-        Options {
-            access,
-            notifier: None,
-            abort_listener: None,
-        },
-        stops,
-    ));
-    let rows = drive(args, &socket, mission, &state_dir, "self").await?;
-    let _ = stop_tx.send("the soak is done".into());
-    let _ = daemon.await;
+    let daemon = harness::serve(
+        dir.path(),
+        carrier,
+        devices,
+        Phase::Idle,
+        Some(Box::new(move || world.hand_back_to_dock())),
+        args.seed,
+    )
+    .await?;
+    let rows = drive(args, &daemon.socket, mission, &daemon.state_dir, "self").await;
+    let stopped = daemon.stop("the soak is done").await;
     simulators.shutdown().await;
+    let rows = rows?;
+    stopped?;
     Ok(rows)
 }
 

@@ -5,7 +5,6 @@
 //! which stays.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::Value;
@@ -13,12 +12,12 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::UnixStream;
 
 use mavlaunch::config::{self, Carrier};
+use mavlaunch::daemon::Phase;
 use mavlaunch::daemon::protocol::{ConfirmWhat, Request};
-use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
-use mavlaunch::devices::{self, CarrierDevices};
+use mavlaunch::devices::CarrierDevices;
+use mavlaunch::harness;
 use mavlaunch::local_run::run_local;
 use mavlaunch::supervisor::StateId;
-use mavlaunch_hal::Pose;
 
 /// The files every completed run leaves in its folder.
 const RUN_FILES: [&str; 8] = [
@@ -54,52 +53,30 @@ async fn ask(socket: &Path, request: &Request) -> Value {
     serde_json::from_str(&line).unwrap()
 }
 
-fn own_ids() -> (u32, u32) {
-    use std::os::unix::fs::MetadataExt;
-    let m = std::fs::metadata("/proc/self").unwrap();
-    (m.uid(), m.gid())
-}
-
 #[tokio::test(start_paused = true)]
 async fn three_missions_in_a_row_in_one_daemon() {
     let dir = tempfile::tempdir().unwrap();
-    let state_dir = dir.path().join("state");
-    std::fs::create_dir_all(&state_dir).unwrap();
-    let socket = dir.path().join("control.sock");
     let carrier = Carrier::builtin();
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let CarrierDevices {
-        mut devices,
+        devices,
         sim,
         simulators,
-    } = devices::start(&carrier, scene, Pose::identity(), 3)
-        .await
-        .unwrap();
-    devices.mav.connect().await.unwrap();
-    let listener = daemon::bind(&socket).await.unwrap();
-    let shared = Shared::new(Phase::Idle, &state_dir).unwrap();
+    } = harness::start_carrier(&carrier, scene, 3).await.unwrap();
     let world = sim.world();
-    *shared.on_release_hold.lock().unwrap() = Some(Box::new(move || {
-        assert!(world.redock(), "the MAV is back on its dock");
-    }));
-    let (own_uid, own_gid) = own_ids();
-    let access = AccessPolicy {
-        carrier: carrier.daemon.clone(),
-        own_uid,
-        own_gid,
-    };
-    let core = Core::new(Arc::new(carrier), devices, shared.clone(), 3);
-    let (stop_tx, stops) = tokio::sync::mpsc::unbounded_channel();
-    let daemon = tokio::spawn(daemon::run(
-        listener,
-        core,
-        Options {
-            access,
-            notifier: None,
-            abort_listener: None,
-        },
-        stops,
-    ));
+    let daemon = harness::serve(
+        dir.path(),
+        carrier,
+        devices,
+        Phase::Idle,
+        Some(Box::new(move || {
+            assert!(world.redock(), "the MAV is back on its dock");
+        })),
+        3,
+    )
+    .await
+    .unwrap();
+    let (socket, state_dir) = (daemon.socket.clone(), daemon.state_dir.clone());
     let mission = std::fs::canonicalize("missions/lab-mockup.toml")
         .unwrap()
         .display()
@@ -162,8 +139,7 @@ async fn three_missions_in_a_row_in_one_daemon() {
     }
     folders.dedup();
     assert_eq!(folders.len(), 3, "each mission has its own folder");
-    stop_tx.send("the test is done".into()).unwrap();
-    daemon.await.unwrap();
+    daemon.stop("the test is done").await.unwrap();
     simulators.shutdown().await;
 }
 
@@ -189,19 +165,13 @@ async fn three_runs_in_one_process() {
 async fn a_hold_with_the_arm_out_and_no_map_stays_and_says_what_to_do() {
     use mavlaunch_hal::device::{JointTrajectory, Progress};
     let dir = tempfile::tempdir().unwrap();
-    let state_dir = dir.path().join("state");
-    std::fs::create_dir_all(&state_dir).unwrap();
-    let socket = dir.path().join("control.sock");
     let carrier = Carrier::builtin();
     let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let CarrierDevices {
         mut devices,
         sim,
         simulators,
-    } = devices::start(&carrier, scene, Pose::identity(), 3)
-        .await
-        .unwrap();
-    devices.mav.connect().await.unwrap();
+    } = harness::start_carrier(&carrier, scene, 3).await.unwrap();
     // The arm turned 0.3 rad at its base, away from rest.
     let rest = devices
         .arm
@@ -216,32 +186,16 @@ async fn a_hold_with_the_arm_out_and_no_map_stays_and_says_what_to_do() {
         .collect();
     let away = JointTrajectory::new(0.002, samples).unwrap();
     devices.arm.execute(&away, &Progress::none()).await.unwrap();
-    let listener = daemon::bind(&socket).await.unwrap();
     let held = Phase::Holding {
         reason: "run 1 was cut off in ExecuteLaunch (crash, kill or power loss); the MAV was last gripped".into(),
         custody: Some(mavlaunch::supervisor::Custody::Gripped),
         run_dir: None,
         damaged: None,
     };
-    let shared = Shared::new(held, &state_dir).unwrap();
-    let (own_uid, own_gid) = own_ids();
-    let access = AccessPolicy {
-        carrier: carrier.daemon.clone(),
-        own_uid,
-        own_gid,
-    };
-    let core = Core::new(Arc::new(carrier), devices, shared.clone(), 3);
-    let (stop_tx, stops) = tokio::sync::mpsc::unbounded_channel();
-    let daemon = tokio::spawn(daemon::run(
-        listener,
-        core,
-        Options {
-            access,
-            notifier: None,
-            abort_listener: None,
-        },
-        stops,
-    ));
+    let daemon = harness::serve(dir.path(), carrier, devices, held, None, 3)
+        .await
+        .unwrap();
+    let socket = daemon.socket.clone();
     let release = Request::Confirm {
         what: Some(ConfirmWhat::Hold),
         custody: Some(mavlaunch::supervisor::Custody::Docked),
@@ -254,7 +208,6 @@ async fn a_hold_with_the_arm_out_and_no_map_stays_and_says_what_to_do() {
     let s = ask(&socket, &Request::Status).await;
     assert_eq!(s["phase"], "holding", "{s}");
     assert!((sim.world().joints_rad()[0] - (rest[0] + 0.3)).abs() < 1e-6);
-    stop_tx.send("the test is done".into()).unwrap();
-    daemon.await.unwrap();
+    daemon.stop("the test is done").await.unwrap();
     simulators.shutdown().await;
 }
