@@ -233,16 +233,11 @@ async fn a_takeoff_in_the_hand_starts_as_high_as_the_grip_is_then() {
 
 #[tokio::test(start_paused = true)]
 async fn emergency_stops_the_motors_though_the_drone_never_answers() {
-    let sim_config = TelloSimConfig {
-        faults: FaultConfig {
-            emergency_reply_prob: 0.0,
-            ..FaultConfig::default()
-        },
-        ..TelloSimConfig::default()
-    };
-    let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
-    driver.connect().await.unwrap();
-    driver.takeoff().await.unwrap();
+    let (mut driver, sim) = flying(FaultConfig {
+        emergency_reply_prob: 0.0,
+        ..FaultConfig::default()
+    })
+    .await;
     driver.emergency().await.unwrap();
     assert!(!sim.state().motors_on);
     assert!(!driver.telemetry().borrow().unwrap().motors_running);
@@ -250,16 +245,11 @@ async fn emergency_stops_the_motors_though_the_drone_never_answers() {
 
 #[tokio::test(start_paused = true)]
 async fn a_lost_link_fails_commands_quickly() {
-    let sim_config = TelloSimConfig {
-        faults: FaultConfig {
-            link_loss_after_s: Some(5.0),
-            ..FaultConfig::default()
-        },
-        ..TelloSimConfig::default()
-    };
-    let (mut driver, _sim) = rig(driver_config(), sim_config, None).await;
-    driver.connect().await.unwrap();
-    driver.takeoff().await.unwrap();
+    let (mut driver, _sim) = flying(FaultConfig {
+        link_loss_after_s: Some(5.0),
+        ..FaultConfig::default()
+    })
+    .await;
     // The link goes in the middle of the move.
     tokio::time::sleep(Duration::from_secs(3)).await;
     let start = Instant::now();
@@ -707,16 +697,11 @@ fn an_emergency_without_a_state_receiver_ends_at_its_deadline() {
             .build()
             .unwrap();
         let outcome = runtime.block_on(async {
-            let sim_config = TelloSimConfig {
-                faults: FaultConfig {
-                    emergency_reply_prob: 0.0,
-                    ..FaultConfig::default()
-                },
-                ..TelloSimConfig::default()
-            };
-            let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
-            driver.connect().await.unwrap();
-            driver.takeoff().await.unwrap();
+            let (mut driver, sim) = flying(FaultConfig {
+                emergency_reply_prob: 0.0,
+                ..FaultConfig::default()
+            })
+            .await;
             driver.end_state_task();
             let start = Instant::now();
             let result = driver.emergency().await;
@@ -845,6 +830,19 @@ async fn command_proxy(
         }
     });
     addr
+}
+
+/// The driver and the simulator as [`rig`] makes them, the simulator
+/// with `faults`, connected and taken off.
+async fn flying(faults: FaultConfig) -> (TelloDriver, TelloSimHandle) {
+    let sim_config = TelloSimConfig {
+        faults,
+        ..TelloSimConfig::default()
+    };
+    let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
+    (driver, sim)
 }
 
 /// The rig, with the command link through [`command_proxy`].
