@@ -22,21 +22,20 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
+mod common;
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use mavlaunch::config::{self, Carrier};
 use mavlaunch::devices::sim_config;
-use mavlaunch::launch::{LaunchError, LaunchSetup, classify_region, find_launch};
-use mavlaunch::map::{Aabb, OccupancyMap};
+use mavlaunch::launch::{LaunchError, LaunchSetup, classify_region};
+use mavlaunch::map::Aabb;
 use mavlaunch::recording::{Recording, Sample};
-use mavlaunch::supervisor::context::{
-    Heartbeat, HoldClock, compute, lower_current_thread_priority,
-};
+use mavlaunch::supervisor::context::{Heartbeat, HoldClock, compute};
 use mavlaunch::supervisor::{AbortLine, Interrupt, guarded};
 use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
-use mavlaunch_hal::sim::{CommandLog, SimCarrier};
+use mavlaunch_hal::sim::{CommandLog, SimArm, SimCarrier};
 use mavlaunch_hal::{Device, Pose};
 
 /// Aborts per path; [`SHORT_ABORTS`] in the short mode.
@@ -51,35 +50,19 @@ fn main() {
     // Waits that bound nothing measured: generous in the short mode, where
     // the machine may be busy with anything.
     let stop_wait = Duration::from_secs(if short { 60 } else { 2 });
-    let carrier = Carrier::builtin();
-    let mission = config::load_mission("missions/lab-mockup.toml").expect("mission");
-    let scene = config::load_scene("missions/scenes/lab-mockup.toml").expect("scene");
-    let map = OccupancyMap::from_scene(&scene, mission.launch.voxel_m).expect("map");
-    let setup = Arc::new(LaunchSetup::nominal(&carrier, &mission, &map, None).expect("setup"));
+    let common::LabLaunch {
+        carrier,
+        mission,
+        scene,
+        map,
+        setup,
+    } = common::lab_launch();
 
     // Both cores busy with the launch search, as during PlanLaunch.
     let stop = Arc::new(AtomicBool::new(false));
-    let load: Vec<_> = (0..2)
-        .map(|_| {
-            let (setup, stop) = (setup.clone(), stop.clone());
-            std::thread::spawn(move || {
-                // As the supervisor runs its computations (`compute`).
-                lower_current_thread_priority();
-                let mut searches = 0u64;
-                while !stop.load(Ordering::Relaxed) {
-                    let _ = find_launch(&setup.problem(), Some(&stop));
-                    searches += 1;
-                }
-                searches
-            })
-        })
-        .collect();
+    let load = common::search_on_both_cores(&setup, &stop);
 
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let runtime = common::two_worker_runtime();
     // `ABORT_BENCH_RECORDING=1`: a run's recording is written meanwhile
     // (the arm's joints at 1 kHz, the map every 100 ms), as during a
     // mission, to show what it takes from the abort.
@@ -144,22 +127,10 @@ fn main() {
         // The state runs the launch search itself, as PlanLaunch does.
         for i in 0..aborts {
             let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-            let clock = HoldClock::default();
-            let heartbeat = Heartbeat::default();
-            let (finished, work) = long_search(&setup);
-            let sender = abort_later(i, tx, Some(finished));
-            let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
-            assert!(
-                matches!(r, Err(Interrupt::Abort(_))),
-                "the abort ends the search: {r:?}"
-            );
-            // The runner's first act on an interrupt, before any record.
-            tokio::time::timeout(stop_wait, arm.stop())
-                .await
-                .expect("in time")
-                .expect("stop");
-            planning_us.push(stop_latency_us(&log, sender.await.unwrap()));
-            log.clear();
+            let latency_us = abort_search(&setup, &mut arm, &log, &mut rx, stop_wait, |finished| {
+                abort_later(i, tx, Some(finished))
+            });
+            planning_us.push(latency_us.await);
         }
         // The same, the abort sent as the daemon sends an operator's: down
         // the abort line, whose arm stop line stops the arm on the
@@ -167,21 +138,10 @@ fn main() {
         let mut line_us = Vec::with_capacity(aborts);
         for i in 0..aborts {
             let (line, mut rx) = AbortLine::channel(arm.stop_line().into_iter().collect());
-            let clock = HoldClock::default();
-            let heartbeat = Heartbeat::default();
-            let (finished, work) = long_search(&setup);
-            let sender = abort_line_later(i, line, finished);
-            let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
-            assert!(
-                matches!(r, Err(Interrupt::Abort(_))),
-                "the abort ends the search: {r:?}"
-            );
-            tokio::time::timeout(stop_wait, arm.stop())
-                .await
-                .expect("in time")
-                .expect("stop");
-            line_us.push(stop_latency_us(&log, sender.await.unwrap()));
-            log.clear();
+            let latency_us = abort_search(&setup, &mut arm, &log, &mut rx, stop_wait, |finished| {
+                abort_line_later(i, line, finished)
+            });
+            line_us.push(latency_us.await);
         }
         // The same, the abort a ROS 2 client's call of `~/abort`
         // (std_srvs/srv/Trigger) over DDS on loopback: from the call's
@@ -201,21 +161,11 @@ fn main() {
                         Err("no mission is running".into())
                     }
                 }));
-                let clock = HoldClock::default();
-                let heartbeat = Heartbeat::default();
-                let (finished, work) = long_search(&setup);
-                let sender = ros2_abort_later(i, client.clone(), finished);
-                let r = guarded(work, Duration::from_secs(60), &clock, &mut rx, &heartbeat).await;
-                assert!(
-                    matches!(r, Err(Interrupt::Abort(_))),
-                    "the abort ends the search: {r:?}"
-                );
-                tokio::time::timeout(stop_wait, arm.stop())
-                    .await
-                    .expect("in time")
-                    .expect("stop");
-                ros2_us.push(stop_latency_us(&log, sender.await.unwrap()));
-                log.clear();
+                let latency_us =
+                    abort_search(&setup, &mut arm, &log, &mut rx, stop_wait, |finished| {
+                        ros2_abort_later(i, client.clone(), finished)
+                    });
+                ros2_us.push(latency_us.await);
                 drop(line);
             }
             // The client before the node it was made on.
@@ -379,6 +329,38 @@ fn long_search(
         .map_err(|e| unreachable_fault(e.to_string()))
     };
     (finished, work)
+}
+
+/// One abort of the launch search the state runs (see [`long_search`]):
+/// `send` spawns the abort's sender, given the search's flag, and `aborts`
+/// is where the abort arrives. Asserts that the abort ends the search,
+/// stops the arm as the runner first does on an interrupt, before any
+/// record, and gives the microseconds from the abort's sending to the
+/// arm's stop at the HAL, with `log` cleared after.
+async fn abort_search(
+    setup: &Arc<LaunchSetup>,
+    arm: &mut SimArm,
+    log: &CommandLog,
+    aborts: &mut tokio::sync::mpsc::UnboundedReceiver<String>,
+    stop_wait: Duration,
+    send: impl FnOnce(Arc<AtomicBool>) -> tokio::task::JoinHandle<tokio::time::Instant>,
+) -> f64 {
+    let clock = HoldClock::default();
+    let heartbeat = Heartbeat::default();
+    let (finished, work) = long_search(setup);
+    let sender = send(finished);
+    let r = guarded(work, Duration::from_secs(60), &clock, aborts, &heartbeat).await;
+    assert!(
+        matches!(r, Err(Interrupt::Abort(_))),
+        "the abort ends the search: {r:?}"
+    );
+    tokio::time::timeout(stop_wait, arm.stop())
+        .await
+        .expect("in time")
+        .expect("stop");
+    let latency_us = stop_latency_us(log, sender.await.unwrap());
+    log.clear();
+    latency_us
 }
 
 /// The abort is about to be sent: the search it is to interrupt must not

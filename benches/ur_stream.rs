@@ -15,15 +15,13 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
+mod common;
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use mavlaunch::config::{self, Carrier};
 use mavlaunch::devices::sim_config;
-use mavlaunch::launch::{LaunchSetup, find_launch};
-use mavlaunch::map::OccupancyMap;
-use mavlaunch::supervisor::context::lower_current_thread_priority;
 use mavlaunch_hal::Pose;
 use mavlaunch_hal::arm::ur::{UrArm, UrConfig, UrFaults, UrModel, UrSim, UrSimConfig};
 use mavlaunch_hal::device::{Arm, JointTrajectory, Progress};
@@ -52,32 +50,16 @@ fn main() {
     } else {
         (TRAJECTORIES, ABORTS)
     };
-    let carrier = Carrier::builtin();
-    let mission = config::load_mission("missions/lab-mockup.toml").expect("mission");
-    let scene = config::load_scene("missions/scenes/lab-mockup.toml").expect("scene");
-    let map = OccupancyMap::from_scene(&scene, mission.launch.voxel_m).expect("map");
-    let setup = Arc::new(LaunchSetup::nominal(&carrier, &mission, &map, None).expect("setup"));
+    let common::LabLaunch {
+        carrier,
+        scene,
+        setup,
+        ..
+    } = common::lab_launch();
     let stop = Arc::new(AtomicBool::new(false));
-    let load: Vec<_> = (0..2)
-        .map(|_| {
-            let (setup, stop) = (setup.clone(), stop.clone());
-            std::thread::spawn(move || {
-                lower_current_thread_priority();
-                let mut searches = 0u64;
-                while !stop.load(Ordering::Relaxed) {
-                    let _ = find_launch(&setup.problem(), Some(&stop));
-                    searches += 1;
-                }
-                searches
-            })
-        })
-        .collect();
+    let load = common::search_on_both_cores(&setup, &stop);
 
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let runtime = common::two_worker_runtime();
     let (lateness_us, abort_us, tracking_rad, setpoints, late, failed) = runtime.block_on(async {
         let sim = SimCarrier::new(sim_config(&carrier, scene, Pose::identity(), 1)).expect("sim");
         let model = UrModel::new(&sim.arm, UrFaults::default(), 1);
