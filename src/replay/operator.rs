@@ -3,10 +3,12 @@
 //! and a replay does the same at the same points.
 //!
 //! An operator's input lands where the supervisor takes it: a
-//! confirmation or an abort at a gate it holds at, or an abort while a
-//! device call is under way (the record has that call as dropped). So the
-//! replay gives the recorded inputs in their order, each where the
-//! supervisor next holds for one. A pause is not played back yet: a run
+//! confirmation or an abort at a gate it holds at, or an abort while the
+//! supervisor works (a device call under way, which the record has as
+//! dropped, or a computation). So the replay gives the recorded inputs in
+//! their order: a confirmation when the supervisor holds at its gate, an
+//! abort once the replay has recorded the events the run had before it,
+//! at the run clock's time the run took it. A pause is not played back yet: a run
 //! that has one is refused, loudly, rather than replayed differently.
 
 use std::collections::VecDeque;
@@ -17,10 +19,11 @@ use tokio::sync::{mpsc, watch};
 
 use crate::supervisor::AbortLine;
 use crate::supervisor::context::{Control, Status, WAITING_FOR_CONFIRM};
+use crate::supervisor::events::{Event, EventSink, SinkError};
 
-/// The longest the supervisor takes from an abort that drops a call to
-/// the abort's event (seconds on the run clock).
-const ABORT_AFTER_DROP_S: f64 = 0.25;
+/// How long before an abort's first event the stops it commanded may
+/// have begun (run-clock nanoseconds).
+const OWN_STOP_NS: i64 = 100_000_000;
 
 /// The request of the event that starts a daemon's run.
 const START: &str = "start ";
@@ -30,8 +33,15 @@ const START: &str = "start ";
 pub enum Input {
     /// `confirm <gate>` at the gate.
     Confirm(String),
-    /// `abort: <reason>`, taken at `t_s` on the run clock.
-    Abort { reason: String, t_s: f64 },
+    /// `abort: <reason>`, taken at `t_s` on the run clock after the
+    /// run's first `after` events.
+    Abort {
+        reason: String,
+        t_s: f64,
+        after: usize,
+        /// The device calls the run had begun by then ([`Script::count_calls`]).
+        calls_before: u64,
+    },
 }
 
 /// What the recorded run's operator did, read from its events.
@@ -43,6 +53,15 @@ pub struct Script {
     /// themselves, as `run` has them).
     pub operator_gates: bool,
     pub inputs: Vec<Input>,
+}
+
+/// A device command an abort made as it arrived (`stop (abort)`).
+fn is_abort_stop(event: &Value) -> bool {
+    event.get("kind").and_then(Value::as_str) == Some("command")
+        && event
+            .get("command")
+            .and_then(Value::as_str)
+            .is_some_and(|c| c.ends_with("(abort)"))
 }
 
 fn operator_request(event: &Value) -> Option<&str> {
@@ -74,9 +93,20 @@ impl Script {
             if i == 0 && request.starts_with(START) {
                 script.started_by = Some(request.to_owned());
             } else if let Some(reason) = request.strip_prefix("abort: ") {
+                // What the abort did at once comes before its event: the
+                // stops it commanded as it arrived.
+                let mut first = i;
+                while first > 0 && is_abort_stop(&events[first - 1]) {
+                    first -= 1;
+                }
                 script.inputs.push(Input::Abort {
                     reason: reason.to_owned(),
-                    t_s: event.get("t_s").and_then(Value::as_f64).unwrap_or(f64::NAN),
+                    t_s: events[first]
+                        .get("t_s")
+                        .and_then(Value::as_f64)
+                        .unwrap_or(0.0),
+                    after: first,
+                    calls_before: 0,
                 });
             } else if let Some(gate) = request.strip_prefix("confirm ") {
                 if !gate.ends_with("(automatic: simulated carrier)") {
@@ -94,10 +124,40 @@ impl Script {
     }
 }
 
+impl Script {
+    /// Counts, for each abort, the device calls the record has begun
+    /// before the abort's time: the replay gives the abort once it has
+    /// asked as many, so that a call the abort cut short is under way.
+    pub fn count_calls(&mut self, entries: &[super::record::ReadEntry]) {
+        for input in &mut self.inputs {
+            if let Input::Abort {
+                t_s, calls_before, ..
+            } = input
+            {
+                let t_ns = (*t_s * 1e9) as i64;
+                // The stops the abort itself commanded as it arrived begin
+                // just before its first event: not calls to wait for.
+                let own_stop = |c: &super::record::CallRecord| {
+                    c.call == super::record::Call::Stop && c.t_start_ns > t_ns - OWN_STOP_NS
+                };
+                *calls_before = entries
+                    .iter()
+                    .filter(|e| {
+                        matches!(&e.entry, super::record::Entry::Call(c)
+                            if c.t_start_ns < t_ns && !own_stop(c))
+                    })
+                    .count() as u64;
+            }
+        }
+    }
+}
+
 /// The recorded operator at work in a replay.
 pub struct Operator {
     inputs: Mutex<VecDeque<Input>>,
     control: mpsc::UnboundedSender<Control>,
+    /// The count of device calls the replay has asked.
+    asked: Mutex<Option<Box<dyn Fn() -> u64 + Send + Sync>>>,
     abort: Mutex<Option<AbortLine>>,
     divergence: Mutex<Option<String>>,
 }
@@ -112,9 +172,19 @@ impl Operator {
         Arc::new(Self {
             inputs: Mutex::new(script.inputs.iter().cloned().collect()),
             control,
+            asked: Mutex::new(None),
             abort: Mutex::new(None),
             divergence: Mutex::new(None),
         })
+    }
+
+    /// How many device calls the replay has asked so far.
+    pub fn set_asked(&self, asked: Box<dyn Fn() -> u64 + Send + Sync>) {
+        *lock(&self.asked) = Some(asked);
+    }
+
+    fn asked(&self) -> u64 {
+        lock(&self.asked).as_ref().map_or(u64::MAX, |f| f())
     }
 
     /// The mission's abort line, once the mission exists.
@@ -159,26 +229,51 @@ impl Operator {
         }
     }
 
-    /// A device call the record has as dropped at `t_ns`, still wanted by
-    /// the replay: when the next input is an abort the run's supervisor
-    /// took then (within [`ABORT_AFTER_DROP_S`]), it was that abort, and
-    /// the replay aborts alike. Otherwise something the replay recomputes
-    /// will drop it, as in the run.
-    pub fn at_dropped_call(&self, call: &str, t_ns: i64) {
-        let dropped_s = t_ns as f64 * 1e-9;
-        let mut inputs = lock(&self.inputs);
-        let reason = match inputs.front() {
-            Some(Input::Abort { reason, t_s })
-                if (dropped_s - 0.001..=dropped_s + ABORT_AFTER_DROP_S).contains(t_s) =>
-            {
-                reason.clone()
-            }
+    /// The replay has recorded `events` events: when the next input is an
+    /// abort the run took after as many, it is given as soon as the replay
+    /// has asked the device calls the run had begun by then (at once
+    /// during a computation; during a motion, once that motion is under
+    /// way, as in the run).
+    fn at_event(self: &Arc<Self>, events: usize) {
+        let due = match lock(&self.inputs).front() {
+            Some(Input::Abort {
+                after,
+                calls_before,
+                ..
+            }) if *after == events => (*after, *calls_before),
             _ => return,
         };
-        inputs.pop_front();
-        drop(inputs);
-        tracing::info!("replay: the run's operator aborted {call}: {reason}");
-        self.abort(&reason);
+        let Ok(runtime) = tokio::runtime::Handle::try_current() else {
+            return;
+        };
+        let me = self.clone();
+        runtime.spawn(async move {
+            let (after, calls_before) = due;
+            while me.asked() < calls_before {
+                tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+            }
+            let mut inputs = lock(&me.inputs);
+            let reason = match inputs.front() {
+                Some(Input::Abort {
+                    after: a, reason, ..
+                }) if *a == after => reason.clone(),
+                // Taken at a gate meanwhile.
+                _ => return,
+            };
+            inputs.pop_front();
+            drop(inputs);
+            tracing::info!("replay: the run's operator aborted here: {reason}");
+            me.abort(&reason);
+        });
+    }
+
+    /// An event sink that tells this operator how far the replay's events
+    /// have come.
+    pub fn sink(self: &Arc<Self>) -> Box<dyn EventSink> {
+        Box::new(Counter {
+            operator: self.clone(),
+            events: 0,
+        })
     }
 
     /// Watches the mission's status and answers each gate it holds at.
@@ -210,6 +305,20 @@ impl Operator {
     }
 }
 
+/// Counts the replay's events for its [`Operator`].
+struct Counter {
+    operator: Arc<Operator>,
+    events: usize,
+}
+
+impl EventSink for Counter {
+    fn write(&mut self, _event: &Event, _durable: bool) -> Result<(), SinkError> {
+        self.events += 1;
+        self.operator.at_event(self.events);
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,6 +330,7 @@ mod tests {
             json!({"kind": "operator", "request": "start m.toml from uid 1"}),
             json!({"kind": "transition", "from": "Init", "to": "Navigate"}),
             json!({"kind": "operator", "request": "confirm takeoff"}),
+            json!({"kind": "command", "command": "stop (abort)", "t_s": 3.4}),
             json!({"kind": "operator", "request": "abort: SIGTERM", "t_s": 3.5}),
         ];
         let s = Script::of(&events).unwrap();
@@ -232,7 +342,9 @@ mod tests {
                 Input::Confirm("takeoff".into()),
                 Input::Abort {
                     reason: "SIGTERM".into(),
-                    t_s: 3.5
+                    t_s: 3.4,
+                    after: 3,
+                    calls_before: 0
                 }
             ]
         );
@@ -270,23 +382,34 @@ mod tests {
         assert!(op.divergence().unwrap().contains("`release`"));
     }
 
-    #[test]
-    fn a_dropped_call_is_the_operators_abort_only_when_the_abort_came_then() {
+    #[tokio::test(start_paused = true)]
+    async fn an_abort_comes_after_its_events_at_its_time() {
         let script = Script {
             started_by: None,
             operator_gates: false,
             inputs: vec![Input::Abort {
                 reason: "SIGINT".into(),
                 t_s: 2.0,
+                after: 2,
+                calls_before: 3,
             }],
         };
         let op = Operator::new(&script, mpsc::unbounded_channel().0);
+        let asked = Arc::new(std::sync::atomic::AtomicU64::new(2));
+        let count = asked.clone();
+        op.set_asked(Box::new(move || {
+            count.load(std::sync::atomic::Ordering::Relaxed)
+        }));
         let (line, mut aborts) = AbortLine::channel(Vec::new());
         op.set_abort_line(line);
-        // Dropped a second earlier: a timeout of the run's own.
-        op.at_dropped_call("navigate", 1_000_000_000);
-        assert!(aborts.try_recv().is_err());
-        op.at_dropped_call("navigate", 1_990_000_000);
+        op.at_event(1);
+        tokio::time::sleep(std::time::Duration::from_secs(5)).await;
+        assert!(aborts.try_recv().is_err(), "not after one event");
+        op.at_event(2);
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        assert!(aborts.try_recv().is_err(), "not before the third call");
+        asked.store(3, std::sync::atomic::Ordering::Relaxed);
+        tokio::time::sleep(std::time::Duration::from_millis(2)).await;
         assert_eq!(aborts.try_recv().unwrap(), "SIGINT");
         assert_eq!(op.divergence(), None);
     }

@@ -330,13 +330,17 @@ pub async fn replay(
         wall_zero: std::time::Instant::now(),
     };
     let shared = Shared::new(pace);
+    // The run's operator, played back (below).
+    let mut script = Script::of(&loaded.events).map_err(ReplayError::Operator)?;
+    script.count_calls(&loaded.entries);
     let devices = serve::devices(&loaded.header, loaded.entries, &shared);
     let seed = loaded.header.seed;
     // The run's operator, played back: a daemon's run was started and its
     // gates confirmed by one; any run may have been aborted by one.
-    let script = Script::of(&loaded.events).map_err(ReplayError::Operator)?;
     let (control, gates) = mpsc::unbounded_channel();
     let operator = Operator::new(&script, control);
+    let served = shared.clone();
+    operator.set_asked(Box::new(move || served.served()));
     let setup = Setup {
         carrier: Arc::new(carrier),
         mission: Arc::new(mission),
@@ -350,12 +354,9 @@ pub async fn replay(
         capture: None,
         started_by: script.started_by.clone(),
     };
-    let prepared = mission_run::prepare(devices, &folder, folder.recorder()?, setup);
+    let recorder = folder.recorder()?.with_sink(operator.sink());
+    let prepared = mission_run::prepare(devices, &folder, recorder, setup);
     operator.set_abort_line(prepared.abort_line.clone());
-    let at_drop = operator.clone();
-    shared.on_dropped(Box::new(move |call, t_ns| {
-        at_drop.at_dropped_call(call, t_ns)
-    }));
     let following = operator.follow(prepared.status.clone());
     let mut ran = prepared.run().await;
     following.abort();

@@ -26,10 +26,6 @@ use super::record::{
     points_from_blob,
 };
 
-/// How long after the record's time a dropped call counts as the run's
-/// operator's doing (run-clock nanoseconds).
-const DROP_GRACE_NS: i64 = 1_000_000;
-
 /// How replay keeps time: the tokio clock follows the record; with a
 /// speed, the wall clock is held back to the record's pace as well.
 #[derive(Debug, Clone, Copy)]
@@ -61,28 +57,11 @@ impl Pace {
 
 /// What every replay device shares: the pace, the first divergence, the
 /// count of replies served.
+#[derive(Debug)]
 pub struct Shared {
     pub pace: Pace,
     divergence: Mutex<Option<String>>,
     served: Mutex<u64>,
-    /// Told of each call the run's caller dropped that the replay's
-    /// caller has not dropped by the record's time (the run's operator
-    /// aborted it), with the call as a person reads it and the run-clock
-    /// time (ns) the run dropped it at.
-    on_dropped: Mutex<Option<DroppedHook>>,
-}
-
-/// What [`Shared::on_dropped`] calls.
-pub type DroppedHook = Box<dyn Fn(&str, i64) + Send + Sync>;
-
-impl std::fmt::Debug for Shared {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Shared")
-            .field("pace", &self.pace)
-            .field("divergence", &self.divergence)
-            .field("served", &self.served)
-            .finish_non_exhaustive()
-    }
 }
 
 impl Shared {
@@ -91,16 +70,7 @@ impl Shared {
             pace,
             divergence: Mutex::new(None),
             served: Mutex::new(0),
-            on_dropped: Mutex::new(None),
         })
-    }
-
-    /// `hook` hears of the calls the run's caller dropped and the replay's
-    /// has not.
-    pub fn on_dropped(&self, hook: DroppedHook) {
-        if let Ok(mut h) = self.on_dropped.lock() {
-            *h = Some(hook);
-        }
     }
 
     /// The first divergence, if any.
@@ -184,16 +154,6 @@ impl Script {
         }
         let pace = self.shared.pace;
         if record.reply == Reply::Dropped {
-            // The run's own reasons to drop it (a timeout, a fault
-            // elsewhere) recur in the replay by the record's time; a call
-            // still wanted a moment later was dropped by what the replay
-            // does not recompute: the run's operator.
-            pace.until(record.t_end_ns + DROP_GRACE_NS).await;
-            if let Ok(hook) = self.shared.on_dropped.lock()
-                && let Some(hook) = &*hook
-            {
-                hook(&describe(&record.call), record.t_end_ns);
-            }
             std::future::pending::<()>().await;
         }
         // Once replay has diverged the record's times no longer fit: what
