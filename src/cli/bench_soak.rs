@@ -7,8 +7,8 @@
 //! `mavlaunch daemon` as a child, on real time and its multi-threaded
 //! runtime, as the service runs it, and the figures are the child's. One
 //! JSON line per mission, then a summary line; exit 1 when, from the
-//! fifth mission on, the median of the later half's resident memory is
-//! more than 10 % above the median of the earlier half's, or
+//! fifth mission on, the later half's resident memory is more than 10 %
+//! above the earlier half's both in its median and in its lowest reading, or
 //! descriptors changed after the first (on real time by more than one: a
 //! status client's connection may be open as a figure is read), or
 //! threads by more than one (a planner's blocking thread may be there).
@@ -36,8 +36,8 @@ use super::out::errln;
 /// four as the allocator's arenas and the binary's pages fill, then levels
 /// off.
 const FLAT_FROM: usize = 5;
-/// How much the later missions' median resident memory may exceed the
-/// earlier ones', in percent.
+/// How much the later missions' resident memory (median and lowest) may
+/// exceed the earlier ones', in percent.
 const FLAT_WITHIN_PCT: f64 = 10.0;
 /// How far the thread count may move after the first mission.
 const THREAD_SPREAD: u64 = 1;
@@ -164,8 +164,14 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
     // between missions that did the same (what the last mission left
     // allocated when it ended: 22 to 37 MB on the paused clock), so one
     // reading against another says nothing. A leak lifts every later
-    // mission: the median of the later half against the median of the
-    // earlier, from the fifth mission (the first four warm up).
+    // mission, the lowest readings too, while what a mission left
+    // allocated only moves a reading between two levels (22 to 25 MB or
+    // 31 to 37 MB here, by chance): a median of six such readings flips
+    // with the draw (+32 % once, with nothing growing), and so does the
+    // lowest (+15 % once). A leak lifts both: memory counts as growing
+    // when the later half's median and its lowest reading are both more
+    // than 10 % above the earlier half's, from the fifth mission (the
+    // first four warm up).
     let rss: Vec<u64> = rows.iter().filter_map(|r| r["rss_kib"].as_u64()).collect();
     let median = |v: &[u64]| -> f64 {
         let mut v = v.to_vec();
@@ -178,16 +184,24 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
     };
     let from = FLAT_FROM - 1;
     let half = from + rss.len().saturating_sub(from) / 2;
-    let (earlier, later) = if rss.len() >= from + 2 {
-        (median(&rss[from..half]), median(&rss[half..]))
+    let lowest = |v: &[u64]| v.iter().copied().min().map_or(0.0, |k| k as f64);
+    let ((earlier, later), (floor_earlier, floor_later)) = if rss.len() >= from + 2 {
+        (
+            (median(&rss[from..half]), median(&rss[half..])),
+            (lowest(&rss[from..half]), lowest(&rss[half..])),
+        )
     } else {
-        (0.0, 0.0)
+        ((0.0, 0.0), (0.0, 0.0))
     };
-    let growth_pct = if earlier > 0.0 {
-        (later - earlier) * 100.0 / earlier
-    } else {
-        0.0
+    let pct = |earlier: f64, later: f64| {
+        if earlier > 0.0 {
+            (later - earlier) * 100.0 / earlier
+        } else {
+            0.0
+        }
     };
+    let (median_pct, floor_pct) = (pct(earlier, later), pct(floor_earlier, floor_later));
+    let growth_pct = median_pct.min(floor_pct);
     let after_first = |key: &str| -> (u64, u64) {
         let values: Vec<u64> = rows
             .iter()
@@ -215,7 +229,10 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
                 "missions": rows.len(),
                 "rss_kib_median_earlier": { "missions": [FLAT_FROM, half], "kib": earlier },
                 "rss_kib_median_later": { "missions": [half + 1, rss.len()], "kib": later },
-                "rss_growth_pct": (growth_pct * 10.0).round() / 10.0,
+                "rss_kib_lowest_earlier": floor_earlier,
+                "rss_kib_lowest_later": floor_later,
+                "rss_median_growth_pct": (median_pct * 10.0).round() / 10.0,
+                "rss_floor_growth_pct": (floor_pct * 10.0).round() / 10.0,
                 "fds_after_first": [fds.0, fds.1],
                 "threads_after_first": [threads.0, threads.1],
                 "flat": flat,
