@@ -21,6 +21,7 @@ use std::process::ExitCode;
 
 use clap::{Args, ValueEnum};
 
+#[cfg(feature = "ros2")]
 use super::out::errln;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
