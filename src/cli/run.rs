@@ -163,30 +163,7 @@ fn default_run_dir(mission: &Mission) -> PathBuf {
             }
         })
         .collect();
-    PathBuf::from("runs").join(format!("{}-{safe}", utc_stamp(secs)))
-}
-
-/// `YYYYMMDDTHHMMSSZ` for seconds since the epoch.
-fn utc_stamp(secs: u64) -> String {
-    let days = secs / 86_400;
-    let rem = secs % 86_400;
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = if m <= 2 { y + 1 } else { y };
-    format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
+    PathBuf::from("runs").join(format!("{}-{safe}", mavlaunch::journal::utc_stamp(secs)))
 }
 
 /// The states as they pass, with their durations, and a bar for the
