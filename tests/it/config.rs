@@ -151,19 +151,24 @@ fn check_accepts_every_file_in_missions() {
     assert!(stderr.is_empty(), "{stderr}");
 }
 
-#[test]
-fn check_reports_a_typo_with_its_location() {
-    // Line 6 is the typo, its key at column 1.
-    let file = temp_file(".toml", &format!("{MISSION}voxl_m = 0.05\n"));
+/// `check` of the mission with `line` appended refuses it (exit 2) and
+/// names the file followed by `located` (line, column, field and why).
+fn check_refuses_appended(line: &str, located: &str) -> Output {
+    let file = temp_file(".toml", &format!("{MISSION}{line}"));
     let name = file.path().display().to_string();
     let output = check(&[&name]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains(&format!(
-            "{name}:6:1: launch.voxl_m: unknown key; did you mean `voxel_m`?"
-        )),
-        "{stderr}"
+    assert!(stderr.contains(&format!("{name}{located}")), "{stderr}");
+    output
+}
+
+#[test]
+fn check_reports_a_typo_with_its_location() {
+    // Line 6 is the typo, its key at column 1.
+    let output = check_refuses_appended(
+        "voxl_m = 0.05\n",
+        ":6:1: launch.voxl_m: unknown key; did you mean `voxel_m`?",
     );
     assert!(output.stdout.is_empty());
 }
@@ -171,16 +176,9 @@ fn check_reports_a_typo_with_its_location() {
 #[test]
 fn check_reports_a_range_error_with_its_location() {
     // Line 6 is `voxel_m = 2.0`: the value starts at column 11.
-    let file = temp_file(".toml", &format!("{MISSION}voxel_m = 2.0\n"));
-    let name = file.path().display().to_string();
-    let output = check(&[&name]);
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains(&format!(
-            "{name}:6:11: launch.voxel_m: must be between 0.01 and 0.5, got 2"
-        )),
-        "{stderr}"
+    check_refuses_appended(
+        "voxel_m = 2.0\n",
+        ":6:11: launch.voxel_m: must be between 0.01 and 0.5, got 2",
     );
 }
 

@@ -35,22 +35,40 @@ pub(crate) fn spawn_in(dir: tempfile::TempDir, carrier: Option<&Path>) -> Daemon
 /// The daemon in `dir` as `cmd` starts it (the binary, or a wrapper that
 /// execs it), its standard error to `stderr`; back once it listens.
 pub(crate) fn spawn_cmd(
-    mut cmd: Command,
+    cmd: Command,
     dir: tempfile::TempDir,
     carrier: Option<&Path>,
     stderr: Stdio,
 ) -> Daemon {
     let socket = dir.path().join("control.sock");
     let state = dir.path().join("state");
+    let child = listening(cmd, &socket, &state, carrier, stderr);
+    Daemon {
+        child,
+        socket,
+        state,
+        _dir: dir,
+    }
+}
+
+/// The daemon on `socket` and `state` as `cmd` starts it, its standard
+/// error to `stderr`; back once it listens.
+fn listening(
+    mut cmd: Command,
+    socket: &Path,
+    state: &Path,
+    carrier: Option<&Path>,
+    stderr: Stdio,
+) -> Child {
     cmd.args([
         "daemon",
         "--scene",
         "missions/scenes/lab-mockup.toml",
         "--socket",
     ])
-    .arg(&socket)
+    .arg(socket)
     .arg("--state-dir")
-    .arg(&state)
+    .arg(state)
     .stdout(Stdio::null())
     .stderr(stderr);
     if let Some(c) = carrier {
@@ -58,16 +76,17 @@ pub(crate) fn spawn_cmd(
     }
     let child = cmd.spawn().unwrap();
     let deadline = Instant::now() + Duration::from_secs(30);
-    while UnixStream::connect(&socket).is_err() {
+    while UnixStream::connect(socket).is_err() {
         assert!(Instant::now() < deadline, "the daemon never listened");
         std::thread::sleep(Duration::from_millis(100));
     }
-    Daemon {
-        child,
-        socket,
-        state,
-        _dir: dir,
-    }
+    child
+}
+
+/// Starts `d`'s daemon again (its process killed) on the same socket and
+/// state directory, with the built-in carrier; back once it listens.
+pub(crate) fn restart(d: &mut Daemon) {
+    d.child = listening(Command::new(BIN), &d.socket, &d.state, None, Stdio::null());
 }
 
 pub(crate) fn spawn() -> Daemon {
@@ -673,28 +692,7 @@ fn killed_anywhere_it_restarts_holding() {
             before["custody"]
         );
         // Restart in the same state dir.
-        let socket = d.socket.clone();
-        let state = d.state.clone();
-        let child = Command::new(BIN)
-            .args([
-                "daemon",
-                "--scene",
-                "missions/scenes/lab-mockup.toml",
-                "--socket",
-            ])
-            .arg(&socket)
-            .arg("--state-dir")
-            .arg(&state)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        d.child = child;
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while UnixStream::connect(&socket).is_err() {
-            assert!(Instant::now() < deadline);
-            std::thread::sleep(Duration::from_millis(100));
-        }
+        restart(&mut d);
         let s = status(&d);
         assert_eq!(s["phase"], "holding", "killed at {t:.1} s ({before}): {s}");
         assert_eq!(s["custody"], recovered_custody, "killed at {t:.1} s: {s}");
@@ -772,26 +770,7 @@ fn killed_during_a_grasp_it_holds_with_custody_unknown() {
     }
     let _ = d.child.kill();
     let _ = d.child.wait();
-    let (socket, state) = (d.socket.clone(), d.state.clone());
-    d.child = Command::new(BIN)
-        .args([
-            "daemon",
-            "--scene",
-            "missions/scenes/lab-mockup.toml",
-            "--socket",
-        ])
-        .arg(&socket)
-        .arg("--state-dir")
-        .arg(&state)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while UnixStream::connect(&socket).is_err() {
-        assert!(Instant::now() < deadline);
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    restart(&mut d);
     let s = status(&d);
     assert_eq!(s["phase"], "holding", "{s}");
     assert_eq!(s["custody"], "unknown", "{s}");

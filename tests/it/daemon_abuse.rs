@@ -15,7 +15,7 @@ use mavlaunch::supervisor::events::{Event, EventKind};
 use mavlaunch::supervisor::graph::StateId;
 use serde_json::{Value, json};
 
-use super::daemon::{BIN, ask, req, spawn, spawn_in, start, status, wait_status};
+use super::daemon::{BIN, ask, req, restart, spawn, spawn_in, start, status, wait_status};
 
 const RUN: &str = "000001-20261217T120000Z-lab-mockup";
 
@@ -344,25 +344,7 @@ fn a_corrupt_journal_is_left_by_the_operator_asserting_custody_in_a_new_run() {
     let _ = d.child.kill();
     let _ = d.child.wait();
     let _ = std::fs::remove_file(&d.socket);
-    d.child = Command::new(BIN)
-        .args([
-            "daemon",
-            "--scene",
-            "missions/scenes/lab-mockup.toml",
-            "--socket",
-        ])
-        .arg(&d.socket)
-        .arg("--state-dir")
-        .arg(&d.state)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while UnixStream::connect(&d.socket).is_err() {
-        assert!(Instant::now() < deadline, "the daemon never listened");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    restart(&mut d);
     assert_eq!(status(&d)["phase"], "idle");
 }
 
