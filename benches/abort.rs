@@ -158,7 +158,7 @@ fn main() {
                     if target.abort("bench (ROS 2)") {
                         Ok("aborting".into())
                     } else {
-                        Err("no mission is running".into())
+                        Err(mavlaunch::ros2::NothingToAbort::no_mission())
                     }
                 }));
                 let latency_us =

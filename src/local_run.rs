@@ -96,7 +96,7 @@ pub async fn run_local_with(
             if line.abort(&reason) {
                 Ok(format!("aborting: {reason}"))
             } else {
-                Err("no mission is running".into())
+                Err(crate::ros2::NothingToAbort::no_mission())
             }
         }));
     }

@@ -59,7 +59,7 @@ pub struct Prepared {
     pub status: watch::Receiver<Status>,
     pub abort_line: AbortLine,
     aborts: mpsc::UnboundedReceiver<String>,
-    replay: Result<ReplayRecorder, String>,
+    replay: Result<ReplayRecorder, NoReplayRecord>,
 }
 
 /// Puts the mission together over `devices` in `folder`, its events into
@@ -76,10 +76,7 @@ pub fn prepare(devices: Devices, folder: &RunFolder, recorder: Recorder, setup: 
         started_by,
     } = setup;
     let (replay, devices) = match (source, capture) {
-        (None, _) => (
-            Err("no replay record: the run's files were not given".to_owned()),
-            devices,
-        ),
+        (None, _) => (Err(NoReplayRecord::NoSource), devices),
         (Some(source), Some(capture)) => {
             let r = ReplayRecorder::attach(
                 &capture,
@@ -89,12 +86,12 @@ pub fn prepare(devices: Devices, folder: &RunFolder, recorder: Recorder, setup: 
                 seed,
                 &devices,
             );
-            (r.map_err(|e| record_failed(&e)), devices)
+            (r.map_err(record_failed), devices)
         }
         (Some(source), None) => {
             match ReplayRecorder::start(folder.dir(), folder.start(), source, seed, devices) {
                 Ok((r, d)) => (Ok(r), d),
-                Err((e, d)) => (Err(record_failed(&e)), d),
+                Err((e, d)) => (Err(record_failed(e)), d),
             }
         }
     };
@@ -122,10 +119,21 @@ pub fn prepare(devices: Devices, folder: &RunFolder, recorder: Recorder, setup: 
     }
 }
 
+/// Why a run has no replay record (`replay.mlr`), for its summary.
+#[derive(Debug, thiserror::Error)]
+enum NoReplayRecord {
+    #[error("no replay record: the run's files were not given")]
+    NoSource,
+    #[error("{0}")]
+    Failed(std::io::Error),
+    #[error("closed")]
+    Closed,
+}
+
 /// A replay record that could not start: said once, kept for the summary.
-fn record_failed(e: &std::io::Error) -> String {
+fn record_failed(e: std::io::Error) -> NoReplayRecord {
     tracing::error!("the replay record: {e}");
-    e.to_string()
+    NoReplayRecord::Failed(e)
 }
 
 impl Prepared {
@@ -167,7 +175,7 @@ pub struct Ran {
     pub outcome: Outcome,
     /// The supervisor loop's own time.
     pub supervisor: PollTime,
-    replay: Result<ReplayRecorder, String>,
+    replay: Result<ReplayRecorder, NoReplayRecord>,
 }
 
 impl Ran {
@@ -183,9 +191,9 @@ impl Ran {
             self.ctx.recorder.events(),
             self.ctx.recorder.write_error(),
         );
-        let replay = match std::mem::replace(&mut self.replay, Err("closed".into())) {
+        let replay = match std::mem::replace(&mut self.replay, Err(NoReplayRecord::Closed)) {
             Ok(r) => r.finish(),
-            Err(e) => serde_json::json!({ "file": null, "error": e }),
+            Err(e) => serde_json::json!({ "file": null, "error": e.to_string() }),
         };
         if let Some(o) = summary.as_object_mut() {
             o.insert("supervisor".into(), serde_json::json!(self.supervisor));

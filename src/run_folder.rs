@@ -22,7 +22,7 @@ use std::sync::{Arc, Mutex};
 use mavlaunch_hal::device::VideoSink;
 use serde_json::{Value, json};
 
-use crate::recording::{Recording, Sample, Tap, Tape, TeeVideo};
+use crate::recording::{Recording, RecordingError, Sample, Tap, Tape, TeeVideo};
 use crate::supervisor::Outcome;
 use crate::supervisor::events::{Event, EventKind, Recorder};
 use crate::supervisor::products::{Product, ProductSink};
@@ -114,10 +114,21 @@ pub struct RunFolder {
     /// The run's clock starts when its folder is made.
     start: tokio::time::Instant,
     /// `run.mcap`, or why there is none.
-    recording: Result<Recording, String>,
+    recording: Result<Recording, NoRecording>,
     /// What the run's states and sinks record through: the recording's
     /// tape, feeding the tap (ROS 2) too when there is one.
     tape: Tape,
+}
+
+/// Why a run has no `run.mcap`, for its summary.
+#[derive(Debug, thiserror::Error)]
+enum NoRecording {
+    #[error("recording off (--no-recording)")]
+    Off,
+    #[error("{0}")]
+    Failed(RecordingError),
+    #[error("closed")]
+    Closed,
 }
 
 impl std::fmt::Debug for RunFolder {
@@ -157,10 +168,10 @@ impl RunFolder {
             Record::Live(context) => Some(Some(context)),
         };
         let recording = match live {
-            None => Err("recording off (--no-recording)".to_owned()),
+            None => Err(NoRecording::Off),
             Some(live) => Recording::start(dir, start, live).map_err(|e| {
                 tracing::error!("the run's recording: {e}");
-                e.to_string()
+                NoRecording::Failed(e)
             }),
         };
         let tape = recording
@@ -275,9 +286,9 @@ impl RunFolder {
             .map(|f| f.to_string())
             .collect();
         // Every product is recorded by now: the recording closes last.
-        let recording = match std::mem::replace(&mut self.recording, Err("closed".into())) {
+        let recording = match std::mem::replace(&mut self.recording, Err(NoRecording::Closed)) {
             Ok(r) => r.finish(),
-            Err(e) => json!({ "file": null, "error": e }),
+            Err(e) => json!({ "file": null, "error": e.to_string() }),
         };
         let mut summary = summary;
         if let Some(o) = summary.as_object_mut() {

@@ -446,8 +446,8 @@ guard_margin_m = 0
     assert_eq!(
         m.takeoff_params(),
         TakeoffParams {
-            thrust_time_constant_s: 0.1,
-            thrust_delay_s: 0.0,
+            thrust_time_constant_secs: 0.1,
+            thrust_delay_secs: 0.0,
             thrust_to_weight: 2.5,
             kp_per_s2: 25.0,
             kd_per_s: 10.0,

@@ -184,18 +184,32 @@ impl Choice for ArmModel {
     }
 }
 
+/// A name that is no arm model [`ArmModel`] knows.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{}", ArmModel::unknown_message(name, &ArmModel::names()))]
+pub struct UnknownArmModel {
+    pub name: String,
+}
+
+impl ArmModel {
+    /// The names files use, comma-separated.
+    fn names() -> String {
+        let names: Vec<&str> = ArmModel::ALL.iter().map(|m| m.name()).collect();
+        names.join(", ")
+    }
+}
+
 impl std::str::FromStr for ArmModel {
-    type Err = String;
+    type Err = UnknownArmModel;
 
     /// A model by the name files use (`ur5e`); the error lists the names.
-    fn from_str(name: &str) -> Result<Self, String> {
+    fn from_str(name: &str) -> Result<Self, UnknownArmModel> {
         ArmModel::ALL
             .iter()
             .copied()
             .find(|m| m.name() == name)
-            .ok_or_else(|| {
-                let accepted: Vec<&str> = ArmModel::ALL.iter().map(|m| m.name()).collect();
-                ArmModel::unknown_message(name, &accepted.join(", "))
+            .ok_or_else(|| UnknownArmModel {
+                name: name.to_owned(),
             })
     }
 }
@@ -273,7 +287,7 @@ mod tests {
         assert_eq!(ArmModel::Ur16e.to_string(), "ur16e");
         assert_eq!("ur10e".parse(), Ok(ArmModel::Ur10e));
         assert_eq!(
-            "UR5e".parse::<ArmModel>(),
+            "UR5e".parse::<ArmModel>().map_err(|e| e.to_string()),
             Err("unknown arm model \"UR5e\"; accepted: ur3e, ur5e, ur10e, ur16e".to_owned())
         );
         assert_eq!(ArmBackend::Sim.to_string(), "sim");

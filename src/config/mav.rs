@@ -83,8 +83,8 @@ impl MavConfig {
             base_from_dock: pose_from_xyz_rpy_deg([-0.25, 0.0, 0.47], [0.0, 0.0, 90.0]),
             size_m: Vector3::new(0.098, 0.0925, 0.041),
             mass_kg: 0.080,
-            thrust_time_constant_secs: takeoff.thrust_time_constant_s,
-            thrust_delay_secs: takeoff.thrust_delay_s,
+            thrust_time_constant_secs: takeoff.thrust_time_constant_secs,
+            thrust_delay_secs: takeoff.thrust_delay_secs,
             thrust_to_weight: takeoff.thrust_to_weight,
             altitude_kp_per_s2: takeoff.kp_per_s2,
             altitude_kd_per_s: takeoff.kd_per_s,
@@ -100,8 +100,8 @@ impl MavConfig {
     /// always pass [`TakeoffParams::validate`].
     pub fn takeoff_params(&self) -> TakeoffParams {
         TakeoffParams {
-            thrust_time_constant_s: self.thrust_time_constant_secs,
-            thrust_delay_s: self.thrust_delay_secs,
+            thrust_time_constant_secs: self.thrust_time_constant_secs,
+            thrust_delay_secs: self.thrust_delay_secs,
             thrust_to_weight: self.thrust_to_weight,
             kp_per_s2: self.altitude_kp_per_s2,
             kd_per_s: self.altitude_kd_per_s,

@@ -3,7 +3,7 @@
 //! whether anyone on that domain may abort the mission (`allow_abort`).
 //! Every key is optional; the table's absence leaves ROS 2 off.
 
-use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_ros_name};
+use mavlaunch_hal::ros2::{MAX_DOMAIN_ID, check_absolute_ros_name};
 use serde::Deserialize;
 
 use super::source::ConfigPath;
@@ -59,23 +59,16 @@ pub(super) fn ros2(ck: &mut Checker, at: &ConfigPath, raw: RawRos2) -> Ros2Setti
     });
     let namespace = match raw.namespace {
         None => d.namespace.clone(),
-        Some(ns) => {
-            let checked = if ns.starts_with('/') {
-                check_ros_name(&ns)
-            } else {
-                Err("must be absolute (start with `/`)".to_owned())
-            };
-            match checked {
-                Ok(()) => ns,
-                Err(why) => {
-                    ck.invalid(
-                        &at.key("namespace"),
-                        format!("{ns:?} is not a ROS 2 namespace: it {why}"),
-                    );
-                    d.namespace.clone()
-                }
+        Some(ns) => match check_absolute_ros_name(&ns) {
+            Ok(()) => ns,
+            Err(why) => {
+                ck.invalid(
+                    &at.key("namespace"),
+                    format!("{ns:?} is not a ROS 2 namespace: it {why}"),
+                );
+                d.namespace.clone()
             }
-        }
+        },
     };
     Ros2Settings {
         enabled: raw.enabled.unwrap_or(d.enabled),

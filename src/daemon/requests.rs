@@ -99,7 +99,7 @@ pub fn ros2_abort_target(
         }
         answer
             .map(|_| format!("aborting: {reason}"))
-            .map_err(|e| e.message)
+            .map_err(|e| crate::ros2::NothingToAbort { why: e.message })
     })
 }
 

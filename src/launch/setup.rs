@@ -118,7 +118,7 @@ impl LaunchSetup {
         // takeoff command's thrust delay has passed, so the MAV falls only
         // while its thrust rises from zero (see ARCHITECTURE.md, Decisions).
         let takeoff_params = TakeoffParams {
-            thrust_delay_s: 0.0,
+            thrust_delay_secs: 0.0,
             ..carrier.mav.takeoff_params()
         };
         let takeoff = predict_takeoff(&takeoff_params)?;

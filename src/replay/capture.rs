@@ -50,20 +50,32 @@ impl RunSource {
     ///
     /// # Errors
     /// A file cannot be read (it names the file).
-    pub fn read(mission: &Path, carrier: Option<&Path>) -> std::result::Result<Self, String> {
+    pub fn read(mission: &Path, carrier: Option<&Path>) -> std::result::Result<Self, SourceError> {
         let read = |p: &Path| {
             crate::input::read_regular_text(p, 1 << 20)
                 .map(|text| SourceFile {
                     name: p.display().to_string(),
                     text,
                 })
-                .map_err(|e| format!("{}: {e}", p.display()))
+                .map_err(|source| SourceError {
+                    path: p.to_owned(),
+                    source,
+                })
         };
         Ok(Self {
             mission: read(mission)?,
             carrier: carrier.map(read).transpose()?,
         })
     }
+}
+
+/// A run's mission or carrier file that could not be read for its record.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", path.display())]
+pub struct SourceError {
+    pub path: PathBuf,
+    #[source]
+    pub source: crate::input::ReadError,
 }
 
 enum Blob {

@@ -70,22 +70,31 @@ fn operator_request(event: &Value) -> Option<&str> {
         .flatten()
 }
 
+/// An operator's input in a run that replay cannot play back yet, by its
+/// event's place in `events.jsonl` (from 1).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NotReplayable {
+    #[error("event {event}: the operator paused the run; replaying a pause is not built yet")]
+    Pause { event: usize },
+    #[error(
+        "event {event}: the operator aborted during the abort ({request}); replaying a second abort is not built yet"
+    )]
+    SecondAbort { event: usize, request: String },
+}
+
 impl Script {
     /// The operator's part of `events` (`events.jsonl`'s records).
     ///
     /// # Errors
     /// The run has what replay cannot yet play back (an operator's pause),
     /// named with its event's place.
-    pub fn of(events: &[Value]) -> Result<Self, String> {
+    pub fn of(events: &[Value]) -> Result<Self, NotReplayable> {
         let mut script = Script::default();
         for (i, event) in events.iter().enumerate() {
             if event.get("kind").and_then(Value::as_str) == Some("note")
                 && event.get("message").and_then(Value::as_str) == Some("paused")
             {
-                return Err(format!(
-                    "event {}: the operator paused the run; replaying a pause is not built yet",
-                    i + 1
-                ));
+                return Err(NotReplayable::Pause { event: i + 1 });
             }
             let Some(request) = operator_request(event) else {
                 continue;
@@ -114,10 +123,10 @@ impl Script {
                     script.inputs.push(Input::Confirm(gate.to_owned()));
                 }
             } else if request.starts_with("abort during ") {
-                return Err(format!(
-                    "event {}: the operator aborted during the abort ({request}); replaying a second abort is not built yet",
-                    i + 1
-                ));
+                return Err(NotReplayable::SecondAbort {
+                    event: i + 1,
+                    request: request.to_owned(),
+                });
             }
         }
         Ok(script)
@@ -362,7 +371,8 @@ mod tests {
             json!({"kind": "note", "message": "paused", "data": {}}),
         ];
         let e = Script::of(&paused).unwrap_err();
-        assert!(e.starts_with("event 2:"), "{e}");
+        assert_eq!(e, NotReplayable::Pause { event: 2 });
+        assert!(e.to_string().starts_with("event 2:"), "{e}");
     }
 
     #[tokio::test]

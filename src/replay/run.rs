@@ -43,7 +43,7 @@ pub enum ReplayError {
     Folder(#[from] RunFolderError),
     /// The run's operator did what replay cannot play back yet.
     #[error("events.jsonl: {0}")]
-    Operator(String),
+    Operator(#[source] super::operator::NotReplayable),
 }
 
 /// The launch pose a run chose: world position (m) and yaw (degrees).

@@ -17,7 +17,7 @@ use mavlaunch_hal::ros2::msgs::{
 };
 
 use super::view::{DeviceHealth, Health, JOINT_NAMES, Out, RunView};
-use super::{AbortTarget, Ros2Error, TAP_CAPACITY};
+use super::{AbortTarget, NothingToAbort, Ros2Error, TAP_CAPACITY};
 use crate::config::Ros2Settings;
 use crate::recording::{FRAME_WORLD, Sample, Tap};
 
@@ -88,16 +88,16 @@ impl Ros2Link {
             let target = lock(&slot).clone();
             let answer = match target {
                 Some(target) => target(caller),
-                None => Err("no mission is running".into()),
+                None => Err(NothingToAbort::no_mission()),
             };
             match answer {
                 Ok(message) => TriggerResponse {
                     success: true,
                     message,
                 },
-                Err(message) => TriggerResponse {
+                Err(nothing) => TriggerResponse {
                     success: false,
-                    message,
+                    message: nothing.why,
                 },
             }
         });

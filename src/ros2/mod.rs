@@ -42,8 +42,25 @@ use std::sync::Arc;
 pub const TAP_CAPACITY: usize = 4096;
 
 /// Where an allowed `~/abort` goes: given the caller (its DDS GID), it
-/// runs the abort and says what happened (`Err`: nothing to abort).
-pub type AbortTarget = Arc<dyn Fn(&str) -> Result<String, String> + Send + Sync>;
+/// runs the abort and says what it aborts, or why there is nothing to.
+pub type AbortTarget = Arc<dyn Fn(&str) -> Result<String, NothingToAbort> + Send + Sync>;
+
+/// Why an allowed `~/abort` aborted nothing: the daemon's own words
+/// ("the daemon is idle", "mission … is ending"), the service's reply.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{why}")]
+pub struct NothingToAbort {
+    pub why: String,
+}
+
+impl NothingToAbort {
+    /// No mission's abort line to abort through.
+    pub fn no_mission() -> Self {
+        Self {
+            why: "no mission is running".into(),
+        }
+    }
+}
 
 /// Why the executive could not go on ROS 2.
 #[derive(Debug, thiserror::Error)]

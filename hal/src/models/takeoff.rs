@@ -5,7 +5,7 @@
 //! ```text
 //! dT/dt = (T_ref − T) / τ_T              thrust per unit mass, m/s²
 //! z''   = T − g                          z up, 0 at the release height
-//! T_ref = 0                              until thrust_delay_s after release
+//! T_ref = 0                              until thrust_delay_secs after release
 //! T_ref = clamp(g + k_p (0 − z) − k_d z', 0, T_max),  T_max = thrust_to_weight · g
 //! ```
 //!
@@ -21,7 +21,7 @@
 //!
 //! # Integration
 //! The altitude hold is a digital controller: it computes `T_ref` from
-//! `(z, z')` at the start of every step of `step_s` and holds it over the
+//! `(z, z')` at the start of every step of `step_secs` and holds it over the
 //! step (zero-order hold). With `T_ref` constant the plant has an exact
 //! solution, used here (an exponential integrator, exact for the lag
 //! however small `τ_T` is): with `x = h / τ_T` and `e = T − T_ref`,
@@ -32,14 +32,14 @@
 //! z(h) = z + v h + (T_ref − g) h²/2 + e τ_T² (x − 1 + exp(−x))
 //! ```
 //!
-//! The step that crosses `thrust_delay_s` is split there, so the first
+//! The step that crosses `thrust_delay_secs` is split there, so the first
 //! command is computed exactly at the delay. The only approximation is
 //! therefore the controller's hold over a step; while the command is
 //! saturated (the whole of the dip, for the defaults) the prediction is
 //! exact to rounding.
 //!
 //! # Settling
-//! The MAV is *settled* once, for `settle_hold_s` without a break, the
+//! The MAV is *settled* once, for `settle_hold_secs` without a break, the
 //! altitude hold has been in control (after the delay, its command strictly
 //! between 0 and `T_max`, not saturated) and `|z'| < settle_speed_m_s` at the
 //! end of every step. `settle_time_s` is the end of that window, where the
@@ -49,15 +49,15 @@
 
 use std::fmt;
 
-/// Most steps one prediction may take (`horizon_s / step_s`); it bounds
+/// Most steps one prediction may take (`horizon_secs / step_secs`); it bounds
 /// time and memory (one sample per step).
 pub const MAX_STEPS: f64 = 1.0e6;
 /// Longest integration step, in seconds.
 pub const MAX_STEP_S: f64 = 0.01;
-/// Largest `kd_per_s · step_s`: the step must resolve the damping's time
+/// Largest `kd_per_s · step_secs`: the step must resolve the damping's time
 /// scale for the held command to be a fair model of a continuous loop.
 pub const MAX_KD_STEP: f64 = 0.2;
-/// Largest `kp_per_s2 · step_s²`, for the same reason.
+/// Largest `kp_per_s2 · step_secs²`, for the same reason.
 pub const MAX_KP_STEP2: f64 = 0.02;
 /// Largest `thrust_to_weight` (and bound on `g · thrust_to_weight`).
 pub const MAX_THRUST_TO_WEIGHT: f64 = 100.0;
@@ -66,10 +66,10 @@ pub const MAX_THRUST_TO_WEIGHT: f64 = 100.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TakeoffParams {
     /// `τ_T`, the thrust's first-order time constant, in seconds.
-    pub thrust_time_constant_s: f64,
+    pub thrust_time_constant_secs: f64,
     /// From the release (and takeoff command) to the first thrust command,
     /// in seconds; the MAV falls freely meanwhile.
-    pub thrust_delay_s: f64,
+    pub thrust_delay_secs: f64,
     /// Largest thrust over weight: `T_max = thrust_to_weight · g`.
     pub thrust_to_weight: f64,
     /// The altitude hold's proportional gain, in 1/s² (m/s² per metre).
@@ -82,13 +82,13 @@ pub struct TakeoffParams {
     /// `g`, in m/s².
     pub gravity_m_s2: f64,
     /// The simulation step (and the altitude hold's period), in seconds.
-    pub step_s: f64,
+    pub step_secs: f64,
     /// Longest simulated time after release, in seconds.
-    pub horizon_s: f64,
+    pub horizon_secs: f64,
     /// Vertical speed under which the MAV counts as holding, in m/s.
     pub settle_speed_m_s: f64,
     /// How long it must hold, in seconds.
-    pub settle_hold_s: f64,
+    pub settle_hold_secs: f64,
 }
 
 impl Default for TakeoffParams {
@@ -99,17 +99,17 @@ impl Default for TakeoffParams {
     /// 1.12` leaves a wide stability margin.
     fn default() -> Self {
         TakeoffParams {
-            thrust_time_constant_s: 0.07,
-            thrust_delay_s: 0.15,
+            thrust_time_constant_secs: 0.07,
+            thrust_delay_secs: 0.15,
             thrust_to_weight: 1.8,
             kp_per_s2: 16.0,
             kd_per_s: 8.0,
             drift_margin_m: 0.05,
             gravity_m_s2: 9.81,
-            step_s: 0.001,
-            horizon_s: 5.0,
+            step_secs: 0.001,
+            horizon_secs: 5.0,
             settle_speed_m_s: 0.05,
-            settle_hold_s: 0.5,
+            settle_hold_secs: 0.5,
         }
     }
 }
@@ -132,7 +132,7 @@ pub struct TakeoffSample {
 pub struct TakeoffPrediction {
     /// The state at release (`t_s = 0`), at the end of every step and at
     /// the thrust delay, in time order, up to `settle_time_s`. Not
-    /// decimated: one sample per `step_s` (5 000 at most for the defaults).
+    /// decimated: one sample per `step_secs` (5 000 at most for the defaults).
     pub samples: Vec<TakeoffSample>,
     /// Depth of the lowest sample below the release height, in metres
     /// (≥ 0). Sampling at step ends misses at most `a h² / 8` of the true
@@ -167,14 +167,14 @@ pub enum TakeoffError {
     /// The MAV does not hold in hover within the horizon (too little
     /// thrust, too long a delay, or too short a horizon).
     #[error(
-        "the MAV does not settle in hover within {horizon_s} s: at the horizon it is {} \
+        "the MAV does not settle in hover within {horizon_secs} s: at the horizon it is {} \
          m from the release height at {} m/s, {} m below it at worst",
         Short(*final_z_m),
         Short(*final_vz_m_s),
         Short(*dip_m)
     )]
     NotSettled {
-        horizon_s: f64,
+        horizon_secs: f64,
         /// The dip so far, in metres.
         dip_m: f64,
         /// The height at the horizon, relative to release, in metres.
@@ -233,9 +233,9 @@ impl TakeoffParams {
     /// Every value must be finite; time constant, thrust-to-weight, gains,
     /// gravity, step, horizon and settle speed positive; delay, drift margin
     /// and hold time non-negative. The gains must satisfy Routh–Hurwitz,
-    /// `kd_per_s > thrust_time_constant_s · kp_per_s2`. The step must
-    /// resolve the loop (`step_s ≤ 0.01`, `kd_per_s · step_s ≤ 0.2`,
-    /// `kp_per_s2 · step_s² ≤ 0.02`) and take at most a million steps to
+    /// `kd_per_s > thrust_time_constant_secs · kp_per_s2`. The step must
+    /// resolve the loop (`step_secs ≤ 0.01`, `kd_per_s · step_secs ≤ 0.2`,
+    /// `kp_per_s2 · step_secs² ≤ 0.02`) and take at most a million steps to
     /// the horizon. A thrust-to-weight of 1 or less is *valid*: such a MAV
     /// never settles, which [`predict_takeoff`] reports.
     ///
@@ -244,60 +244,60 @@ impl TakeoffParams {
     pub fn validate(&self) -> Result<(), TakeoffError> {
         let p = self;
         positive(
-            "thrust_time_constant_s",
-            p.thrust_time_constant_s,
+            "thrust_time_constant_secs",
+            p.thrust_time_constant_secs,
             f64::INFINITY,
         )?;
-        non_negative("thrust_delay_s", p.thrust_delay_s)?;
+        non_negative("thrust_delay_secs", p.thrust_delay_secs)?;
         positive("thrust_to_weight", p.thrust_to_weight, MAX_THRUST_TO_WEIGHT)?;
         positive("kp_per_s2", p.kp_per_s2, f64::INFINITY)?;
         positive("kd_per_s", p.kd_per_s, f64::INFINITY)?;
         non_negative("drift_margin_m", p.drift_margin_m)?;
         positive("gravity_m_s2", p.gravity_m_s2, 100.0)?;
-        positive("step_s", p.step_s, MAX_STEP_S)?;
-        positive("horizon_s", p.horizon_s, f64::INFINITY)?;
+        positive("step_secs", p.step_secs, MAX_STEP_S)?;
+        positive("horizon_secs", p.horizon_secs, f64::INFINITY)?;
         positive("settle_speed_m_s", p.settle_speed_m_s, f64::INFINITY)?;
-        non_negative("settle_hold_s", p.settle_hold_s)?;
-        let tau_kp = p.thrust_time_constant_s * p.kp_per_s2;
+        non_negative("settle_hold_secs", p.settle_hold_secs)?;
+        let tau_kp = p.thrust_time_constant_secs * p.kp_per_s2;
         if p.kd_per_s <= tau_kp {
             return invalid(
                 "kd_per_s",
                 format!(
-                    "must be greater than thrust_time_constant_s * kp_per_s2 ({} * {} = {tau_kp}) \
+                    "must be greater than thrust_time_constant_secs * kp_per_s2 ({} * {} = {tau_kp}) \
                      for a stable altitude hold (Routh-Hurwitz), got {:?}",
-                    p.thrust_time_constant_s, p.kp_per_s2, p.kd_per_s
+                    p.thrust_time_constant_secs, p.kp_per_s2, p.kd_per_s
                 ),
             );
         }
-        if p.kd_per_s * p.step_s > MAX_KD_STEP {
+        if p.kd_per_s * p.step_secs > MAX_KD_STEP {
             return invalid(
-                "step_s",
+                "step_secs",
                 format!(
                     "must be at most {MAX_KD_STEP} / kd_per_s = {} to resolve the loop, got {:?}",
                     MAX_KD_STEP / p.kd_per_s,
-                    p.step_s
+                    p.step_secs
                 ),
             );
         }
-        if p.kp_per_s2 * p.step_s * p.step_s > MAX_KP_STEP2 {
+        if p.kp_per_s2 * p.step_secs * p.step_secs > MAX_KP_STEP2 {
             return invalid(
-                "step_s",
+                "step_secs",
                 format!(
                     "must be at most sqrt({MAX_KP_STEP2} / kp_per_s2) = {} to resolve the loop, \
                      got {:?}",
                     (MAX_KP_STEP2 / p.kp_per_s2).sqrt(),
-                    p.step_s
+                    p.step_secs
                 ),
             );
         }
-        let steps = p.horizon_s / p.step_s;
+        let steps = p.horizon_secs / p.step_secs;
         if steps > MAX_STEPS {
             return invalid(
-                "horizon_s",
+                "horizon_secs",
                 format!(
-                    "must be at most {MAX_STEPS} steps of step_s ({} s), got {:?}",
-                    MAX_STEPS * p.step_s,
-                    p.horizon_s
+                    "must be at most {MAX_STEPS} steps of step_secs ({} s), got {:?}",
+                    MAX_STEPS * p.step_secs,
+                    p.horizon_secs
                 ),
             );
         }
@@ -354,17 +354,17 @@ impl State {
 /// # Errors
 /// [`TakeoffError::InvalidParams`] if `params` fail
 /// [`TakeoffParams::validate`]; [`TakeoffError::NotSettled`] if the MAV does
-/// not settle within `horizon_s`.
+/// not settle within `horizon_secs`.
 pub fn predict_takeoff(params: &TakeoffParams) -> Result<TakeoffPrediction, TakeoffError> {
     params.validate()?;
     let p = params;
     let g = p.gravity_m_s2;
-    let tau = p.thrust_time_constant_s;
+    let tau = p.thrust_time_constant_secs;
     let max_thrust = p.max_thrust_m_s2();
     // Validated: finite, positive and at most MAX_STEPS.
-    let steps = (p.horizon_s / p.step_s).ceil() as u64;
+    let steps = (p.horizon_secs / p.step_secs).ceil() as u64;
     // Rounding slack for comparing sums of steps with the hold time.
-    let slack_s = p.step_s * 1e-6;
+    let slack_s = p.step_secs * 1e-6;
 
     let mut state = State {
         z_m: 0.0,
@@ -382,11 +382,11 @@ pub fn predict_takeoff(params: &TakeoffParams) -> Result<TakeoffPrediction, Take
     let mut k: u64 = 0;
 
     while k < steps {
-        let t_grid_s = ((k + 1) as f64 * p.step_s).min(p.horizon_s);
-        let falling = t_s < p.thrust_delay_s;
+        let t_grid_s = ((k + 1) as f64 * p.step_secs).min(p.horizon_secs);
+        let falling = t_s < p.thrust_delay_secs;
         // The step that crosses the delay ends there.
-        let t_end_s = if falling && p.thrust_delay_s < t_grid_s {
-            p.thrust_delay_s
+        let t_end_s = if falling && p.thrust_delay_secs < t_grid_s {
+            p.thrust_delay_secs
         } else {
             t_grid_s
         };
@@ -418,7 +418,7 @@ pub fn predict_takeoff(params: &TakeoffParams) -> Result<TakeoffPrediction, Take
         }
         if in_control && state.vz_m_s.abs() < p.settle_speed_m_s {
             let since_s = *quiet_since_s.get_or_insert(t_start_s);
-            if t_s - since_s + slack_s >= p.settle_hold_s {
+            if t_s - since_s + slack_s >= p.settle_hold_secs {
                 return Ok(TakeoffPrediction {
                     samples,
                     dip_m: (-lowest_z_m).max(0.0),
@@ -433,7 +433,7 @@ pub fn predict_takeoff(params: &TakeoffParams) -> Result<TakeoffPrediction, Take
         }
     }
     Err(TakeoffError::NotSettled {
-        horizon_s: p.horizon_s,
+        horizon_secs: p.horizon_secs,
         dip_m: (-lowest_z_m).max(0.0),
         final_z_m: state.z_m,
         final_vz_m_s: state.vz_m_s,

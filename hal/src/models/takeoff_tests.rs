@@ -62,7 +62,11 @@ fn invalid_param(params: &TakeoffParams) -> &'static str {
 fn the_default_dip_matches_the_closed_form() {
     let p = TakeoffParams::default();
     let prediction = predict(&p);
-    let (g, d, tau) = (p.gravity_m_s2, p.thrust_delay_s, p.thrust_time_constant_s);
+    let (g, d, tau) = (
+        p.gravity_m_s2,
+        p.thrust_delay_secs,
+        p.thrust_time_constant_secs,
+    );
     let t_max = p.max_thrust_m_s2();
     let a = t_max - g;
     let b = g * d + t_max * tau;
@@ -100,7 +104,7 @@ fn the_default_dip_matches_the_closed_form() {
         prediction.dip_m
     );
     assert!((prediction.dip_m - leading_m).abs() < 1e-3);
-    assert!((prediction.lowest_at_s - lowest_at_s).abs() <= p.step_s);
+    assert!((prediction.lowest_at_s - lowest_at_s).abs() <= p.step_secs);
     // The figures: a 0.49 m dip, lowest 0.49 s after release.
     assert!(
         (prediction.dip_m - 0.4915).abs() < 1e-4,
@@ -130,7 +134,7 @@ fn the_default_takeoff_settles_and_its_samples_are_consistent() {
     assert_eq!(last.t_s, prediction.settle_time_s);
     assert_eq!(last.z_m, prediction.hover_z_m);
     assert!(last.vz_m_s.abs() < p.settle_speed_m_s);
-    assert!(prediction.settle_time_s >= prediction.lowest_at_s + p.settle_hold_s);
+    assert!(prediction.settle_time_s >= prediction.lowest_at_s + p.settle_hold_secs);
     assert!(
         prediction.settle_time_s < 3.0,
         "{}",
@@ -154,13 +158,13 @@ fn the_default_takeoff_settles_and_its_samples_are_consistent() {
     let mut vz_m_s = 0.0;
     for w in samples.windows(2) {
         let h = w[1].t_s - w[0].t_s;
-        assert!(h > 0.0 && h <= p.step_s * (1.0 + 1e-9), "{w:?}");
+        assert!(h > 0.0 && h <= p.step_secs * (1.0 + 1e-9), "{w:?}");
         z_m += (w[0].vz_m_s + w[1].vz_m_s) * h / 2.0;
         vz_m_s += (w[0].thrust_m_s2 + w[1].thrust_m_s2 - 2.0 * p.gravity_m_s2) * h / 2.0;
         assert!((z_m - w[1].z_m).abs() < 1e-4, "{w:?}");
         assert!((vz_m_s - w[1].vz_m_s).abs() < 1e-3, "{w:?}");
     }
-    assert!(samples.iter().any(|s| s.t_s == p.thrust_delay_s));
+    assert!(samples.iter().any(|s| s.t_s == p.thrust_delay_secs));
     let lowest = samples.iter().map(|s| s.z_m).fold(f64::INFINITY, f64::min);
     assert_eq!(-lowest, prediction.dip_m);
 }
@@ -169,7 +173,7 @@ fn the_default_takeoff_settles_and_its_samples_are_consistent() {
 fn validation_demands_a_stable_loop() {
     let p = TakeoffParams::default();
     assert_eq!(p.validate(), Ok(()));
-    let tau_kp = p.thrust_time_constant_s * p.kp_per_s2;
+    let tau_kp = p.thrust_time_constant_secs * p.kp_per_s2;
     for kd_per_s in [tau_kp, 1.0, 0.5] {
         let bad = TakeoffParams { kd_per_s, ..p };
         assert_eq!(invalid_param(&bad), "kd_per_s");
@@ -183,7 +187,7 @@ fn validation_demands_a_stable_loop() {
     };
     assert_eq!(
         e.to_string(),
-        "invalid takeoff parameter `kd_per_s`: must be greater than thrust_time_constant_s * \
+        "invalid takeoff parameter `kd_per_s`: must be greater than thrust_time_constant_secs * \
          kp_per_s2 (0.07 * 16 = 1.12) for a stable altitude hold (Routh-Hurwitz), got 1.0"
     );
     assert_eq!(
@@ -196,7 +200,7 @@ fn validation_demands_a_stable_loop() {
     );
     // The condition is stated for the defaults' slowest lag too.
     let slow = TakeoffParams {
-        thrust_time_constant_s: 0.6,
+        thrust_time_constant_secs: 0.6,
         ..p
     };
     assert_eq!(invalid_param(&slow), "kd_per_s");
@@ -207,23 +211,23 @@ fn validation_names_every_bad_parameter() {
     let p = TakeoffParams::default();
     let cases: [(&str, TakeoffParams); 16] = [
         (
-            "thrust_time_constant_s",
+            "thrust_time_constant_secs",
             TakeoffParams {
-                thrust_time_constant_s: 0.0,
+                thrust_time_constant_secs: 0.0,
                 ..p
             },
         ),
         (
-            "thrust_delay_s",
+            "thrust_delay_secs",
             TakeoffParams {
-                thrust_delay_s: -0.1,
+                thrust_delay_secs: -0.1,
                 ..p
             },
         ),
         (
-            "thrust_delay_s",
+            "thrust_delay_secs",
             TakeoffParams {
-                thrust_delay_s: f64::INFINITY,
+                thrust_delay_secs: f64::INFINITY,
                 ..p
             },
         ),
@@ -269,31 +273,43 @@ fn validation_names_every_bad_parameter() {
                 ..p
             },
         ),
-        ("step_s", TakeoffParams { step_s: 0.0, ..p }),
-        ("step_s", TakeoffParams { step_s: 0.02, ..p }),
         (
-            "step_s",
+            "step_secs",
+            TakeoffParams {
+                step_secs: 0.0,
+                ..p
+            },
+        ),
+        (
+            "step_secs",
+            TakeoffParams {
+                step_secs: 0.02,
+                ..p
+            },
+        ),
+        (
+            "step_secs",
             TakeoffParams {
                 kp_per_s2: 100.0,
                 kd_per_s: 40.0,
-                step_s: 0.008,
+                step_secs: 0.008,
                 ..p
             },
         ),
         (
-            "step_s",
+            "step_secs",
             TakeoffParams {
                 kp_per_s2: 1000.0,
                 kd_per_s: 10.0,
-                thrust_time_constant_s: 0.005,
-                step_s: 0.005,
+                thrust_time_constant_secs: 0.005,
+                step_secs: 0.005,
                 ..p
             },
         ),
         (
-            "horizon_s",
+            "horizon_secs",
             TakeoffParams {
-                horizon_s: 1.0e4,
+                horizon_secs: 1.0e4,
                 ..p
             },
         ),
@@ -305,9 +321,9 @@ fn validation_names_every_bad_parameter() {
             },
         ),
         (
-            "settle_hold_s",
+            "settle_hold_secs",
             TakeoffParams {
-                settle_hold_s: f64::NAN,
+                settle_hold_secs: f64::NAN,
                 ..p
             },
         ),
@@ -318,9 +334,9 @@ fn validation_names_every_bad_parameter() {
     // Zero delay, drift margin and hold are fine, and so is too little
     // thrust: that is a prediction (it never settles), not a bad input.
     let edge = TakeoffParams {
-        thrust_delay_s: 0.0,
+        thrust_delay_secs: 0.0,
         drift_margin_m: 0.0,
-        settle_hold_s: 0.0,
+        settle_hold_secs: 0.0,
         thrust_to_weight: 0.5,
         ..p
     };
@@ -332,7 +348,7 @@ fn a_shorter_delay_or_more_thrust_dips_less() {
     let p = TakeoffParams::default();
     let default_dip_m = predict(&p).dip_m;
     let immediate = predict(&TakeoffParams {
-        thrust_delay_s: 0.0,
+        thrust_delay_secs: 0.0,
         ..p
     });
     assert!(immediate.dip_m < default_dip_m);
@@ -348,13 +364,13 @@ fn a_shorter_delay_or_more_thrust_dips_less() {
         previous_m = dip_m;
     }
     let mut previous_m = 0.0;
-    for thrust_delay_s in [0.0, 0.05, 0.15, 0.3] {
+    for thrust_delay_secs in [0.0, 0.05, 0.15, 0.3] {
         let dip_m = predict(&TakeoffParams {
-            thrust_delay_s,
+            thrust_delay_secs,
             ..p
         })
         .dip_m;
-        assert!(dip_m > previous_m, "{thrust_delay_s}: {dip_m}");
+        assert!(dip_m > previous_m, "{thrust_delay_secs}: {dip_m}");
         previous_m = dip_m;
     }
 }
@@ -365,21 +381,21 @@ fn too_little_thrust_never_settles() {
     for thrust_to_weight in [1.0, 0.9, 0.2] {
         // With a tiny lag and no delay it would sink ever so slowly at
         // T_max = g: still not settled, since the loop is saturated.
-        for (thrust_time_constant_s, thrust_delay_s) in [(0.07, 0.15), (0.001, 0.0)] {
+        for (thrust_time_constant_secs, thrust_delay_secs) in [(0.07, 0.15), (0.001, 0.0)] {
             let params = TakeoffParams {
                 thrust_to_weight,
-                thrust_time_constant_s,
-                thrust_delay_s,
+                thrust_time_constant_secs,
+                thrust_delay_secs,
                 ..p
             };
             match predict_takeoff(&params) {
                 Err(TakeoffError::NotSettled {
-                    horizon_s,
+                    horizon_secs,
                     dip_m,
                     final_z_m,
                     final_vz_m_s,
                 }) => {
-                    assert_eq!(horizon_s, p.horizon_s);
+                    assert_eq!(horizon_secs, p.horizon_secs);
                     assert!(final_vz_m_s < 0.0 && final_z_m < 0.0);
                     assert_eq!(dip_m, -final_z_m);
                 }
@@ -400,12 +416,12 @@ fn too_little_thrust_never_settles() {
     );
     // A horizon too short for the hold is reported the same way.
     let short = TakeoffParams {
-        horizon_s: 1.0,
+        horizon_secs: 1.0,
         ..p
     };
     assert!(matches!(
         predict_takeoff(&short),
-        Err(TakeoffError::NotSettled { horizon_s, .. }) if horizon_s == 1.0
+        Err(TakeoffError::NotSettled { horizon_secs, .. }) if horizon_secs == 1.0
     ));
 }
 
@@ -430,22 +446,22 @@ proptest! {
 
     #[test]
     fn predictions_are_sane_over_reasonable_parameters(
-        thrust_time_constant_s in 0.005..0.5_f64,
-        thrust_delay_s in 0.0..0.5_f64,
+        thrust_time_constant_secs in 0.005..0.5_f64,
+        thrust_delay_secs in 0.0..0.5_f64,
         thrust_to_weight in 0.5..5.0_f64,
         kp_per_s2 in 0.5..200.0_f64,
         kd_per_s in 0.1..60.0_f64,
         settle_speed_m_s in 0.01..0.2_f64,
-        settle_hold_s in 0.0..1.0_f64,
+        settle_hold_secs in 0.0..1.0_f64,
     ) {
         let params = TakeoffParams {
-            thrust_time_constant_s,
-            thrust_delay_s,
+            thrust_time_constant_secs,
+            thrust_delay_secs,
             thrust_to_weight,
             kp_per_s2,
             kd_per_s,
             settle_speed_m_s,
-            settle_hold_s,
+            settle_hold_secs,
             ..TakeoffParams::default()
         };
         match predict_takeoff(&params) {
@@ -453,7 +469,7 @@ proptest! {
                 prop_assert!(prediction.dip_m >= 0.0);
                 prop_assert!(prediction.overshoot_m >= 0.0);
                 prop_assert!(prediction.settle_time_s >= prediction.lowest_at_s);
-                prop_assert!(prediction.settle_time_s <= params.horizon_s);
+                prop_assert!(prediction.settle_time_s <= params.horizon_secs);
                 prop_assert!(thrust_to_weight > 1.0);
                 let last = prediction.samples.last().copied();
                 prop_assert_eq!(last.map(|s| s.t_s), Some(prediction.settle_time_s));
@@ -461,7 +477,7 @@ proptest! {
             }
             Err(TakeoffError::NotSettled { dip_m, .. }) => prop_assert!(dip_m >= 0.0),
             Err(TakeoffError::InvalidParams { param, .. }) => {
-                prop_assert!(kd_per_s <= thrust_time_constant_s * kp_per_s2, "{}", param);
+                prop_assert!(kd_per_s <= thrust_time_constant_secs * kp_per_s2, "{}", param);
             }
         }
     }
@@ -475,17 +491,17 @@ proptest! {
     ) {
         let [a, b, c, d, e, f, g, h, i, j, k] = values;
         let params = TakeoffParams {
-            thrust_time_constant_s: a,
-            thrust_delay_s: b,
+            thrust_time_constant_secs: a,
+            thrust_delay_secs: b,
             thrust_to_weight: c,
             kp_per_s2: d,
             kd_per_s: e,
             drift_margin_m: f,
             gravity_m_s2: g,
-            step_s: h.min(0.01),
-            horizon_s: i.min(5.0),
+            step_secs: h.min(0.01),
+            horizon_secs: i.min(5.0),
             settle_speed_m_s: j,
-            settle_hold_s: k,
+            settle_hold_secs: k,
         };
         if let Ok(prediction) = predict_takeoff(&params) {
             prop_assert!(prediction.dip_m >= 0.0);

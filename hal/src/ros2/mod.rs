@@ -24,7 +24,9 @@ mod node;
 #[cfg(feature = "ros2")]
 mod tests;
 
-pub use names::{MAX_DOMAIN_ID, check_frame_id, check_ros_name};
+pub use names::{
+    MAX_DOMAIN_ID, NameError, check_absolute_ros_name, check_frame_id, check_ros_name,
+};
 #[cfg(feature = "ros2")]
 pub use node::{
     NodeError, RosNode, sensor_qos, services_qos, start_node, status_qos, topic_default_qos,

@@ -5,23 +5,44 @@
 /// last domain whose ports fit below 65535 (ROS 2's own rule).
 pub const MAX_DOMAIN_ID: u16 = 232;
 
+/// Why a name is not a ROS 2 name or a frame id. Each reads after the
+/// name ("`a//b` is not a ROS 2 name: it must not contain ...").
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NameError {
+    #[error("is empty")]
+    Empty,
+    #[error("must not contain `__`")]
+    DoubleUnderscore,
+    #[error("must not contain `//` or end with `/`")]
+    EmptyToken,
+    #[error("`{0}` must not start with a digit")]
+    TokenStartsWithDigit(String),
+    #[error("may hold letters, digits, `_` and `/` only, got {0:?}")]
+    BadCharacter(char),
+    #[error("must be absolute (start with `/`)")]
+    NotAbsolute,
+    #[error("must not start with `/` (tf2 frame ids have none)")]
+    FrameStartsWithSlash,
+    #[error("may hold printable characters only, got {0:?}")]
+    NotPrintable(char),
+}
+
 /// Why a ROS name is not one: ROS 2's rules for topic and action names
 /// (tokens of letters, digits and `_`, not starting with a digit,
 /// separated by single `/`; no `__`; no trailing `/`).
-pub fn check_ros_name(name: &str) -> Result<(), String> {
+pub fn check_ros_name(name: &str) -> Result<(), NameError> {
     let body = name.strip_prefix('/').unwrap_or(name);
     if body.is_empty() {
-        return Err("is empty".into());
+        return Err(NameError::Empty);
     }
     if name.contains("__") {
-        return Err("must not contain `__`".into());
+        return Err(NameError::DoubleUnderscore);
     }
     for token in body.split('/') {
-        let mut chars = token.chars();
-        match chars.next() {
-            None => return Err("must not contain `//` or end with `/`".into()),
+        match token.chars().next() {
+            None => return Err(NameError::EmptyToken),
             Some(c) if c.is_ascii_digit() => {
-                return Err(format!("`{token}` must not start with a digit"));
+                return Err(NameError::TokenStartsWithDigit(token.to_owned()));
             }
             Some(_) => {}
         }
@@ -29,25 +50,32 @@ pub fn check_ros_name(name: &str) -> Result<(), String> {
             .chars()
             .find(|c| !(c.is_ascii_alphanumeric() || *c == '_'))
         {
-            return Err(format!(
-                "may hold letters, digits, `_` and `/` only, got {bad:?}"
-            ));
+            return Err(NameError::BadCharacter(bad));
         }
     }
     Ok(())
 }
 
+/// Why an absolute ROS name (a namespace) is not one: [`check_ros_name`]'s
+/// rules, and a leading `/`.
+pub fn check_absolute_ros_name(name: &str) -> Result<(), NameError> {
+    if !name.starts_with('/') {
+        return Err(NameError::NotAbsolute);
+    }
+    check_ros_name(name)
+}
+
 /// Why a frame id is not one: non-empty, no `/` at the start (tf2's
 /// rule), printable ASCII without spaces.
-pub fn check_frame_id(frame: &str) -> Result<(), String> {
+pub fn check_frame_id(frame: &str) -> Result<(), NameError> {
     if frame.is_empty() {
-        return Err("is empty".into());
+        return Err(NameError::Empty);
     }
     if frame.starts_with('/') {
-        return Err("must not start with `/` (tf2 frame ids have none)".into());
+        return Err(NameError::FrameStartsWithSlash);
     }
     if let Some(bad) = frame.chars().find(|c| !c.is_ascii_graphic()) {
-        return Err(format!("may hold printable characters only, got {bad:?}"));
+        return Err(NameError::NotPrintable(bad));
     }
     Ok(())
 }
@@ -73,5 +101,14 @@ mod tests {
         assert!(check_frame_id("/map").is_err());
         assert!(check_frame_id("").is_err());
         assert!(check_frame_id("my map").is_err());
+        assert_eq!(
+            check_absolute_ros_name("robot1"),
+            Err(NameError::NotAbsolute)
+        );
+        assert_eq!(check_absolute_ros_name("/robot1"), Ok(()));
+        assert_eq!(
+            check_ros_name("a//b").map_err(|e| e.to_string()),
+            Err("must not contain `//` or end with `/`".to_owned())
+        );
     }
 }

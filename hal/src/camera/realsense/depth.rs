@@ -85,35 +85,55 @@ impl DepthIntrinsics {
     /// that is not finite, or a distortion this conversion does not model
     /// (any model with non-zero coefficients; the L515's depth stream has
     /// none).
-    pub fn unsupported(&self) -> Option<String> {
+    ///
+    /// # Errors
+    /// The first rule the intrinsics break.
+    pub fn check_supported(&self) -> Result<(), UnsupportedIntrinsics> {
         let finite_positive = |v: f32| v.is_finite() && v > 0.0;
         if !(finite_positive(self.fx_px) && finite_positive(self.fy_px)) {
-            return Some(format!(
-                "focal lengths must be positive, got fx {} fy {}",
-                self.fx_px, self.fy_px
-            ));
+            return Err(UnsupportedIntrinsics::FocalLength {
+                fx_px: self.fx_px,
+                fy_px: self.fy_px,
+            });
         }
         if !(self.ppx_px.is_finite() && self.ppy_px.is_finite()) {
-            return Some(format!(
-                "the principal point must be finite, got ({}, {})",
-                self.ppx_px, self.ppy_px
-            ));
+            return Err(UnsupportedIntrinsics::PrincipalPoint {
+                ppx_px: self.ppx_px,
+                ppy_px: self.ppy_px,
+            });
         }
         if self.width_px == 0 || self.height_px == 0 {
-            return Some(format!(
-                "an empty image ({} × {})",
-                self.width_px, self.height_px
-            ));
+            return Err(UnsupportedIntrinsics::EmptyImage {
+                width_px: self.width_px,
+                height_px: self.height_px,
+            });
         }
         if self.model != Distortion::None && self.coeffs.iter().any(|c| *c != 0.0) {
-            return Some(format!(
-                "distortion model {:?} with coefficients {:?} is not supported (only undistorted depth)",
-                self.model.name(),
-                self.coeffs
-            ));
+            return Err(UnsupportedIntrinsics::Distortion {
+                model: self.model.name(),
+                coeffs: self.coeffs,
+            });
         }
-        None
+        Ok(())
     }
+}
+
+/// Why a depth stream's intrinsics cannot be deprojected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum UnsupportedIntrinsics {
+    #[error("focal lengths must be positive, got fx {fx_px} fy {fy_px}")]
+    FocalLength { fx_px: f32, fy_px: f32 },
+    #[error("the principal point must be finite, got ({ppx_px}, {ppy_px})")]
+    PrincipalPoint { ppx_px: f32, ppy_px: f32 },
+    #[error("an empty image ({width_px} × {height_px})")]
+    EmptyImage { width_px: u32, height_px: u32 },
+    #[error(
+        "distortion model {model:?} with coefficients {coeffs:?} is not supported (only undistorted depth)"
+    )]
+    Distortion {
+        model: &'static str,
+        coeffs: [f32; 5],
+    },
 }
 
 /// Precomputed per-column and per-row ray factors of one stream: the
@@ -134,11 +154,12 @@ impl Deprojection {
     /// within `range_m`.
     ///
     /// # Errors
-    /// [`DepthIntrinsics::unsupported`]'s reason.
-    pub fn new(intrinsics: &DepthIntrinsics, range_m: (f64, f64)) -> Result<Self, String> {
-        if let Some(why) = intrinsics.unsupported() {
-            return Err(why);
-        }
+    /// [`DepthIntrinsics::check_supported`]'s reason.
+    pub fn new(
+        intrinsics: &DepthIntrinsics,
+        range_m: (f64, f64),
+    ) -> Result<Self, UnsupportedIntrinsics> {
+        intrinsics.check_supported()?;
         let x_of_column = (0..intrinsics.width_px)
             .map(|u| (u as f32 - intrinsics.ppx_px) / intrinsics.fx_px)
             .collect();
@@ -262,7 +283,7 @@ mod tests {
         i.model = Distortion::BrownConrady;
         assert!(Deprojection::new(&i, (0.0, 9.0)).is_ok());
         i.coeffs[0] = 0.1;
-        let e = Deprojection::new(&i, (0.0, 9.0)).unwrap_err();
+        let e = Deprojection::new(&i, (0.0, 9.0)).unwrap_err().to_string();
         assert!(e.contains("Brown Conrady"), "{e}");
         let mut i = intrinsics();
         i.fx_px = 0.0;

@@ -18,5 +18,5 @@ pub(crate) mod testbag;
 mod tests;
 
 pub use camera::{BagCamera, Pace};
-pub use depth::{Deprojection, DepthIntrinsics, Distortion};
+pub use depth::{Deprojection, DepthIntrinsics, Distortion, UnsupportedIntrinsics};
 pub use recording::{BagError, DepthStream, RecordedFrame, Recording};

@@ -178,7 +178,7 @@ async fn a_launch_from_the_gripper_follows_the_takeoff_model() {
     driver.takeoff().await.unwrap();
     let (released, lowest) = watcher.await.unwrap();
     let prediction = crate::predict_takeoff(&crate::TakeoffParams {
-        thrust_delay_s: 0.0,
+        thrust_delay_secs: 0.0,
         ..crate::TakeoffParams::default()
     })
     .unwrap();

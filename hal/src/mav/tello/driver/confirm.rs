@@ -71,18 +71,48 @@ fn offset_tolerance_m(distance_m: f64) -> f64 {
     (0.1 + 0.2 * distance_m).min(0.4 * distance_m)
 }
 
+/// What the telemetry lacks for a motion to count as done.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub(super) enum NotDone {
+    #[error("no telemetry")]
+    NoTelemetry,
+    #[error("the motors have stopped")]
+    MotorsStopped,
+    #[error("still moving at {speed_m_s:.2} m/s")]
+    StillMoving { speed_m_s: f64 },
+    #[error(
+        "the telemetry shows a move by ({:.2}, {:.2}, {:.2}) m, {miss_m:.2} m off \
+         (tolerance {tolerance_m:.2} m)",
+        seen_m.x, seen_m.y, seen_m.z
+    )]
+    Offset {
+        seen_m: Vector3<f64>,
+        miss_m: f64,
+        tolerance_m: f64,
+    },
+    #[error(
+        "the telemetry shows a turn by {seen_deg:.1}°, {miss_deg:.1}° off (tolerance \
+         {tolerance_deg:.1}°)"
+    )]
+    Turn {
+        seen_deg: f64,
+        miss_deg: f64,
+        tolerance_deg: f64,
+    },
+}
+
 /// Whether the telemetry `after` shows `expected` done since `before`,
 /// and the MAV settled; `Err` says what is missing.
-pub(super) fn motion_done(expected: Expected, before: &Link, after: &Link) -> Result<(), String> {
+pub(super) fn motion_done(expected: Expected, before: &Link, after: &Link) -> Result<(), NotDone> {
     let (Some(b), Some(a)) = (before.telemetry, after.telemetry) else {
-        return Err("no telemetry".into());
+        return Err(NotDone::NoTelemetry);
     };
     if !a.motors_running {
-        return Err("the motors have stopped".into());
+        return Err(NotDone::MotorsStopped);
     }
     let speed_m_s = a.velocity_m_s.norm();
     if speed_m_s >= SETTLED_M_S {
-        return Err(format!("still moving at {speed_m_s:.2} m/s"));
+        return Err(NotDone::StillMoving { speed_m_s });
     }
     match expected {
         Expected::Offset(offset_m) => {
@@ -92,11 +122,11 @@ pub(super) fn motion_done(expected: Expected, before: &Link, after: &Link) -> Re
             let miss_m = (seen_m - offset_m).norm();
             let tolerance_m = offset_tolerance_m(offset_m.norm());
             if miss_m > tolerance_m {
-                return Err(format!(
-                    "the telemetry shows a move by ({:.2}, {:.2}, {:.2}) m, {miss_m:.2} m off \
-                     (tolerance {tolerance_m:.2} m)",
-                    seen_m.x, seen_m.y, seen_m.z
-                ));
+                return Err(NotDone::Offset {
+                    seen_m,
+                    miss_m,
+                    tolerance_m,
+                });
             }
         }
         Expected::Turn(yaw_rad) => {
@@ -104,11 +134,11 @@ pub(super) fn motion_done(expected: Expected, before: &Link, after: &Link) -> Re
             let miss_deg = (seen_rad - yaw_rad).abs().to_degrees();
             let tolerance_deg = TURN_TOLERANCE_DEG.min(0.4 * yaw_rad.abs().to_degrees());
             if miss_deg > tolerance_deg {
-                return Err(format!(
-                    "the telemetry shows a turn by {:.1}°, {miss_deg:.1}° off (tolerance \
-                     {tolerance_deg:.1}°)",
-                    seen_rad.to_degrees()
-                ));
+                return Err(NotDone::Turn {
+                    seen_deg: seen_rad.to_degrees(),
+                    miss_deg,
+                    tolerance_deg,
+                });
             }
         }
     }

@@ -24,7 +24,7 @@
 //! takeoff while a [`Grip`] holds the drone starts the motors, the ground
 //! as far below as the grip says, and on release the height follows
 //! [`predict_takeoff`]: the dip below the release point, then hover. Thrust
-//! starts `thrust_delay_s` after release minus the time the motors have
+//! starts `thrust_delay_secs` after release minus the time the motors have
 //! already been spinning, never less than 0.
 //!
 //! Faults ([`FaultConfig`], seeded) apply to command datagrams in and out

@@ -324,7 +324,7 @@ impl Drone {
                 if !held {
                     let spinning_s = now.duration_since(*motors_since).as_secs_f64();
                     let mut params = self.config.takeoff;
-                    params.thrust_delay_s = (params.thrust_delay_s - spinning_s).max(0.0);
+                    params.thrust_delay_secs = (params.thrust_delay_secs - spinning_s).max(0.0);
                     let reply_to = *reply_to;
                     match predict_takeoff(&params) {
                         Ok(prediction) => {
