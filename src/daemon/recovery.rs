@@ -4,13 +4,14 @@
 //! and the MAV's last known custody. Records are read back as the typed
 //! values they were written from, never as prose.
 
+use mavlaunch_hal::Device;
 use std::path::{Path, PathBuf};
 
 use super::core::{DamagedJournal, Phase};
 use super::record::JournalRecord;
 use crate::journal::{self, JournalError};
 use crate::supervisor::Custody;
-use crate::supervisor::events::{Event, EventKind, GRIPPER, SENT};
+use crate::supervisor::events::{Event, EventKind, SENT};
 use crate::supervisor::graph::StateId;
 
 /// One record of a run's journal, typed.
@@ -83,7 +84,7 @@ pub fn cut_off(records: &[Record]) -> CutOff {
                 device,
                 command,
                 result,
-            } if device == GRIPPER => Some((command.clone(), result == SENT)),
+            } if *device == Device::Gripper => Some((command.clone(), result == SENT)),
             _ => None,
         })
         .and_then(|(command, sent)| sent.then_some(command));

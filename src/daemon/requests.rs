@@ -146,13 +146,11 @@ pub async fn handle(
             // A flying MAV cannot wait on the ground's pause: it would land
             // by itself within 15 s while the mission believed it airborne;
             // nor can a launch, once its motors may spin in the hand. The
-            // rule is the supervisor's own (`pause_allowed`). The motors are
-            // the supervisor's to know: they are commanded from the release
-            // on, in states and custodies the rule refuses anyway, and the
-            // supervisor checks them again before it holds.
+            // rule is the supervisor's own (`pause_allowed`), on what its
+            // status shows; the supervisor asks it again before it holds.
             let refused = shared
                 .live_status()
-                .is_some_and(|s| !pause_allowed(s.state, s.custody, false));
+                .is_some_and(|s| !pause_allowed(s.state, s.custody, s.motors_commanded));
             if refused {
                 return Err(ProtocolError::new(
                     "flying",

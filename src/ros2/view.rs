@@ -113,10 +113,6 @@ impl Default for RunView {
     }
 }
 
-fn device_named(name: &str) -> Option<Device> {
-    DEVICES.into_iter().find(|d| d.to_string() == name)
-}
-
 impl RunView {
     /// Whether a mission is under way (from its setup to its end).
     pub fn running(&self) -> bool {
@@ -226,10 +222,10 @@ impl RunView {
                 command,
                 result,
             } => {
-                let Some(d) = device_named(&device) else {
+                let d = device;
+                let Some(line) = self.devices.iter_mut().find(|line| line.device == d) else {
                     return vec![];
                 };
-                let line = &mut self.devices[DEVICES.iter().position(|x| *x == d).unwrap_or(0)];
                 if let Some(error) = result.strip_prefix("error") {
                     let error = error.trim_start_matches(':').trim();
                     line.health = Health::Warn;
@@ -368,7 +364,7 @@ mod tests {
         let mut v = RunView::default();
         v.apply(setup());
         v.apply(event(EventKind::Command {
-            device: "gripper".into(),
+            device: Device::Gripper,
             command: "grasp".into(),
             result: "error: timeout: no object".into(),
         }));

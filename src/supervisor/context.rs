@@ -16,7 +16,7 @@ use tokio::sync::{mpsc, watch};
 
 use super::abort::AbortCause;
 use super::custody::Custody;
-use super::events::{EventKind, GRIPPER, Recorder, SENT};
+use super::events::{EventKind, Recorder, SENT};
 use super::fault::device_fault_at;
 pub use super::fault::{Fault, error_chain, error_kind};
 use super::graph::StateId;
@@ -51,6 +51,9 @@ pub struct Status {
     /// Progress of the current step in [0, 1], when it has one.
     pub progress: Option<f64>,
     pub last_fault: Option<String>,
+    /// The MAV's motors were commanded on and not seen stopped: what
+    /// [`pause_allowed`] asks besides the state and the custody.
+    pub motors_commanded: bool,
 }
 
 /// The one rule for when an operator's pause may hold a mission, asked by
@@ -102,12 +105,11 @@ async fn recorded<T>(
     what: &str,
     command: DeviceFuture<'_, T>,
 ) -> mavlaunch_hal::Result<T> {
-    let name = device.to_string();
-    if name == GRIPPER {
+    if device == Device::Gripper {
         recorder.record(
             path,
             EventKind::Command {
-                device: name.clone(),
+                device,
                 command: what.to_owned(),
                 result: SENT.to_owned(),
             },
@@ -121,7 +123,7 @@ async fn recorded<T>(
     recorder.record(
         path,
         EventKind::Command {
-            device: name,
+            device,
             command: what.to_owned(),
             result,
         },
@@ -162,8 +164,9 @@ pub struct Ctx {
     pub products: Box<dyn ProductSink>,
     /// The base was commanded and has not been seen to stop.
     pub base_moving: bool,
-    /// The MAV's motors were commanded on (takeoff) and not seen stopped.
-    pub motors_commanded: bool,
+    /// The MAV's motors were commanded on (takeoff) and not seen stopped;
+    /// shown in the status ([`Ctx::set_motors_commanded`]).
+    motors_commanded: bool,
     /// The interrupt that ended the last state already stopped the arm
     /// (the ladder does not stop it twice).
     pub arm_stopped_by_abort: bool,
@@ -208,6 +211,7 @@ impl Ctx {
             holding: None,
             progress: None,
             last_fault: None,
+            motors_commanded: false,
         };
         let (status, status_rx) = watch::channel(status);
         let ctx = Self {
@@ -317,6 +321,23 @@ impl Ctx {
         }
         self.hold_if_paused().await;
         Ok(())
+    }
+
+    /// Whether the MAV's motors were commanded on and not seen stopped.
+    pub fn motors_commanded(&self) -> bool {
+        self.motors_commanded
+    }
+
+    /// The MAV's motors commanded on (the takeoff) or seen stopped (a
+    /// landing, an emergency stop), in the status the daemon's pause rule
+    /// reads as well.
+    pub fn set_motors_commanded(&mut self, on: bool) {
+        self.motors_commanded = on;
+        self.status.send_if_modified(|s| {
+            let changed = s.motors_commanded != on;
+            s.motors_commanded = on;
+            changed
+        });
     }
 
     /// Whether a pause may hold the mission here: [`pause_allowed`] for
@@ -475,7 +496,7 @@ impl Ctx {
     /// Records a device command and its result.
     pub fn command<T, E: std::fmt::Display>(
         &mut self,
-        device: &str,
+        device: Device,
         command: impl Into<String>,
         result: &Result<T, E>,
     ) {
@@ -484,7 +505,7 @@ impl Ctx {
             Err(e) => format!("error: {e}"),
         };
         self.record(EventKind::Command {
-            device: device.to_owned(),
+            device,
             command: command.into(),
             result,
         });

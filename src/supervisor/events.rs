@@ -6,6 +6,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
+use mavlaunch_hal::Device;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use tokio::time::Instant;
@@ -48,7 +49,7 @@ pub enum EventKind {
     /// it goes out (the gripper's: its outcome decides custody), then
     /// `ok` or `error: …`.
     Command {
-        device: String,
+        device: Device,
         command: String,
         result: String,
     },
@@ -86,10 +87,6 @@ pub enum EventKind {
 /// A command's result while it is under way: recorded before it goes out.
 pub const SENT: &str = "sent";
 
-/// The device whose commands are journaled durably before and after: what
-/// the gripper did decides who has the MAV.
-pub const GRIPPER: &str = "gripper";
-
 impl EventKind {
     /// Whether the record must be on disk before the next physical action:
     /// transitions, custody, operator requests, faults, aborts, and the
@@ -97,7 +94,9 @@ impl EventKind {
     /// grasp made or missed).
     pub fn is_durable(&self) -> bool {
         match self {
-            EventKind::Command { device, .. } => device == GRIPPER,
+            // What the gripper did decides who has the MAV: its commands
+            // are journaled durably before and after.
+            EventKind::Command { device, .. } => *device == Device::Gripper,
             EventKind::Note { .. } | EventKind::Step { .. } => false,
             _ => true,
         }

@@ -2,6 +2,7 @@
 //! abort, one INFO line per transition, then the abort ladder when the
 //! mission stops.
 
+use mavlaunch_hal::Device;
 use std::future::Future;
 use std::time::Duration;
 
@@ -380,7 +381,7 @@ async fn motion_now(ctx: &mut Ctx) -> Motion {
         Ok(Err(_)) | Err(_) => true,
     };
     let telemetry = *ctx.devices.mav.telemetry().borrow();
-    let motors_spinning = ctx.motors_commanded || telemetry.is_some_and(|t| t.motors_running);
+    let motors_spinning = ctx.motors_commanded() || telemetry.is_some_and(|t| t.motors_running);
     Motion {
         base_moving,
         motors_spinning,
@@ -511,7 +512,7 @@ async fn ladder_motion(
                 request: format!("abort during the ladder's {what}: {reason}"),
             });
             let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.arm.stop()).await;
-            record_action(ctx, "arm", "stop", r);
+            record_action(ctx, Device::Arm, "stop", r);
             let why = format!("the ladder's {what} was aborted: the arm stopped where it was");
             ctx.note(why.clone(), json!({}));
             Some(why)
@@ -520,7 +521,7 @@ async fn ladder_motion(
         Err(Some(why)) => {
             tracing::error!("abort ladder: {what}: {why}");
             let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.arm.stop()).await;
-            record_action(ctx, "arm", "stop", r);
+            record_action(ctx, Device::Arm, "stop", r);
             ctx.note(format!("{what} failed: {why}"), json!({}));
             Some(format!("{what} failed: {why}"))
         }
@@ -531,14 +532,14 @@ async fn act(ctx: &mut Ctx, action: SafeAction) {
     match action {
         SafeAction::StopArm => {
             let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.arm.stop()).await;
-            record_action(ctx, "arm", "stop", r);
+            record_action(ctx, Device::Arm, "stop", r);
         }
         SafeAction::StopBase => {
             let r = tokio::time::timeout(STOP_TIMEOUT, ctx.devices.base.stop()).await;
             if matches!(r, Ok(Ok(()))) {
                 ctx.base_moving = false;
             }
-            record_action(ctx, "base", "stop", r);
+            record_action(ctx, Device::Base, "stop", r);
         }
         SafeAction::KeepGripperClosed => {
             ctx.note("the gripper stays closed around the MAV", json!({}));
@@ -546,19 +547,19 @@ async fn act(ctx: &mut Ctx, action: SafeAction) {
         SafeAction::Emergency => {
             let r = tokio::time::timeout(EMERGENCY_TIMEOUT, ctx.devices.mav.emergency()).await;
             if matches!(r, Ok(Ok(()))) {
-                ctx.motors_commanded = false;
+                ctx.set_motors_commanded(false);
             }
-            record_action(ctx, "mav", "emergency", r);
+            record_action(ctx, Device::Mav, "emergency", r);
         }
         SafeAction::Land => {
             // A move in progress ignores `land`: hover first.
             let r = tokio::time::timeout(HOVER_TIMEOUT, ctx.devices.mav.hover()).await;
-            record_action(ctx, "mav", "hover", r);
+            record_action(ctx, Device::Mav, "hover", r);
             let r = tokio::time::timeout(LAND_TIMEOUT, ctx.devices.mav.land()).await;
             let landed = matches!(r, Ok(Ok(())));
-            record_action(ctx, "mav", "land", r);
+            record_action(ctx, Device::Mav, "land", r);
             if landed {
-                ctx.motors_commanded = false;
+                ctx.set_motors_commanded(false);
                 ctx.set_custody(Custody::Landed);
             } else {
                 ctx.note(
@@ -587,7 +588,7 @@ async fn beating<T>(work: impl Future<Output = T>, heartbeat: &Heartbeat) -> T {
 
 fn record_action(
     ctx: &mut Ctx,
-    device: &str,
+    device: Device,
     command: &str,
     r: Result<Result<(), mavlaunch_hal::Error>, tokio::time::error::Elapsed>,
 ) {

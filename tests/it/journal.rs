@@ -42,7 +42,7 @@ fn events() -> Vec<Event> {
             1.5,
             "PickUp/Grasp",
             EventKind::Command {
-                device: "gripper".into(),
+                device: mavlaunch_hal::Device::Gripper,
                 command: "grasp".into(),
                 result: "ok".into(),
             },

@@ -28,6 +28,10 @@ struct Run {
     /// What the simulated Tello executed.
     tello: Vec<ExecutedCommand>,
     events: Vec<mavlaunch::supervisor::events::Event>,
+    /// Each status the supervisor showed with the MAV's motors commanded,
+    /// and the last status it showed.
+    motors_shown: Vec<Status>,
+    last_status: Status,
 }
 
 impl Run {
@@ -140,6 +144,18 @@ async fn run_keeping_tello(
                 .map(|_| world.world_from_gripper())
         })
     };
+    let motors_shown = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let motors_watch = {
+        let (mut status, shown) = (status.clone(), motors_shown.clone());
+        tokio::spawn(async move {
+            while status.changed().await.is_ok() {
+                let s = status.borrow_and_update().clone();
+                if s.motors_commanded {
+                    shown.lock().unwrap().push(s);
+                }
+            }
+        })
+    };
     let aborter = abort_in.map(|(state, step)| {
         tokio::spawn(async move {
             let reached = |s: &Status| s.state == state && (step.is_empty() || s.step == step);
@@ -159,6 +175,8 @@ async fn run_keeping_tello(
         task.abort();
     }
     let world_from_gripper_at_release = at_release.await.ok().flatten();
+    motors_watch.abort();
+    let last_status = ctx.status.borrow().clone();
     let run = Run {
         outcome,
         world_from_gripper_at_release,
@@ -167,6 +185,8 @@ async fn run_keeping_tello(
         log: sim.log().snapshot(),
         tello: tello.executed(),
         events: ctx.recorder.events().to_vec(),
+        motors_shown: std::mem::take(&mut *motors_shown.lock().unwrap()),
+        last_status,
     };
     (run, tello)
 }
@@ -273,6 +293,29 @@ async fn the_lab_mission_completes() {
     );
 }
 
+/// The status shows the MAV's motors from the takeoff command until the
+/// landing, for the daemon's pause rule: first in the release, with the
+/// MAV in the hand or off it, and off again at the end.
+#[tokio::test(start_paused = true)]
+async fn the_status_shows_the_motors_from_the_release_to_the_landing() {
+    let (carrier, mission) = lab();
+    let r = run(carrier, mission, None).await;
+    assert_eq!(r.outcome.state, StateId::Done, "{:?}", r.outcome.fault);
+    let states: Vec<StateId> = r.motors_shown.iter().map(|s| s.state).collect();
+    assert_eq!(states.first(), Some(&StateId::Release), "{states:?}");
+    assert!(states.contains(&StateId::Scout), "{states:?}");
+    for s in &r.motors_shown {
+        assert!(
+            matches!(
+                s.custody,
+                Custody::Gripped | Custody::Released | Custody::Airborne
+            ),
+            "{s:?}"
+        );
+    }
+    assert!(!r.last_status.motors_commanded, "{:?}", r.last_status);
+}
+
 #[tokio::test(start_paused = true)]
 async fn the_same_seed_gives_the_same_run() {
     let (carrier, mission) = lab();
@@ -366,7 +409,7 @@ async fn an_abort_during_the_grasp_holds_with_custody_unknown() {
     // The close was journaled before it went out.
     let sent = r.events.iter().any(|e| {
         matches!(&e.what, EventKind::Command { device, command, result }
-            if device == "gripper" && command.starts_with("close") && result == "sent")
+            if *device == mavlaunch_hal::Device::Gripper && command.starts_with("close") && result == "sent")
     });
     assert!(sent, "the close's 'sent' record");
     assert!(!r.arm_at_rest());
@@ -424,7 +467,9 @@ async fn a_protective_stop_while_carrying_holds_the_mav() {
         .filter_map(|e| match &e.what {
             EventKind::Command {
                 device, command, ..
-            } if device == "arm" && command.starts_with("execute") => Some(command),
+            } if *device == mavlaunch_hal::Device::Arm && command.starts_with("execute") => {
+                Some(command)
+            }
             _ => None,
         })
         .position(|c| c.contains("launch path"))

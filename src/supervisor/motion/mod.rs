@@ -89,7 +89,7 @@ pub async fn execute(ctx: &mut Ctx, trajectory: &JointTrajectory, what: &str) ->
     };
     match slipped {
         Ok(r) => {
-            ctx.command("arm", label, &r);
+            ctx.command(Device::Arm, label, &r);
             r.map_err(|e| ctx.device_fault(what, 1, &e))
         }
         Err(grip) => {
@@ -99,7 +99,7 @@ pub async fn execute(ctx: &mut Ctx, trajectory: &JointTrajectory, what: &str) ->
                 }
                 Err(e) => format!("the grip could not be read: {e}"),
             };
-            ctx.command::<(), _>("arm", format!("{label} (stopped)"), &Err(why.clone()));
+            ctx.command::<(), _>(Device::Arm, format!("{label} (stopped)"), &Err(why.clone()));
             ctx.set_custody(Custody::Unknown);
             Err(ctx.fail(AbortCause::Unexpected, what, why))
         }

@@ -1,6 +1,7 @@
 //! ConfirmHover: the MAV stands clear of the open fingers and its
 //! telemetry shows it settled near the predicted height.
 
+use mavlaunch_hal::Device;
 use std::time::Duration;
 
 use serde_json::json;
@@ -71,7 +72,7 @@ impl ConfirmHover {
                 changed = rx.changed() => changed,
                 _ = keep_alive.tick() => {
                     let r = ctx.devices.mav.keep_alive().await;
-                    ctx.command("mav", "keepalive", &r);
+                    ctx.command(Device::Mav, "keepalive", &r);
                     continue;
                 }
             };

@@ -3,13 +3,14 @@
 
 use std::time::Duration;
 
+use mavlaunch_hal::Device;
 use mavlaunch_hal::device::Gripper;
 
 use super::{ConfirmHover, LaunchChoice, ReleaseNext};
 use crate::supervisor::abort::AbortCause;
 use crate::supervisor::context::{Ctx, Fault, set_custody_fields};
 use crate::supervisor::custody::Custody;
-use crate::supervisor::events::{EventKind, GRIPPER, SENT};
+use crate::supervisor::events::{EventKind, SENT};
 use crate::supervisor::graph::StateId;
 
 /// Takeoff, then the gripper opens at the release delay.
@@ -55,9 +56,9 @@ impl Release {
             .delay_secs
             .unwrap_or(ctx.carrier.mav.thrust_delay_secs);
         let delay = Duration::try_from_secs_f64(delay_s).unwrap_or(Duration::ZERO);
-        ctx.motors_commanded = true;
+        ctx.set_motors_commanded(true);
         ctx.record(EventKind::Command {
-            device: "mav".into(),
+            device: Device::Mav,
             command: "takeoff".into(),
             result: SENT.into(),
         });
@@ -82,7 +83,7 @@ impl Release {
             ctx.recorder.record_buffered(
                 &open_path,
                 EventKind::Command {
-                    device: GRIPPER.into(),
+                    device: Device::Gripper,
                     command: command.clone(),
                     result: SENT.into(),
                 },
@@ -102,7 +103,7 @@ impl Release {
             ctx.recorder.record(
                 &open_path,
                 EventKind::Command {
-                    device: GRIPPER.into(),
+                    device: Device::Gripper,
                     command,
                     result,
                 },
@@ -168,7 +169,7 @@ impl Release {
             return Err(ctx.device_fault("open the gripper at release", 1, &e));
         }
         if let Some(done) = done {
-            ctx.command("mav", "takeoff (confirmed)", &done);
+            ctx.command(Device::Mav, "takeoff (confirmed)", &done);
             done.map_err(|e| ctx.device_fault("takeoff", 1, &e))?;
         }
         Ok(ReleaseNext::ConfirmHover(ConfirmHover {

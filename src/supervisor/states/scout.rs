@@ -110,7 +110,7 @@ impl Scout {
         }
         ctx.enter_step("Land").await?;
         ctx.call(Device::Mav, "land", |d| d.mav.land()).await?;
-        ctx.motors_commanded = false;
+        ctx.set_motors_commanded(false);
         ctx.set_custody(Custody::Landed);
         Ok(())
     }
