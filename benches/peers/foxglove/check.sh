@@ -11,26 +11,13 @@
 #   benches/peers/foxglove/check.sh --bin target/release/mavlaunch RUN_DIR
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../../.." && pwd)"
-bin=""
-while [ $# -gt 0 ]; do
-  case "$1" in
-    --bin) bin="$2"; shift 2 ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
-    *) break ;;
-  esac
-done
-[ -n "$bin" ] && [ $# -eq 1 ] || { echo "usage: $0 --bin MAVLAUNCH RUN_DIR" >&2; exit 2; }
-run_dir="$1"
+. "$here/../common.sh"
+peer_bin_args 1 "$@"
+[ -n "$bin" ] && [ "${#args[@]}" -eq 1 ] || { echo "usage: $0 --bin MAVLAUNCH RUN_DIR" >&2; exit 2; }
+run_dir="${args[0]}"
 
-venv="$root/benches/peers/work/foxglove-venv"
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import mcap, foxglove_schemas_protobuf, lz4, websockets' 2>/dev/null; then
-  echo "== installing mcap 1.6.0, foxglove-schemas-protobuf 0.4.0, lz4, websockets into $venv"
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check \
-    mcap==1.6.0 foxglove-schemas-protobuf==0.4.0 lz4==4.4.5 websockets==17.4
-fi
-py="$venv/bin/python"
+peer_venv foxglove-venv 'mcap, foxglove_schemas_protobuf, lz4, websockets' \
+  mcap==1.6.0 foxglove-schemas-protobuf==0.4.0 lz4==4.4.5 websockets==17.4
 echo "== run.mcap through the stock mcap reader and Foxglove's protobuf schemas"
 "$py" "$here/check_mcap.py" "$run_dir" --bin "$bin"
 if [ "${FOXGLOVE_LIVE_CHECK:-1}" = 1 ]; then

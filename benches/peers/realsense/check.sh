@@ -17,34 +17,26 @@
 # benches/peers/work/ (git-ignored); needs libusb-1.0 (Debian libusb-1.0-0),
 # which the wheel links against.
 #
-#   benches/peers/realsense/check.sh [--update-fixture]
+#   benches/peers/realsense/check.sh [--update-fixture] [--bin PATH]
 #     --update-fixture  also copy the lab recording and its poses to
 #                       missions/recordings/ (the committed test data)
+#     --bin PATH        the mavlaunch binary (else a release build)
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../../.." && pwd)"
+. "$here/../common.sh"
 update=0
+bin=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --update-fixture) update=1; shift ;;
-    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
+    --bin) bin="$2"; shift 2 ;;
+    -h|--help) peer_help; exit 0 ;;
     *) echo "unknown option: $1" >&2; exit 2 ;;
   esac
 done
 
-work="$root/benches/peers/work"
-mkdir -p "$work"
-venv="$work/pyrealsense2-venv"
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import pyrealsense2, numpy' 2>/dev/null; then
-  echo "== installing pyrealsense2 2.54.2 and numpy into $venv"
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check pyrealsense2==2.54.2.5684 numpy
-fi
-py="$venv/bin/python"
-
-echo "== cargo build --release"
-(cd "$root" && cargo build --quiet --release --bin mavlaunch)
-bin="$root/target/release/mavlaunch"
+peer_venv pyrealsense2-venv 'pyrealsense2, numpy' pyrealsense2==2.54.2.5684 numpy
+peer_bin
 
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT

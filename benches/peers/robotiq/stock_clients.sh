@@ -9,33 +9,14 @@
 #   benches/peers/robotiq/stock_clients.sh [--bin PATH]
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../../.." && pwd)"
-bin=""
-while [ $# -gt 0 ]; do
-  case "$1" in
-    --bin) bin="$2"; shift 2 ;;
-    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
-    *) echo "unknown option: $1" >&2; exit 2 ;;
-  esac
-done
+. "$here/../common.sh"
+peer_bin_args 0 "$@"
 command -v socat >/dev/null 2>&1 || { echo "stock_clients.sh: needs socat" >&2; exit 2; }
 
-work="$root/benches/peers/work"
-mkdir -p "$work"
-venv="$work/robotiq-venv"
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import pyrobotiqur, pyrobotiqgripper' 2>/dev/null; then
-  echo "== installing pyrobotiqur 0.2.2 and pyrobotiqgripper 3.3.x into $venv"
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check \
-    pyrobotiqur==0.2.2 'pyrobotiqgripper>=3.3,<3.4'
-fi
+peer_venv robotiq-venv 'pyrobotiqur, pyrobotiqgripper' \
+  pyrobotiqur==0.2.2 'pyrobotiqgripper>=3.3,<3.4'
 "$venv/bin/pip" list --disable-pip-version-check 2>/dev/null | grep -iE '^(pyrobotiq|pymodbus|pyserial)' || true
-
-if [ -z "$bin" ]; then
-  echo "== cargo build --release"
-  (cd "$root" && cargo build --quiet --release --bin mavlaunch)
-  bin="$root/target/release/mavlaunch"
-fi
+peer_bin
 
 tmp=$(mktemp -d)
 socat_pid=""; sim_pid=""
@@ -58,7 +39,7 @@ MAVLAUNCH_LOG=info "$bin" robotiq-sim --socket "$socket" --rtu-tcp "$rtu_tcp" \
 sim_pid=$!
 sleep 0.5
 
-if ! timeout 180 "$venv/bin/python" "$here/stock_clients.py" \
+if ! timeout 180 "$py" "$here/stock_clients.py" \
     --socket "$socket" --rtu-tcp "$rtu_tcp" --serial "$tmp/client"; then
   echo "== the simulator's log:" >&2
   tail -n 40 "$work/robotiq-sim.log" >&2

@@ -8,36 +8,24 @@
 # here unchanged. Needs root and iproute2; installs djitellopy into a
 # virtualenv under benches/peers/work/ (git-ignored).
 #
-#   benches/peers/tello/stock_client.sh [--battery-pct N]
+#   benches/peers/tello/stock_client.sh [--battery-pct N] [--bin PATH]
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../../.." && pwd)"
+. "$here/../common.sh"
 battery_pct=64
+bin=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --battery-pct) battery_pct="$2"; shift 2 ;;
-    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    --bin) bin="$2"; shift 2 ;;
+    -h|--help) peer_help; exit 0 ;;
     *) echo "unknown option: $1" >&2; exit 2 ;;
   esac
 done
 
-if [ "$(id -u)" != 0 ] || ! command -v ip >/dev/null 2>&1; then
-  echo "stock_client.sh: needs root and iproute2 (ip) for the simulator's network namespace" >&2
-  exit 2
-fi
-
-work="$root/benches/peers/work"
-mkdir -p "$work"
-venv="$work/djitellopy-venv"
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import djitellopy' 2>/dev/null; then
-  echo "== installing djitellopy 2.5.0 into $venv"
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check djitellopy==2.5.0
-fi
-
-echo "== cargo build --release"
-(cd "$root" && cargo build --quiet --release --bin mavlaunch)
-bin="$root/target/release/mavlaunch"
+need_root_and_ip stock_client.sh "the simulator's network namespace"
+peer_venv djitellopy-venv djitellopy djitellopy==2.5.0
+peer_bin
 
 ns="mavlaunch-tello-$$"
 host_if="mlt$$a"; sim_if="mlt$$b"
@@ -66,7 +54,7 @@ sim_pid=$!
 sleep 0.5
 
 echo "== djitellopy: connect, state, battery?, takeoff, streamon + one decoded frame, land"
-if ! timeout 120 "$venv/bin/python" "$here/stock_client.py" --battery-pct "$battery_pct"; then
+if ! timeout 120 "$py" "$here/stock_client.py" --battery-pct "$battery_pct"; then
   echo "== the simulator's log:" >&2
   tail -n 40 "$work/tello-sim.log" >&2
   exit 1

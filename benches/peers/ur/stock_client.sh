@@ -11,30 +11,11 @@
 #   benches/peers/ur/stock_client.sh [--bin PATH]
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../../.." && pwd)"
-bin=""
-while [ $# -gt 0 ]; do
-  case "$1" in
-    --bin) bin="$2"; shift 2 ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
-    *) echo "unknown option: $1" >&2; exit 2 ;;
-  esac
-done
+. "$here/../common.sh"
+peer_bin_args 0 "$@"
 
-work="$root/benches/peers/work"
-mkdir -p "$work"
-venv="$work/ur-venv"
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c 'import rtde_receive, dashboard_client' 2>/dev/null; then
-  echo "== installing ur-rtde 1.6.5 into $venv"
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet --disable-pip-version-check ur-rtde==1.6.5
-fi
-
-if [ -z "$bin" ]; then
-  echo "== cargo build --release"
-  (cd "$root" && cargo build --quiet --release --bin mavlaunch)
-  bin="${CARGO_TARGET_DIR:-$root/target}/release/mavlaunch"
-fi
+peer_venv ur-venv 'rtde_receive, dashboard_client' ur-rtde==1.6.5
+peer_bin
 
 sim_pid=""
 cleanup() {
@@ -47,4 +28,4 @@ MAVLAUNCH_LOG=info "$bin" ur-sim --host 127.0.0.1 --protective-stop-at-uptime-se
   > "$work/ur-sim.log" 2>&1 &
 sim_pid=$!
 sleep 0.5
-"$venv/bin/python" "$here/stock_client.py" --host 127.0.0.1
+"$py" "$here/stock_client.py" --host 127.0.0.1
