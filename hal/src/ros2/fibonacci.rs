@@ -12,15 +12,12 @@
 use std::time::Duration;
 
 use futures::StreamExt;
-use ros2_client::action::{
-    ActionClient, ActionClientQosPolicies, ActionServerQosPolicies, AsyncActionServer,
-    GoalEndStatus, GoalStatusEnum,
-};
+use ros2_client::action::{ActionClient, AsyncActionServer, GoalEndStatus, GoalStatusEnum};
 use ros2_client::action_msgs::CancelGoalResponseEnum;
 use ros2_client::{ActionTypeName, Message, Name, ServiceMapping};
 use serde::{Deserialize, Serialize};
 
-use crate::ros2::{services_qos, start_node, status_qos};
+use crate::ros2::{action_client_qos, action_server_qos, start_node};
 
 /// The largest order accepted (the 47th term overflows an `int32`).
 pub const MAX_ORDER: i32 = 45;
@@ -92,20 +89,13 @@ pub async fn check_client(
     timeout: Duration,
 ) -> Result<Vec<String>, FibonacciError> {
     let mut ros = start_node(domain_id, loopback_only, "/", "mavlaunch_fibonacci_client")?;
-    let qos = ActionClientQosPolicies {
-        goal_service: services_qos(),
-        result_service: services_qos(),
-        cancel_service: services_qos(),
-        feedback_subscription: services_qos(),
-        status_subscription: status_qos(),
-    };
     let client: FibClient = ros
         .node
         .create_action_client(
             ServiceMapping::Enhanced,
             &action_name(action)?,
             &action_type(),
-            qos,
+            action_client_qos(),
         )
         .map_err(|e| failed(format!("the action client: {e:?}")))?;
     let within =
@@ -227,20 +217,13 @@ pub async fn serve(
     period: Duration,
 ) -> Result<(), FibonacciError> {
     let mut ros = start_node(domain_id, loopback_only, "/", "mavlaunch_fibonacci_server")?;
-    let qos = ActionServerQosPolicies {
-        goal_service: services_qos(),
-        result_service: services_qos(),
-        cancel_service: services_qos(),
-        feedback_publisher: services_qos(),
-        status_publisher: status_qos(),
-    };
     let server = ros
         .node
         .create_action_server::<FibonacciGoal, FibonacciResult, FibonacciFeedback>(
             ServiceMapping::Enhanced,
             &action_name(action)?,
             &action_type(),
-            qos,
+            action_server_qos(),
         )
         .map_err(|e| failed(format!("the action server: {e:?}")))?;
     let server = AsyncActionServer::new(server);

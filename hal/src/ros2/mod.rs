@@ -27,5 +27,6 @@ mod tests;
 pub use names::{MAX_DOMAIN_ID, check_frame_id, check_ros_name};
 #[cfg(feature = "ros2")]
 pub use node::{
-    NodeError, RosNode, sensor_qos, services_qos, start_node, status_qos, topic_default_qos,
+    NodeError, RosNode, action_client_qos, action_server_qos, sensor_qos, services_qos, start_node,
+    status_qos, topic_default_qos,
 };

@@ -4,6 +4,7 @@
 use std::net::Ipv4Addr;
 use std::time::Duration;
 
+use ros2_client::action::{ActionClientQosPolicies, ActionServerQosPolicies};
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::qos::{Durability, History, Reliability, WhenFull};
 use ros2_client::{Context, Node, NodeName, NodeOptions, QosProfile};
@@ -95,6 +96,30 @@ pub fn status_qos() -> QosProfile {
     services_qos()
         .durability(Durability::TransientLocal)
         .history(History::KeepLast { depth: 1 })
+}
+
+/// An action client's profiles: its services and feedback
+/// [`services_qos`], its status [`status_qos`].
+pub fn action_client_qos() -> ActionClientQosPolicies {
+    ActionClientQosPolicies {
+        goal_service: services_qos(),
+        result_service: services_qos(),
+        cancel_service: services_qos(),
+        feedback_subscription: services_qos(),
+        status_subscription: status_qos(),
+    }
+}
+
+/// An action server's profiles, the client's counterparts
+/// ([`action_client_qos`]).
+pub fn action_server_qos() -> ActionServerQosPolicies {
+    ActionServerQosPolicies {
+        goal_service: services_qos(),
+        result_service: services_qos(),
+        cancel_service: services_qos(),
+        feedback_publisher: services_qos(),
+        status_publisher: status_qos(),
+    }
 }
 
 /// A sensor-style stream: best effort, the last 5. A subscriber with it

@@ -2,12 +2,11 @@
 //! goal, `pose` the localisation estimate's topic.
 
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Duration;
 
 use async_trait::async_trait;
 use futures::StreamExt;
 use nalgebra::{Translation3, UnitQuaternion};
-use ros2_client::action::{ActionClient, ActionClientQosPolicies, GoalId, GoalStatusEnum};
+use ros2_client::action::{ActionClient, GoalId, GoalStatusEnum};
 use ros2_client::action_msgs::CancelGoalResponseEnum;
 use ros2_client::builtin_interfaces;
 use ros2_client::{ActionTypeName, MessageTypeName, Name, ServiceMapping};
@@ -19,153 +18,11 @@ use crate::{Device, Error, Pose, Result};
 
 use super::config::Nav2Config;
 use super::msgs::{NavigateToPoseFeedback, NavigateToPoseGoal, NavigateToPoseResult, error_code};
+use super::topics::{BadSample, Latest, Speeds, listen};
 use crate::ros2::msgs::{Header, Odometry, PoseStamped, PoseWithCovarianceStamped, RosPose, Time};
-use crate::ros2::{RosNode, sensor_qos, services_qos, start_node, status_qos};
+use crate::ros2::{RosNode, action_client_qos, start_node};
 
 type NavClient = ActionClient<NavigateToPoseGoal, NavigateToPoseResult, NavigateToPoseFeedback>;
-
-/// The latest sample of a topic (decoded) and what went wrong reading it.
-#[derive(Debug, Clone)]
-pub(crate) struct Latest<T> {
-    /// The value and when it arrived (tokio time).
-    pub latest: Option<(T, Instant)>,
-    /// Samples that did not decode or held no value, and the last reason.
-    pub bad_samples: u64,
-    pub last_bad: Option<String>,
-}
-
-impl<T> Default for Latest<T> {
-    fn default() -> Self {
-        Self {
-            latest: None,
-            bad_samples: 0,
-            last_bad: None,
-        }
-    }
-}
-
-impl<T: Copy> Latest<T> {
-    /// The value if it is at most `max_age` old; else why not, for `op`
-    /// (`what`: "pose on /amcl_pose").
-    fn fresh(&self, op: &str, what: &str, max_age: Duration) -> Result<T> {
-        let bad = match (&self.last_bad, self.bad_samples) {
-            (Some(why), n) => format!("; {n} bad sample(s) ignored, the last {why}"),
-            _ => String::new(),
-        };
-        match self.latest {
-            Some((value, at)) if at.elapsed() <= max_age => Ok(value),
-            Some((_, at)) => Err(Error::timeout(
-                Device::Base,
-                format!(
-                    "{op}: the {what} is stale: {:.1} s old, the limit is {:.1} s{bad}",
-                    at.elapsed().as_secs_f64(),
-                    max_age.as_secs_f64()
-                ),
-            )),
-            None => Err(Error::timeout(
-                Device::Base,
-                format!("{op}: no {what} yet{bad}"),
-            )),
-        }
-    }
-}
-
-/// The base's speeds from an odometry twist.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Speeds {
-    pub linear_m_s: f64,
-    pub angular_rad_s: f64,
-}
-
-/// A subscription to `topic` whose latest sample, decoded by `decode`,
-/// goes into a watch once spawned.
-struct Listener<M: ros2_client::Message, T, F> {
-    topic: String,
-    subscription: ros2_client::Subscription<M>,
-    decode: F,
-    _value: std::marker::PhantomData<fn() -> T>,
-}
-
-/// Subscribes to `topic` (of ROS type `type_name`).
-fn listen<M, T, F>(
-    ros: &mut RosNode,
-    topic: &str,
-    type_name: MessageTypeName,
-    decode: F,
-) -> Result<Listener<M, T, F>>
-where
-    M: ros2_client::Message + Send + Sync + 'static,
-    T: Send + Sync + 'static,
-    F: Fn(M) -> std::result::Result<T, String> + Send + 'static,
-{
-    let name = Name::parse(topic)
-        .map_err(|e| Error::rejected(Device::Base, format!("connect: topic {topic:?}: {e:?}")))?;
-    let ros_topic = ros
-        .node
-        .create_topic(&name, type_name, &sensor_qos())
-        .map_err(|e| Error::disconnected(Device::Base, format!("connect: topic {topic}: {e:?}")))?;
-    let subscription = ros
-        .node
-        .create_subscription::<M>(&ros_topic, Some(sensor_qos()))
-        .map_err(|e| {
-            Error::disconnected(
-                Device::Base,
-                format!("connect: the subscription to {topic}: {e:?}"),
-            )
-        })?;
-    Ok(Listener {
-        topic: topic.to_owned(),
-        subscription,
-        decode,
-        _value: std::marker::PhantomData,
-    })
-}
-
-impl<M, T, F> Listener<M, T, F>
-where
-    M: ros2_client::Message + Send + Sync + 'static,
-    T: Send + Sync + 'static,
-    F: Fn(M) -> std::result::Result<T, String> + Send + 'static,
-{
-    /// Reads the topic into the watch returned until the task is
-    /// aborted; the task holds the node.
-    fn spawn(
-        self,
-        node: Arc<RosNode>,
-    ) -> (watch::Receiver<Latest<T>>, tokio::task::JoinHandle<()>) {
-        let Self {
-            topic,
-            subscription,
-            decode,
-            ..
-        } = self;
-        let (tx, rx) = watch::channel(Latest::default());
-        let task = tokio::spawn(async move {
-            // Locals drop in reverse: the subscription before the node.
-            let _node = node;
-            let subscription = subscription;
-            let stream = subscription.async_stream();
-            futures::pin_mut!(stream);
-            while let Some(sample) = stream.next().await {
-                let outcome = match sample {
-                    Ok((msg, _info)) => decode(msg),
-                    Err(e) => Err(format!("a sample that does not decode: {e:?}")),
-                };
-                match outcome {
-                    Ok(value) => tx.send_modify(|s| s.latest = Some((value, Instant::now()))),
-                    Err(why) => {
-                        tracing::debug!("nav2 base: ignored on {topic}: {why}");
-                        tx.send_modify(|s| {
-                            s.bad_samples += 1;
-                            s.last_bad = Some(why);
-                        });
-                    }
-                }
-            }
-        });
-        (rx, task)
-    }
-}
 
 struct Shared {
     client: NavClient,
@@ -229,20 +86,13 @@ impl Nav2Base {
                 format!("connect: action name {:?}: {e:?}", config.action),
             )
         })?;
-        let qos = ActionClientQosPolicies {
-            goal_service: services_qos(),
-            result_service: services_qos(),
-            cancel_service: services_qos(),
-            feedback_subscription: services_qos(),
-            status_subscription: status_qos(),
-        };
         let client = ros
             .node
             .create_action_client(
                 ServiceMapping::Enhanced,
                 &action,
                 &ActionTypeName::new("nav2_msgs", "NavigateToPose"),
-                qos,
+                action_client_qos(),
             )
             .map_err(|e| {
                 Error::disconnected(Device::Base, format!("connect: the action client: {e:?}"))
@@ -254,12 +104,12 @@ impl Nav2Base {
             MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
             move |msg: PoseWithCovarianceStamped| {
                 if msg.header.frame_id != frame {
-                    return Err(format!(
-                        "a pose in frame {:?}, not {frame:?}",
-                        msg.header.frame_id
-                    ));
+                    return Err(BadSample::Frame {
+                        got: msg.header.frame_id,
+                        want: frame.clone(),
+                    });
                 }
-                msg.pose.pose.to_pose().map_err(|e| e.to_string())
+                Ok(msg.pose.pose.to_pose()?)
             },
         )?;
         let odom_listener = listen(
@@ -275,7 +125,7 @@ impl Nav2Base {
                 if speeds.linear_m_s.is_finite() && speeds.angular_rad_s.is_finite() {
                     Ok(speeds)
                 } else {
-                    Err("a twist that is not finite".to_owned())
+                    Err(BadSample::TwistNotFinite)
                 }
             },
         )?;

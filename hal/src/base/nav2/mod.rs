@@ -5,7 +5,8 @@
 //!   out as ROS 2 Jazzy's `.action` file gives it (its CDR is pinned by
 //!   golden bytes).
 //! - [`Nav2Base`] (feature `ros2`): the [`crate::device::MobileBase`]
-//!   over `NavigateToPose`, a pose topic and the odometry.
+//!   over `NavigateToPose`, a pose topic and the odometry (`driver`; its
+//!   topic subscriptions and their bad samples in `topics`).
 //! - [`Nav2Sim`] (feature `ros2`): Nav2's protocol simulator over the
 //!   in-world simulated base.
 //! - [`Nav2Config`]: plain data, in every build.
@@ -23,6 +24,8 @@ mod sim;
 #[cfg(test)]
 #[cfg(feature = "ros2")]
 mod tests;
+#[cfg(feature = "ros2")]
+mod topics;
 
 #[cfg(feature = "ros2")]
 pub use driver::Nav2Base;

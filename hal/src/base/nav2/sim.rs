@@ -10,9 +10,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use ros2_client::action::{
-    ActionServerQosPolicies, AsyncActionServer, ExecutingGoalHandle, GoalEndStatus, GoalId,
-};
+use ros2_client::action::{AsyncActionServer, ExecutingGoalHandle, GoalEndStatus, GoalId};
 use ros2_client::{ActionTypeName, MessageTypeName, Name, ServiceMapping};
 use tokio::sync::{Mutex, Notify, mpsc};
 use tokio::time::Instant;
@@ -21,12 +19,13 @@ use crate::device::{MobileBase, Progress};
 use crate::sim::SimBase;
 use crate::{Pose, Result};
 
+use super::config::Nav2Config;
 use super::msgs::{NavigateToPoseFeedback, NavigateToPoseGoal, NavigateToPoseResult, error_code};
 use crate::ros2::msgs::{
     Header, Odometry, PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, RosDuration,
     RosPose, Time, Twist, TwistWithCovariance, Vector3,
 };
-use crate::ros2::{NodeError, RosNode, services_qos, start_node, status_qos, topic_default_qos};
+use crate::ros2::{NodeError, RosNode, action_server_qos, start_node, topic_default_qos};
 
 type NavServer =
     AsyncActionServer<NavigateToPoseGoal, NavigateToPoseResult, NavigateToPoseFeedback>;
@@ -61,15 +60,17 @@ pub struct Nav2SimConfig {
 }
 
 impl Default for Nav2SimConfig {
+    /// Nav2's stock names, as the driver's defaults have them.
     fn default() -> Self {
+        let driver = Nav2Config::default();
         Self {
-            domain_id: 0,
-            action: "/navigate_to_pose".into(),
-            frame_id: "map".into(),
-            pose_topic: "/amcl_pose".into(),
-            odom_topic: "/odom".into(),
+            domain_id: driver.domain_id,
+            action: driver.action,
+            frame_id: driver.frame_id,
+            pose_topic: driver.pose_topic,
+            odom_topic: driver.odom_topic,
             publish_period: Duration::from_millis(100),
-            loopback_only: false,
+            loopback_only: driver.loopback_only,
             faults: Nav2SimFaults::default(),
         }
     }
@@ -105,20 +106,13 @@ impl Nav2Sim {
             })
         };
         let mut ros = start_node(config.domain_id, config.loopback_only, "/", "bt_navigator")?;
-        let qos = ActionServerQosPolicies {
-            goal_service: services_qos(),
-            result_service: services_qos(),
-            cancel_service: services_qos(),
-            feedback_publisher: services_qos(),
-            status_publisher: status_qos(),
-        };
         let server = ros
             .node
             .create_action_server(
                 ServiceMapping::Enhanced,
                 &name("the action name", &config.action)?,
                 &ActionTypeName::new("nav2_msgs", "NavigateToPose"),
-                qos,
+                action_server_qos(),
             )
             .map_err(create("the action server"))?;
         // The topics are published reliable (ROS 2's default), so that

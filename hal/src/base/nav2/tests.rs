@@ -6,8 +6,7 @@ use std::time::Duration;
 
 use byteorder::LittleEndian;
 use ros2_client::action::{
-    ActionServerQosPolicies, FeedbackMessage, GetResultResponse, GoalId, GoalStatusEnum,
-    SendGoalRequest, SendGoalResponse,
+    FeedbackMessage, GetResultResponse, GoalId, GoalStatusEnum, SendGoalRequest, SendGoalResponse,
 };
 use ros2_client::{ActionTypeName, Message, MessageTypeName, Name, ServiceMapping};
 use serde::{Deserialize, Serialize};
@@ -16,7 +15,7 @@ use super::msgs::*;
 use super::*;
 use crate::device::{MobileBase, Progress};
 use crate::ros2::msgs::*;
-use crate::ros2::{MAX_DOMAIN_ID, sensor_qos, services_qos, start_node, status_qos};
+use crate::ros2::{MAX_DOMAIN_ID, RosNode, action_server_qos, sensor_qos, start_node};
 use crate::sim::{SimBaseConfig, SimCarrier};
 use crate::{ErrorKind, Pose};
 
@@ -434,46 +433,27 @@ async fn no_pose_and_malformed_poses_are_errors_that_say_so() {
     }
     impl Message for Short {}
     let mut ros = start_node(117, true, "/", "liar").expect("node");
-    let topic = ros
-        .node
-        .create_topic(
-            &Name::parse("/amcl_pose").expect("name"),
-            MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
-            &sensor_qos(),
-        )
-        .expect("topic");
-    let publisher = ros
-        .node
-        .create_publisher::<Short>(&topic, Some(sensor_qos()))
-        .expect("publisher");
+    let publisher = liar::<Short>(
+        &mut ros,
+        "/amcl_pose",
+        MessageTypeName::new("geometry_msgs", "PoseWithCovarianceStamped"),
+    );
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
     loop {
         publisher.publish(Short { sec: 7 }).expect("publish");
         tokio::time::sleep(Duration::from_millis(50)).await;
         let e = base.pose().await.expect_err("still no pose");
-        if e.to_string().contains("bad sample") {
-            assert!(e.to_string().contains("does not decode"), "{e}");
+        if heard_bad_samples(&e, "does not decode", deadline) {
             break;
         }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "never heard the bad samples: {e}"
-        );
     }
 
     // Odometry whose twist is not a number is no odometry.
-    let topic = ros
-        .node
-        .create_topic(
-            &Name::parse("/odom").expect("name"),
-            MessageTypeName::new("nav_msgs", "Odometry"),
-            &sensor_qos(),
-        )
-        .expect("topic");
-    let publisher = ros
-        .node
-        .create_publisher::<Odometry>(&topic, Some(sensor_qos()))
-        .expect("publisher");
+    let publisher = liar::<Odometry>(
+        &mut ros,
+        "/odom",
+        MessageTypeName::new("nav_msgs", "Odometry"),
+    );
     let (mut odom, _) =
         cdr_encoding::from_bytes::<Odometry, LittleEndian>(&rclpy_odometry()[4..]).expect("odom");
     odom.twist.twist.linear.y = f64::NAN;
@@ -481,48 +461,85 @@ async fn no_pose_and_malformed_poses_are_errors_that_say_so() {
         publisher.publish(odom.clone()).expect("publish");
         tokio::time::sleep(Duration::from_millis(50)).await;
         let e = base.is_moving().await.expect_err("still no odometry");
-        if e.to_string().contains("bad sample") {
-            assert!(e.to_string().contains("a twist that is not finite"), "{e}");
+        if heard_bad_samples(&e, "a twist that is not finite", deadline) {
             break;
         }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "never heard the bad odometry: {e}"
-        );
     }
+}
+
+/// A publisher on `topic` claiming `type_name`, whatever `M` really is.
+fn liar<M: Message>(
+    ros: &mut RosNode,
+    topic: &str,
+    type_name: MessageTypeName,
+) -> ros2_client::Publisher<M> {
+    let topic = ros
+        .node
+        .create_topic(&Name::parse(topic).expect("name"), type_name, &sensor_qos())
+        .expect("topic");
+    ros.node
+        .create_publisher::<M>(&topic, Some(sensor_qos()))
+        .expect("publisher")
+}
+
+/// Whether the driver's error `e` counts bad samples yet (then it must
+/// give `why` as the last); fails past `deadline`.
+fn heard_bad_samples(e: &crate::Error, why: &str, deadline: tokio::time::Instant) -> bool {
+    if e.to_string().contains("bad sample") {
+        assert!(e.to_string().contains(why), "{e}");
+        return true;
+    }
+    assert!(
+        tokio::time::Instant::now() < deadline,
+        "never heard the bad samples: {e}"
+    );
+    false
+}
+
+type NavServer = ros2_client::action::ActionServer<
+    NavigateToPoseGoal,
+    NavigateToPoseResult,
+    NavigateToPoseFeedback,
+>;
+
+/// A node `name` on `domain_id` with a bare `NavigateToPose` server at
+/// `/navigate_to_pose`, for the tests that play a navigator that
+/// misbehaves; the node goes last.
+fn bare_navigator(domain_id: u16, name: &str) -> (RosNode, NavServer) {
+    let mut ros = start_node(domain_id, true, "/", name).expect("node");
+    let server = ros
+        .node
+        .create_action_server(
+            ServiceMapping::Enhanced,
+            &Name::parse("/navigate_to_pose").expect("name"),
+            &ActionTypeName::new("nav2_msgs", "NavigateToPose"),
+            action_server_qos(),
+        )
+        .expect("server");
+    (ros, server)
+}
+
+/// Answers a goal request (`request`: its id, as received or altered)
+/// with "accepted".
+fn accept(server: &NavServer, request: ros2_client::RmwRequestId) {
+    let _ = server.send_goal_response(
+        request,
+        SendGoalResponse {
+            accepted: true,
+            stamp: ros2_client::builtin_interfaces::Time::now(),
+        },
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn feedback_for_a_goal_we_did_not_send_is_ignored_and_ends_in_a_timeout() {
     // A server that accepts our goal but only ever reports on another.
-    let mut ros = start_node(118, true, "/", "stranger").expect("node");
-    let qos = ActionServerQosPolicies {
-        goal_service: services_qos(),
-        result_service: services_qos(),
-        cancel_service: services_qos(),
-        feedback_publisher: services_qos(),
-        status_publisher: status_qos(),
-    };
-    let server = ros
-        .node
-        .create_action_server::<NavigateToPoseGoal, NavigateToPoseResult, NavigateToPoseFeedback>(
-            ServiceMapping::Enhanced,
-            &Name::parse("/navigate_to_pose").expect("name"),
-            &ActionTypeName::new("nav2_msgs", "NavigateToPose"),
-            qos,
-        )
-        .expect("server");
+    let (_ros, server) = bare_navigator(118, "stranger");
     let stranger = tokio::spawn(async move {
         let mut answered = false;
         loop {
             if let Ok(Some((request, _goal))) = server.receive_goal() {
-                let _ = server.send_goal_response(
-                    request,
-                    SendGoalResponse {
-                        accepted: true,
-                        stamp: ros2_client::builtin_interfaces::Time::now(),
-                    },
-                );
+                accept(&server, request);
                 answered = true;
             }
             if answered {
@@ -545,35 +562,13 @@ async fn feedback_for_a_goal_we_did_not_send_is_ignored_and_ends_in_a_timeout() 
 async fn a_goal_reply_for_a_goal_we_did_not_send_is_ignored_and_ends_in_a_timeout() {
     // A server that answers every goal request as if it were another
     // request (a sequence number we never used), accepting it.
-    let mut ros = start_node(119, true, "/", "impostor").expect("node");
-    let qos = ActionServerQosPolicies {
-        goal_service: services_qos(),
-        result_service: services_qos(),
-        cancel_service: services_qos(),
-        feedback_publisher: services_qos(),
-        status_publisher: status_qos(),
-    };
-    let server = ros
-        .node
-        .create_action_server::<NavigateToPoseGoal, NavigateToPoseResult, NavigateToPoseFeedback>(
-            ServiceMapping::Enhanced,
-            &Name::parse("/navigate_to_pose").expect("name"),
-            &ActionTypeName::new("nav2_msgs", "NavigateToPose"),
-            qos,
-        )
-        .expect("server");
+    let (_ros, server) = bare_navigator(119, "impostor");
     let impostor = tokio::spawn(async move {
         let mut replies = 0u32;
         loop {
             if let Ok(Some((mut request, _goal))) = server.receive_goal() {
                 request.sequence_number += 1000;
-                let _ = server.send_goal_response(
-                    request,
-                    SendGoalResponse {
-                        accepted: true,
-                        stamp: ros2_client::builtin_interfaces::Time::now(),
-                    },
-                );
+                accept(&server, request);
                 replies += 1;
             }
             if replies > 0 {
