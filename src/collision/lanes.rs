@@ -232,25 +232,13 @@ mod tests {
 
     use super::*;
     use crate::collision::UnknownPolicy;
-    use crate::map::{Aabb, OccupancyMap};
+    use crate::collision::env::tests::room;
+    use crate::map::Aabb;
 
     /// A 1 m room with scattered occupied voxels; unknown outside counts.
     fn env() -> Environment {
-        let mut m = OccupancyMap::new(0.05).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        for iz in -10..10 {
-            for iy in -10..10 {
-                for ix in -10..10 {
-                    let p = Point3::new(
-                        (f64::from(ix) + 0.5) * 0.05,
-                        (f64::from(iy) + 0.5) * 0.05,
-                        (f64::from(iz) + 0.5) * 0.05,
-                    );
-                    let k = m.key_of(&p).unwrap();
-                    m.set_state(k, rng.next_u64() % 40 == 0);
-                }
-            }
-        }
+        let m = room(|| rng.next_u64() % 40 == 0);
         let region = Aabb::new(Point3::new(-0.5, -0.5, -0.5), Point3::new(0.5, 0.5, 0.5));
         Environment::from_map(&m, &region, UnknownPolicy::Obstacle).unwrap()
     }

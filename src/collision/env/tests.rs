@@ -1,8 +1,11 @@
+use super::field::edt_1d;
 use super::*;
 
-fn map_with_wall() -> OccupancyMap {
+/// A known 1 m cube of 5 cm voxels around the origin, each voxel
+/// occupied or free as `occupied` says (asked z, then y, then x
+/// outermost first, lowest first); unknown outside.
+pub(in crate::collision) fn room(mut occupied: impl FnMut() -> bool) -> OccupancyMap {
     let mut m = OccupancyMap::new(0.05).unwrap();
-    // Known free cube of 1 m around the origin, with a wall at x in [0.5, 0.55).
     for iz in -10..10 {
         for iy in -10..10 {
             for ix in -10..10 {
@@ -12,10 +15,17 @@ fn map_with_wall() -> OccupancyMap {
                     (f64::from(iz) + 0.5) * 0.05,
                 );
                 let k = m.key_of(&p).unwrap();
-                m.set_state(k, false);
+                m.set_state(k, occupied());
             }
         }
     }
+    m
+}
+
+fn map_with_wall() -> OccupancyMap {
+    // A known free cube of 1 m around the origin, with a wall at x in
+    // [0.5, 0.55).
+    let mut m = room(|| false);
     for iz in -10..10 {
         for iy in -10..10 {
             let p = Point3::new(
