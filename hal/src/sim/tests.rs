@@ -118,6 +118,18 @@ fn scan_joints(c: &SimCarrier, seed: &[f64; 6]) -> [f64; 6] {
     ik(c, &arm_from_gripper, seed)
 }
 
+/// The arm along [`linear`] from `from` to `to` in `duration_s`.
+async fn move_linear(
+    c: &mut SimCarrier,
+    from: [f64; 6],
+    to: [f64; 6],
+    duration_s: f64,
+) -> crate::Result<()> {
+    c.arm
+        .execute(&linear(from, to, duration_s), &Progress::none())
+        .await
+}
+
 fn max_diff(a: &[f64; 6], b: &[f64; 6]) -> f64 {
     (0..6).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
 }
@@ -257,16 +269,13 @@ async fn execute_rejects_a_trajectory_that_starts_elsewhere() {
     let mut c = carrier();
     let mut start = REST;
     start[2] += 0.02;
-    let err = c
-        .arm
-        .execute(&linear(start, REST, 1.0), &Progress::none())
+    let err = move_linear(&mut c, start, REST, 1.0)
         .await
         .expect_err("rejected");
     assert_eq!(err.kind(), ErrorKind::Rejected);
     // Within the tolerance is fine.
     start[2] = REST[2] + 0.005;
-    c.arm
-        .execute(&linear(start, REST, 0.2), &Progress::none())
+    move_linear(&mut c, start, REST, 0.2)
         .await
         .expect("within tolerance");
     // A hand-built invalid trajectory is rejected, not a panic.
@@ -353,8 +362,7 @@ async fn a_dropped_execute_freezes_the_arm_and_logs_a_stop() {
     c.arm.stop().await.expect("stop again");
     assert_eq!(c.log().count(Device::Arm, "stop"), 3);
     // And the arm goes on from where it froze.
-    c.arm
-        .execute(&linear(frozen, REST, 1.0), &Progress::none())
+    move_linear(&mut c, frozen, REST, 1.0)
         .await
         .expect("execute from the frozen joints");
 }
@@ -402,8 +410,7 @@ async fn the_stop_line_stops_a_motion_from_another_thread_at_once() {
     tokio::time::sleep(Duration::from_secs(3)).await;
     assert_eq!(world.joints_rad(), frozen, "it holds where it stopped");
     // A stop line on a still arm changes nothing; the arm goes on when told.
-    c.arm
-        .execute(&linear(frozen, REST, 1.0), &Progress::none())
+    move_linear(&mut c, frozen, REST, 1.0)
         .await
         .expect("execute from where it stopped");
 }
@@ -435,9 +442,7 @@ async fn a_protective_stop_halts_the_arm_and_clears_after_five_seconds() {
     // Stop succeeds while stopped; motion is refused.
     c.arm.stop().await.expect("stop");
     let here = world.joints_rad();
-    let err = c
-        .arm
-        .execute(&linear(here, REST, 1.0), &Progress::none())
+    let err = move_linear(&mut c, here, REST, 1.0)
         .await
         .expect_err("refused");
     assert_eq!(err.kind(), ErrorKind::Rejected);
@@ -455,8 +460,7 @@ async fn a_protective_stop_halts_the_arm_and_clears_after_five_seconds() {
     c.arm.clear_protective_stop().await.expect("cleared");
     assert_eq!(world.safety(), SafetyStatus::Normal);
     c.arm.clear_protective_stop().await.expect("idempotent");
-    c.arm
-        .execute(&linear(here, REST, 1.0), &Progress::none())
+    move_linear(&mut c, here, REST, 1.0)
         .await
         .expect("moves again");
 }
@@ -468,10 +472,7 @@ async fn move_to_named_respects_the_joint_limits() {
     let mut away = REST;
     away[0] += 1.5;
     away[3] -= 0.5;
-    c.arm
-        .execute(&linear(REST, away, 1.5), &Progress::none())
-        .await
-        .expect("execute");
+    move_linear(&mut c, REST, away, 1.5).await.expect("execute");
     let mut watch = c.arm_state();
     let watcher = tokio::spawn(async move {
         let mut max_speed = [0.0f64; 6];
@@ -584,8 +585,7 @@ async fn the_gripper_needs_activation_and_misses_away_from_the_mav() {
         * config.gripper_from_mav.inverse();
     let beside = ik(&c, &arm_from_gripper, &REST);
     c.gripper.open().await.expect("open");
-    c.arm
-        .execute(&linear(REST, beside, 2.0), &Progress::none())
+    move_linear(&mut c, REST, beside, 2.0)
         .await
         .expect("execute");
     assert_eq!(
@@ -604,8 +604,7 @@ async fn a_grasp_miss_fault_leaves_the_mav_in_the_dock() {
     )]);
     c.gripper.activate().await.expect("activate");
     let grasp = grasp_joints(&c);
-    c.arm
-        .execute(&linear(REST, grasp, 2.0), &Progress::none())
+    move_linear(&mut c, REST, grasp, 2.0)
         .await
         .expect("execute");
     assert_eq!(
@@ -878,8 +877,7 @@ async fn a_dropped_close_still_grasps_and_a_dropped_named_move_logs_its_stop() {
     let mut c = carrier();
     c.gripper.activate().await.expect("activate");
     let grasp = grasp_joints(&c);
-    c.arm
-        .execute(&linear(REST, grasp, 2.0), &Progress::none())
+    move_linear(&mut c, REST, grasp, 2.0)
         .await
         .expect("execute");
     tokio::select! {

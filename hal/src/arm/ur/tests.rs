@@ -18,6 +18,19 @@ struct Rig {
     world: SimWorld,
 }
 
+impl Rig {
+    /// A [`swing`] of `delta_rad` over `duration_s` from where the arm is.
+    async fn swing_from_here(&mut self, delta_rad: f64, duration_s: f64) -> JointTrajectory {
+        let start = self.arm.state().await.expect("state").positions_rad;
+        swing(start, delta_rad, duration_s)
+    }
+
+    /// Executes `t`, its progress unwatched.
+    async fn execute(&mut self, t: &JointTrajectory) -> crate::Result<()> {
+        self.arm.execute(t, &Progress::none()).await
+    }
+}
+
 fn config_for(sim: &UrSimHandle) -> UrConfig {
     UrConfig {
         dashboard_port: sim.dashboard.port(),
@@ -127,11 +140,7 @@ async fn a_trajectory_streams_one_setpoint_per_cycle_and_ends_at_its_goal() {
     r.arm.stop().await.expect("stop again");
     // A trajectory that does not start at the joints is refused.
     let far = swing([1.0; 6], 0.1, 0.1);
-    let e = r
-        .arm
-        .execute(&far, &Progress::none())
-        .await
-        .expect_err("refused");
+    let e = r.execute(&far).await.expect_err("refused");
     assert_eq!(e.kind(), ErrorKind::Rejected, "{e}");
 }
 
@@ -142,13 +151,8 @@ async fn a_protective_stop_is_a_fault_and_clears_after_five_seconds_with_the_pro
         ..UrFaults::default()
     };
     let mut r = rig(faults).await;
-    let start = r.arm.state().await.expect("state").positions_rad;
-    let t = swing(start, 0.3, 1.0);
-    let e = r
-        .arm
-        .execute(&t, &Progress::none())
-        .await
-        .expect_err("stopped");
+    let t = r.swing_from_here(0.3, 1.0).await;
+    let e = r.execute(&t).await.expect_err("stopped");
     assert_eq!(e.kind(), ErrorKind::Fault, "{e}");
     assert!(e.message().contains("protective stop"), "{e}");
     assert_eq!(r.world.safety(), SafetyStatus::ProtectiveStop);
@@ -161,12 +165,8 @@ async fn a_protective_stop_is_a_fault_and_clears_after_five_seconds_with_the_pro
     assert_eq!(r.world.safety(), SafetyStatus::Normal);
     // Cleared in Normal is fine.
     r.arm.clear_protective_stop().await.expect("cleared again");
-    let here = r.arm.state().await.expect("state").positions_rad;
-    let back = swing(here, -0.1, 0.3);
-    r.arm
-        .execute(&back, &Progress::none())
-        .await
-        .expect("moves again");
+    let back = r.swing_from_here(-0.1, 0.3).await;
+    r.execute(&back).await.expect("moves again");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -176,12 +176,8 @@ async fn an_emergency_stop_is_a_fault_and_cannot_be_cleared() {
         ..UrFaults::default()
     };
     let mut r = rig(faults).await;
-    let start = r.arm.state().await.expect("state").positions_rad;
-    let e = r
-        .arm
-        .execute(&swing(start, 0.3, 1.0), &Progress::none())
-        .await
-        .expect_err("stopped");
+    let t = r.swing_from_here(0.3, 1.0).await;
+    let e = r.execute(&t).await.expect_err("stopped");
     assert_eq!(e.kind(), ErrorKind::Fault, "{e}");
     assert!(e.message().contains("emergency stop"), "{e}");
     r.arm
@@ -200,13 +196,8 @@ async fn a_dropped_rtde_socket_is_disconnected_and_the_watchdog_stops_the_arm() 
         ..UrFaults::default()
     };
     let mut r = rig(faults).await;
-    let start = r.arm.state().await.expect("state").positions_rad;
-    let t = swing(start, 0.5, 1.0);
-    let e = r
-        .arm
-        .execute(&t, &Progress::none())
-        .await
-        .expect_err("dropped");
+    let t = r.swing_from_here(0.5, 1.0).await;
+    let e = r.execute(&t).await.expect_err("dropped");
     assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
     tokio::time::sleep(Duration::from_millis(600)).await;
     let stops = r.sim.model.stops();
@@ -229,13 +220,8 @@ async fn a_dropped_rtde_socket_is_disconnected_and_the_watchdog_stops_the_arm() 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dropping_a_motion_sends_stopj() {
     let mut r = rig(UrFaults::default()).await;
-    let start = r.arm.state().await.expect("state").positions_rad;
-    let t = swing(start, 0.5, 2.0);
-    let cut = tokio::time::timeout(
-        Duration::from_millis(400),
-        r.arm.execute(&t, &Progress::none()),
-    )
-    .await;
+    let t = r.swing_from_here(0.5, 2.0).await;
+    let cut = tokio::time::timeout(Duration::from_millis(400), r.execute(&t)).await;
     assert!(cut.is_err(), "cut off");
     tokio::time::sleep(Duration::from_millis(500)).await;
     let stops = r.sim.model.stops();
@@ -251,15 +237,13 @@ async fn dropping_a_motion_sends_stopj() {
 async fn the_stop_line_sends_stopj_from_another_thread_and_ends_the_motion() {
     let mut r = rig(UrFaults::default()).await;
     let line = r.arm.stop_line().expect("the UR arm has a stop line");
-    let start = r.arm.state().await.expect("state").positions_rad;
-    let t = swing(start, 0.5, 2.0);
+    let t = r.swing_from_here(0.5, 2.0).await;
     let stopper = std::thread::spawn(move || {
         std::thread::sleep(Duration::from_millis(400));
         line.stop_now("test");
     });
     let error = r
-        .arm
-        .execute(&t, &Progress::none())
+        .execute(&t)
         .await
         .expect_err("a stopped motion does not finish");
     assert_eq!(error.kind(), ErrorKind::Cancelled, "{error}");
@@ -561,11 +545,8 @@ async fn a_watchdog_stop_left_from_an_earlier_motion_does_not_fail_the_next() {
         r.sim.model.lock().output_int[script::output_int::STATE as usize],
         script::state::WATCHDOG_STOP
     );
-    let start = r.arm.state().await.expect("state").positions_rad;
-    r.arm
-        .execute(&swing(start, 0.1, 0.2), &Progress::none())
-        .await
-        .expect("moves after a watchdog stop");
+    let t = r.swing_from_here(0.1, 0.2).await;
+    r.execute(&t).await.expect("moves after a watchdog stop");
 }
 
 /// A "dashboard" whose greeting carries ESC and NUL bytes: refused, and

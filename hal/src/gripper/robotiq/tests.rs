@@ -42,9 +42,9 @@ fn quick(transport: Transport) -> RobotiqConfig {
     }
 }
 
-/// A simulator over a fresh simulated carrier, the MAV between the
-/// fingers if `mav_in_hand`, and a driver connected to it.
-async fn rig(via: Via, mav_in_hand: bool) -> Rig {
+/// A 2F-140 model (its noise seeded with `seed`) over a fresh simulated
+/// carrier, the MAV between the fingers if `mav_in_hand`, and its world.
+fn model(mav_in_hand: bool, seed: u64) -> (RobotiqModel, SimWorld) {
     let carrier = SimCarrier::new(crate::sim::tests::config()).expect("carrier");
     let world = carrier.world();
     if mav_in_hand {
@@ -52,7 +52,14 @@ async fn rig(via: Via, mav_in_hand: bool) -> Rig {
         assert!(world.set_world_from_mav(at));
     }
     let model =
-        RobotiqModel::new(carrier.gripper, Scale::F2_140, 1).with_activation_time(ACTIVATION);
+        RobotiqModel::new(carrier.gripper, Scale::F2_140, seed).with_activation_time(ACTIVATION);
+    (model, world)
+}
+
+/// A simulator over a fresh simulated carrier, the MAV between the
+/// fingers if `mav_in_hand`, and a driver connected to it.
+async fn rig(via: Via, mav_in_hand: bool) -> Rig {
+    let (model, world) = model(mav_in_hand, 1);
     let config = match via {
         Via::Urcap => RobotiqSimConfig {
             socket: Some(loopback()),
@@ -82,6 +89,18 @@ async fn rig(via: Via, mav_in_hand: bool) -> Rig {
 }
 
 const VIAS: [Via; 2] = [Via::Urcap, Via::RtuTcp];
+
+/// The grip's status once watching it (every 10 ms) ends, as it must
+/// within 2 s of a slip.
+async fn until_the_slip(gripper: &mut RobotiqGripper) -> GripStatus {
+    tokio::time::timeout(
+        Duration::from_secs(2),
+        watch_grip(gripper, Duration::from_millis(10)),
+    )
+    .await
+    .expect("the watch ends on the slip")
+    .expect("status")
+}
 
 #[tokio::test]
 async fn a_grasp_of_the_mav_holds_it_and_an_open_lets_it_go() {
@@ -160,13 +179,7 @@ async fn a_slip_while_the_arm_moves_ends_the_grip_watch() {
             assert!(model.slip());
         });
         let t0 = tokio::time::Instant::now();
-        let status = tokio::time::timeout(
-            Duration::from_secs(2),
-            watch_grip(&mut r.gripper, Duration::from_millis(10)),
-        )
-        .await
-        .expect("the watch ends on the slip")
-        .expect("status");
+        let status = until_the_slip(&mut r.gripper).await;
         slip.await.expect("slip");
         assert!(!status.holding(), "{via:?}: {status:?}");
         assert!(
@@ -420,14 +433,7 @@ impl Drop for PtyPair {
 }
 
 async fn serial_rig(pty: &PtyPair, mav_in_hand: bool) -> Rig {
-    let carrier = SimCarrier::new(crate::sim::tests::config()).expect("carrier");
-    let world = carrier.world();
-    if mav_in_hand {
-        let at = world.world_from_gripper() * world.config().gripper_from_mav;
-        assert!(world.set_world_from_mav(at));
-    }
-    let model =
-        RobotiqModel::new(carrier.gripper, Scale::F2_140, 2).with_activation_time(ACTIVATION);
+    let (model, world) = model(mav_in_hand, 2);
     let config = RobotiqSimConfig {
         serial: Some(pty.end("sim")),
         ..RobotiqSimConfig::default()
@@ -460,13 +466,7 @@ async fn modbus_rtu_on_a_pseudo_terminal_grasps_misses_slips_and_survives_crc_er
     ));
     assert!(r.world.mav_held());
     assert!(r.sim.model.slip());
-    let status = tokio::time::timeout(
-        Duration::from_secs(2),
-        watch_grip(&mut r.gripper, Duration::from_millis(10)),
-    )
-    .await
-    .expect("the watch ends on the slip")
-    .expect("status");
+    let status = until_the_slip(&mut r.gripper).await;
     assert!(!status.holding());
     r.gripper.open().await.expect("open");
     // The slipped MAV is taken away.

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use super::sim::{VIDEO_CLIP, VIDEO_CLIP_FRAMES, VIDEO_DATAGRAM_LEN};
+use super::sim::{VIDEO_CLIP, VIDEO_CLIP_FRAMES, VIDEO_DATAGRAM_LEN, is_motion};
 use super::*;
 use crate::device::Mav;
 use crate::types::error::ErrorKind;
@@ -49,24 +49,6 @@ async fn rig(
     (driver, sim)
 }
 
-fn motion_word(command: &str) -> bool {
-    let word = command.split_whitespace().next().unwrap_or("");
-    matches!(
-        word,
-        "takeoff"
-            | "land"
-            | "go"
-            | "up"
-            | "down"
-            | "left"
-            | "right"
-            | "forward"
-            | "back"
-            | "cw"
-            | "ccw"
-    )
-}
-
 /// Every motion string in `executed` appears at most once (the sequences
 /// below send each at most once).
 fn assert_no_motion_twice(sim: &TelloSimHandle, seed: u64) {
@@ -74,7 +56,7 @@ fn assert_no_motion_twice(sim: &TelloSimHandle, seed: u64) {
     let motions: Vec<&str> = executed
         .iter()
         .map(|e| e.command.as_str())
-        .filter(|c| motion_word(c))
+        .filter(|c| is_motion(c.split_whitespace().next().unwrap_or("")))
         .collect();
     for (i, a) in motions.iter().enumerate() {
         assert!(
@@ -487,6 +469,15 @@ async fn dropping_the_driver_stops_its_receivers() {
     assert!(telemetry.has_changed().is_err());
 }
 
+/// The driver, connected to a [`scripted_drone`].
+async fn connected_to_scripted_drone(answer_motions: bool, fake_ok: bool) -> TelloDriver {
+    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
+    let drone = scripted_drone(driver.state_port(), answer_motions, fake_ok).await;
+    driver.set_drone_addr(drone);
+    driver.connect().await.unwrap();
+    driver
+}
+
 /// A scripted drone: answers `command`; `takeoff` starts the motors (its
 /// `time` ticks, `h` goes to 80 cm) and `land` stops them, each answered
 /// only if `answer_motions`; with `fake_ok` every command is answered
@@ -546,10 +537,7 @@ async fn scripted_drone(state_port: u16, answer_motions: bool, fake_ok: bool) ->
 
 #[tokio::test(start_paused = true)]
 async fn a_stale_or_fake_ok_does_not_fake_a_takeoff() {
-    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
-    let drone = scripted_drone(driver.state_port(), false, true).await;
-    driver.set_drone_addr(drone);
-    driver.connect().await.unwrap();
+    let mut driver = connected_to_scripted_drone(false, true).await;
     let start = Instant::now();
     let takeoff = driver.takeoff().await;
     assert_eq!(takeoff.unwrap_err().kind(), ErrorKind::Timeout);
@@ -559,10 +547,7 @@ async fn a_stale_or_fake_ok_does_not_fake_a_takeoff() {
 
 #[tokio::test(start_paused = true)]
 async fn lost_answers_are_resolved_from_the_telemetry() {
-    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
-    let drone = scripted_drone(driver.state_port(), false, false).await;
-    driver.set_drone_addr(drone);
-    driver.connect().await.unwrap();
+    let mut driver = connected_to_scripted_drone(false, false).await;
     let start = Instant::now();
     driver.takeoff().await.unwrap();
     assert!(
@@ -617,10 +602,7 @@ async fn an_instant_ok_does_not_fake_a_move() {
     // The fake drone answers everything `ok` at once and never moves: a
     // 1 m `go` at 0.5 m/s cannot be done in no time, so its `ok`s are stale
     // and the move times out (not confirmed) instead of "arriving".
-    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
-    let drone = scripted_drone(driver.state_port(), false, true).await;
-    driver.set_drone_addr(drone);
-    driver.connect().await.unwrap();
+    let mut driver = connected_to_scripted_drone(false, true).await;
     let start = Instant::now();
     let moved = driver.move_by(Vector3::new(1.0, 0.0, 0.0), 0.5).await;
     assert_eq!(moved.unwrap_err().kind(), ErrorKind::Timeout);
@@ -845,8 +827,9 @@ async fn flying(faults: FaultConfig) -> (TelloDriver, TelloSimHandle) {
     (driver, sim)
 }
 
-/// The rig, with the command link through [`command_proxy`].
-async fn rig_via_proxy(
+/// The rig, with the command link through [`command_proxy`] (losing
+/// what `lose` picks), connected and taken off.
+async fn flying_via_proxy(
     lose: impl Fn(Leg<'_>) -> bool + Send + 'static,
 ) -> (TelloDriver, TelloSimHandle) {
     // A full turn's timeout is longer than the drone's 15 s auto-land.
@@ -857,7 +840,14 @@ async fn rig_via_proxy(
     let (mut driver, sim) = rig(driver_config(), sim_config, None).await;
     let proxy = command_proxy(sim.addr(), driver.command_addr(), lose).await;
     driver.set_drone_addr(proxy);
+    driver.connect().await.unwrap();
+    driver.takeoff().await.unwrap();
     (driver, sim)
+}
+
+/// A reply `ok` to a move or a turn.
+fn ok_to_a_move_or_turn(leg: Leg<'_>) -> bool {
+    matches!(leg, Leg::Reply { to, text: "ok" } if is_move_or_turn(to))
 }
 
 fn is_move_or_turn(command: &str) -> bool {
@@ -875,11 +865,7 @@ fn count(sim: &TelloSimHandle, command: &str) -> usize {
 
 #[tokio::test(start_paused = true)]
 async fn a_motion_whose_ok_is_lost_is_confirmed_from_the_telemetry() {
-    let (mut driver, sim) =
-        rig_via_proxy(|leg| matches!(leg, Leg::Reply { to, text: "ok" } if is_move_or_turn(to)))
-            .await;
-    driver.connect().await.unwrap();
-    driver.takeoff().await.unwrap();
+    let (mut driver, sim) = flying_via_proxy(ok_to_a_move_or_turn).await;
     let timeout = driver.config().command_timeout;
     let start = Instant::now();
     driver
@@ -913,9 +899,7 @@ async fn a_motion_whose_ok_is_lost_is_confirmed_from_the_telemetry() {
 async fn a_motion_that_did_not_happen_is_not_confirmed() {
     // The drone never hears the motion.
     let (mut driver, sim) =
-        rig_via_proxy(|leg| matches!(leg, Leg::Command(c) if is_move_or_turn(c))).await;
-    driver.connect().await.unwrap();
-    driver.takeoff().await.unwrap();
+        flying_via_proxy(|leg| matches!(leg, Leg::Command(c) if is_move_or_turn(c))).await;
     let not_confirmed = |e: crate::Error| {
         assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
         assert!(e.message().contains("not confirmed"), "{e}");
@@ -942,11 +926,7 @@ async fn a_motion_that_did_not_happen_is_not_confirmed() {
 #[tokio::test(start_paused = true)]
 async fn a_motion_cut_short_is_not_confirmed() {
     // The move's `ok` is lost, and it is stopped halfway by another client.
-    let (mut driver, sim) =
-        rig_via_proxy(|leg| matches!(leg, Leg::Reply { to, text: "ok" } if is_move_or_turn(to)))
-            .await;
-    driver.connect().await.unwrap();
-    driver.takeoff().await.unwrap();
+    let (mut driver, sim) = flying_via_proxy(ok_to_a_move_or_turn).await;
     let other = tokio::net::UdpSocket::bind(loopback()).await.unwrap();
     let sim_addr = sim.addr();
     let stopper = tokio::spawn(async move {
@@ -1064,10 +1044,7 @@ async fn garbage_is_named_as_garbage_not_as_silence() {
         "{shown}"
     );
 
-    let mut driver = TelloDriver::bind(driver_config()).await.unwrap();
-    let drone = scripted_drone(driver.state_port(), true, false).await;
-    driver.set_drone_addr(drone);
-    driver.connect().await.unwrap();
+    let mut driver = connected_to_scripted_drone(true, false).await;
     // The scripted drone loses `battery?`: silence is "no answer".
     let e = driver.battery_pct().await.unwrap_err();
     assert!(e.to_string().contains("no answer in"), "{e}");

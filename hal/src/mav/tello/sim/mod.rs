@@ -35,6 +35,9 @@
 mod model;
 mod server;
 
+#[cfg(test)]
+pub(super) use model::is_motion;
+
 use std::collections::VecDeque;
 use std::io;
 use std::net::SocketAddr;

@@ -82,7 +82,8 @@ pub(super) fn parse_arg(word: Option<&str>, low: i32, high: i32) -> Option<i32> 
         .filter(|v| (low..=high).contains(v))
 }
 
-pub(super) fn is_motion(word: &str) -> bool {
+/// Whether `word` is one of the SDK's motion commands.
+pub(in crate::mav::tello) fn is_motion(word: &str) -> bool {
     matches!(
         word,
         "takeoff"
