@@ -105,6 +105,11 @@ pub(crate) fn ask(socket: &Path, request: Value) -> Value {
     serde_json::from_str(&line).unwrap()
 }
 
+/// One abort line to the abort socket at `socket`, and its reply.
+pub(crate) fn abort_via(socket: &Path, reason: &str) -> Value {
+    ask(socket, json!({ "v": 1, "type": "abort", "reason": reason }))
+}
+
 pub(crate) fn req(kind: &str) -> Value {
     json!({ "v": 1, "type": kind })
 }
@@ -191,6 +196,22 @@ pub(crate) fn wait_status(
     }
 }
 
+/// Waits up to `timeout` for the run to end (no longer `running`: done,
+/// aborted or holding); the status then.
+pub(crate) fn wait_run_end(d: &Daemon, what: &str, timeout: Duration) -> Value {
+    wait_status(d, what, timeout, |s| s["phase"] != "running")
+}
+
+/// Waits up to `timeout` for the mission to hold at its release gate
+/// (the MAV gripped at the launch pose); the status there.
+pub(crate) fn wait_at_release_gate(d: &Daemon, timeout: Duration) -> Value {
+    wait_status(d, "the release gate", timeout, |s| {
+        s["holding"]
+            .as_str()
+            .is_some_and(|h| h.contains("confirm the release"))
+    })
+}
+
 #[test]
 fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
     let d = spawn();
@@ -237,11 +258,7 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
     assert_eq!(ask(&d.socket, req("resume"))["ok"], true);
 
     // The mission holds at the release gate until confirmed.
-    let gate = wait_status(&d, "the release gate", Duration::from_secs(120), |s| {
-        s["holding"]
-            .as_str()
-            .is_some_and(|h| h.contains("confirm the release"))
-    });
+    let gate = wait_at_release_gate(&d, Duration::from_secs(120));
     assert_eq!(gate["custody"], "gripped");
     assert_eq!(gate["state_path"], "Release/ConfirmRelease");
     let confirmed = ask(&d.socket, req("confirm"));
@@ -254,9 +271,7 @@ fn a_mission_over_the_socket_with_watch_pause_confirm_and_abort() {
         json!({ "v": 1, "type": "abort", "reason": "test: wind" }),
     );
     assert_eq!(aborted["ok"], true, "{aborted}");
-    let end = wait_status(&d, "the abort", Duration::from_secs(60), |s| {
-        s["phase"] != "running"
-    });
+    let end = wait_run_end(&d, "the abort", Duration::from_secs(60));
     assert_eq!(end["state_path"], "Aborted");
     assert_eq!(
         end["custody"], "landed",

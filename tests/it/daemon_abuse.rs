@@ -15,24 +15,19 @@ use mavlaunch::supervisor::events::{Event, EventKind};
 use mavlaunch::supervisor::graph::StateId;
 use serde_json::{Value, json};
 
-use super::daemon::{BIN, ask, req, restart, spawn, spawn_in, start, status, wait_status};
+use super::daemon::{
+    BIN, abort_via, ask, req, restart, spawn, spawn_in, start, status, wait_at_release_gate,
+    wait_status,
+};
+use super::journal::flip_payload_bits;
 
 const RUN: &str = "000001-20261217T120000Z-lab-mockup";
 
-/// One line to the abort socket, its reply and how long it took.
-fn abort_via(socket: &Path, reason: &str) -> (Value, Duration) {
+/// [`abort_via`], and how long it took.
+fn timed_abort(socket: &Path, reason: &str) -> (Value, Duration) {
     let started = Instant::now();
-    let mut s = UnixStream::connect(socket).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    writeln!(
-        s,
-        "{}",
-        json!({ "v": 1, "type": "abort", "reason": reason })
-    )
-    .unwrap();
-    let mut line = String::new();
-    BufReader::new(&s).read_line(&mut line).unwrap();
-    (serde_json::from_str(&line).unwrap(), started.elapsed())
+    let reply = abort_via(socket, reason);
+    (reply, started.elapsed())
 }
 
 #[test]
@@ -42,11 +37,7 @@ fn an_abort_lands_within_100_ms_under_600_hostile_connections() {
     assert_eq!(start(&d)["ok"], true);
     // The MAV gripped at the launch pose, the mission at its release gate:
     // where an operator must be able to abort.
-    wait_status(&d, "the release gate", Duration::from_secs(120), |s| {
-        s["holding"]
-            .as_str()
-            .is_some_and(|h| h.contains("confirm the release"))
-    });
+    wait_at_release_gate(&d, Duration::from_secs(120));
     // 200 idle connections, 200 that send a space now and then and never a
     // whole request, and 200 watchers that never read their events.
     let idle: Vec<UnixStream> = (0..200)
@@ -95,7 +86,7 @@ fn an_abort_lands_within_100_ms_under_600_hostile_connections() {
         "the flood did not fill the control socket: {line}"
     );
 
-    let (reply, took) = abort_via(&abort_socket, "flood test");
+    let (reply, took) = timed_abort(&abort_socket, "flood test");
     eprintln!("abort under the flood: {took:?}: {reply}");
     assert_eq!(reply["ok"], true, "{reply}");
     assert_eq!(reply["aborting"], "flood test");
@@ -137,7 +128,7 @@ fn the_abort_socket_takes_only_the_abort_line() {
     s.read_to_string(&mut reply).unwrap();
     assert!(reply.contains("abort_only"), "{reply}");
     // Nothing runs: the abort is answered, and says so.
-    let (reply, _) = abort_via(&abort_socket, "nothing runs");
+    let reply = abort_via(&abort_socket, "nothing runs");
     assert_eq!(reply["error"]["code"], "nothing_to_abort", "{reply}");
     assert!(
         reply["error"]["message"]
@@ -271,15 +262,8 @@ fn a_corrupt_journal_is_left_by_the_operator_asserting_custody_in_a_new_run() {
     let state = dir.path().join("state");
     let path = gripped_run(&state);
     // A flipped byte in the second record's payload.
-    let offsets: Vec<u64> = journal::scan_file(&path)
-        .unwrap()
-        .records
-        .iter()
-        .map(|r| r.offset_bytes)
-        .collect();
-    let mut bytes = std::fs::read(&path).unwrap();
-    bytes[usize::try_from(offsets[1]).unwrap() + 30] ^= 0x10;
-    std::fs::write(&path, &bytes).unwrap();
+    let corrupt_at = flip_payload_bits(&path, 1, 0x10);
+    let bytes = std::fs::read(&path).unwrap();
 
     let mut d = spawn_in(dir, None);
     let s = status(&d);
@@ -314,7 +298,7 @@ fn a_corrupt_journal_is_left_by_the_operator_asserting_custody_in_a_new_run() {
     let records = journal::read_records(&latest.journal).unwrap();
     assert_eq!(records[0]["kind"], "journal_damaged", "{records:?}");
     assert_eq!(records[0]["run"], RUN);
-    assert_eq!(records[0]["offset_bytes"], offsets[1]);
+    assert_eq!(records[0]["offset_bytes"], corrupt_at);
     assert_eq!(records[1]["kind"], "hold_released");
     assert_eq!(records[1]["custody"], "docked");
     // `journal show` shows the damage, of the old run and in the new one.
@@ -328,7 +312,7 @@ fn a_corrupt_journal_is_left_by_the_operator_asserting_custody_in_a_new_run() {
     let old = show(RUN);
     assert_eq!(old.status.code(), Some(1));
     assert!(
-        String::from_utf8_lossy(&old.stderr).contains(&format!("corrupt at byte {}", offsets[1])),
+        String::from_utf8_lossy(&old.stderr).contains(&format!("corrupt at byte {corrupt_at}")),
         "{}",
         String::from_utf8_lossy(&old.stderr)
     );

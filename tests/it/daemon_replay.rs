@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use crate::daemon::{BIN, ask, req, spawn, start, wait_status};
+use crate::daemon::{BIN, ask, req, spawn, start, wait_at_release_gate, wait_run_end, wait_status};
 
 /// `mavlaunch replay` of `run_dir`: its exit code and what it said.
 fn replay(run_dir: &Path) -> (Option<i32>, String) {
@@ -38,15 +38,9 @@ fn a_daemon_run_confirmed_by_its_operator_replays() {
     let d = spawn();
     let started = start(&d);
     assert_eq!(started["ok"], true, "{started}");
-    wait_status(&d, "the release gate", Duration::from_secs(180), |s| {
-        s["holding"]
-            .as_str()
-            .is_some_and(|h| h.contains("confirm the release"))
-    });
+    wait_at_release_gate(&d, Duration::from_secs(180));
     assert_eq!(ask(&d.socket, req("confirm"))["ok"], true);
-    let end = wait_status(&d, "the mission's end", Duration::from_secs(180), |s| {
-        s["phase"] != "running"
-    });
+    let end = wait_run_end(&d, "the mission's end", Duration::from_secs(180));
     assert_eq!(end["state_path"], "Done", "{end}");
     let run_dir = std::path::PathBuf::from(end["run_dir"].as_str().unwrap());
     let s = summary(&run_dir);
@@ -70,9 +64,7 @@ fn a_daemon_run_its_operator_aborted_mid_motion_replays() {
         json!({ "v": 1, "type": "abort", "reason": "test: a person nearby" }),
     );
     assert_eq!(aborted["ok"], true, "{aborted}");
-    let end = wait_status(&d, "the abort", Duration::from_secs(120), |s| {
-        s["phase"] != "running"
-    });
+    let end = wait_run_end(&d, "the abort", Duration::from_secs(120));
     assert_eq!(end["state_path"], "Aborted", "{end}");
     let run_dir = std::path::PathBuf::from(started["run_dir"].as_str().unwrap());
     let (code, said) = replay(&run_dir);

@@ -96,6 +96,21 @@ fn state_dir() -> (tempfile::TempDir, PathBuf) {
     (dir, path)
 }
 
+/// Flips the bits `mask` of one byte in the payload (30 bytes in) of
+/// record `index` of the journal at `path`; that record's offset.
+pub(crate) fn flip_payload_bits(path: &Path, index: usize, mask: u8) -> u64 {
+    let offsets: Vec<u64> = mavlaunch::journal::scan_file(path)
+        .unwrap()
+        .records
+        .iter()
+        .map(|r| r.offset_bytes)
+        .collect();
+    let mut bytes = std::fs::read(path).unwrap();
+    bytes[usize::try_from(offsets[index]).unwrap() + 30] ^= mask;
+    std::fs::write(path, &bytes).unwrap();
+    offsets[index]
+}
+
 fn show(args: &[&str], state: &Path) -> Output {
     Command::new(BIN)
         .args(["journal", "show"])
@@ -178,15 +193,7 @@ fn journal_show_reports_a_torn_tail_and_changes_nothing() {
 #[test]
 fn journal_show_refuses_mid_file_corruption_with_its_offset() {
     let (dir, path) = state_dir();
-    let offsets: Vec<u64> = mavlaunch::journal::scan_file(&path)
-        .unwrap()
-        .records
-        .iter()
-        .map(|r| r.offset_bytes)
-        .collect();
-    let mut bytes = std::fs::read(&path).unwrap();
-    bytes[usize::try_from(offsets[3]).unwrap() + 30] ^= 0x04;
-    std::fs::write(&path, &bytes).unwrap();
+    let corrupt_at = flip_payload_bits(&path, 3, 0x04);
     for json in [false, true] {
         let mut args = vec![RUN];
         if json {
@@ -196,7 +203,7 @@ fn journal_show_refuses_mid_file_corruption_with_its_offset() {
         let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{stderr}");
         assert!(
-            stderr.contains(&format!("corrupt at byte {}", offsets[3])),
+            stderr.contains(&format!("corrupt at byte {corrupt_at}")),
             "{stderr}"
         );
         // The good records before the damage are still shown.

@@ -47,19 +47,25 @@ impl LabRun {
     }
 }
 
+/// `carrier`'s devices in the lab mock-up's scene, the simulators seeded
+/// with 7.
+pub async fn lab_devices(carrier: &Carrier) -> CarrierDevices {
+    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
+    devices::start(carrier, scene, Pose::identity(), 7)
+        .await
+        .unwrap()
+}
+
 /// Runs the lab mission on `carrier`, whose devices include the
 /// in-process simulator named `simulator` (as `Simulators` names it),
 /// its gates confirming themselves.
 pub async fn lab_mission(carrier: Carrier, simulator: &str, abort: Option<AbortIn>) -> LabRun {
     let mission = config::load_mission("missions/lab-mockup.toml").unwrap();
-    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let CarrierDevices {
         devices,
         sim,
         simulators,
-    } = devices::start(&carrier, scene, Pose::identity(), 7)
-        .await
-        .unwrap();
+    } = lab_devices(&carrier).await;
     assert!(
         simulators.servers.iter().any(|s| s.what == simulator),
         "the {simulator} simulator runs in-process"

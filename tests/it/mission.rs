@@ -15,6 +15,8 @@ use mavlaunch_hal::mav::tello::{ExecutedCommand, TelloSimHandle};
 use mavlaunch_hal::sim::{CommandRecord, FaultEffect, FaultSpec};
 use mavlaunch_hal::{Device, Pose};
 
+use super::lab_on::lab_devices;
+
 struct Run {
     outcome: Outcome,
     /// Base, arm, gripper and camera commands, in order.
@@ -103,14 +105,11 @@ async fn run_keeping_tello(
     abort_in: Option<(StateId, &'static str)>,
     recorder: Recorder,
 ) -> (Run, TelloSimHandle) {
-    let scene = config::load_scene("missions/scenes/lab-mockup.toml").unwrap();
     let CarrierDevices {
         devices,
         sim,
         simulators,
-    } = devices::start(&carrier, scene, Pose::identity(), 7)
-        .await
-        .unwrap();
+    } = lab_devices(&carrier).await;
     let tello = simulators
         .tello
         .expect("the MAV's sim backend runs the Tello simulator");

@@ -4,7 +4,6 @@
 //! 3 MiB tmpfs), run retention, and a hold released with the arm away from
 //! rest.
 
-use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -15,7 +14,10 @@ use std::time::{Duration, Instant};
 use mavlaunch::journal::{self, Durability, Journal};
 use serde_json::{Value, json};
 
-use super::daemon::{BIN, Daemon, ask, req, spawn_cmd, start, status, wait_status};
+use super::daemon::{
+    BIN, Daemon, abort_via, ask, req, spawn_cmd, start, status, wait_at_release_gate, wait_run_end,
+    wait_status,
+};
 
 const RUN: &str = "000001-20261217T120000Z-lab-mockup";
 
@@ -92,21 +94,6 @@ impl ThreadWatch {
         }
         self.max.load(Ordering::Relaxed)
     }
-}
-
-/// One abort line on the abort socket, and its reply.
-fn abort_via(socket: &Path, reason: &str) -> Value {
-    let mut s = UnixStream::connect(socket).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
-    writeln!(
-        s,
-        "{}",
-        json!({ "v": 1, "type": "abort", "reason": reason })
-    )
-    .unwrap();
-    let mut line = String::new();
-    BufReader::new(&s).read_line(&mut line).unwrap();
-    serde_json::from_str(&line).unwrap()
 }
 
 /// `n` aborts from 32 threads at once; their replies.
@@ -212,9 +199,7 @@ fn a_thousand_concurrent_aborts_mid_mission_are_journaled_whole() {
     assert!(sent >= 1);
     eprintln!("{sent} aborts sent, {nothing} after the end; at most {max_threads} threads");
     assert!(max_threads <= 48, "{max_threads} threads");
-    let end = wait_status(&d, "the abort's end", Duration::from_secs(60), |s| {
-        s["phase"] != "running"
-    });
+    let end = wait_run_end(&d, "the abort's end", Duration::from_secs(60));
     assert_eq!(end["state_path"], "Aborted", "{end}");
     // Each abort's record follows its reply: wait for the last of them.
     let latest = journal::latest_run(&d.state).unwrap().unwrap();
@@ -276,11 +261,7 @@ fn an_abort_lands_within_100_ms_under_a_flood_at_1024_descriptors() {
     );
     let abort_socket = d.socket.with_file_name("abort.sock");
     assert_eq!(start(&d)["ok"], true);
-    wait_status(&d, "the release gate", Duration::from_secs(120), |s| {
-        s["holding"]
-            .as_str()
-            .is_some_and(|h| h.contains("confirm the release"))
-    });
+    wait_at_release_gate(&d, Duration::from_secs(120));
     let control: Vec<UnixStream> = (0..300)
         .filter_map(|_| UnixStream::connect(&d.socket).ok())
         .collect();
@@ -343,9 +324,7 @@ fn a_product_that_cannot_be_written_is_journaled_and_shown() {
     let failed = s["files_failed"][0].as_str().unwrap();
     assert!(failed.starts_with("map.bt: "), "{s}");
     assert!(abort_via(&d.socket.with_file_name("abort.sock"), "test")["ok"] == true);
-    wait_status(&d, "the end", Duration::from_secs(60), |s| {
-        s["phase"] != "running"
-    });
+    wait_run_end(&d, "the end", Duration::from_secs(60));
     let records = journal::read_records(&run_dir.join(journal::JOURNAL_FILE)).unwrap();
     assert!(
         records
@@ -406,9 +385,7 @@ fn a_full_disk_holds_until_space_is_back() {
     let started = start(&d);
     assert_eq!(started["ok"], true, "{started}");
     let run_dir = PathBuf::from(started["run_dir"].as_str().unwrap());
-    let s = wait_status(&d, "the mission's end", Duration::from_secs(180), |s| {
-        s["phase"] != "running"
-    });
+    let s = wait_run_end(&d, "the mission's end", Duration::from_secs(180));
     eprintln!("after the disk filled: {s}");
     assert_eq!(s["phase"], "holding", "{s}");
     assert!(
@@ -460,9 +437,7 @@ fn a_full_disk_holds_until_space_is_back() {
         abort_via(&d.socket.with_file_name("abort.sock"), "done")["ok"],
         true
     );
-    wait_status(&d, "the second run's end", Duration::from_secs(60), |s| {
-        s["phase"] != "running"
-    });
+    wait_run_end(&d, "the second run's end", Duration::from_secs(60));
 }
 
 /// Section 5: `keep_runs = 3` in the carrier's `[daemon]` table: before
@@ -542,9 +517,7 @@ fn retention_keeps_keep_runs_and_journal_list_shows_it() {
         abort_via(&d.socket.with_file_name("abort.sock"), "done")["ok"],
         true
     );
-    wait_status(&d, "the end", Duration::from_secs(60), |s| {
-        s["phase"] != "running"
-    });
+    wait_run_end(&d, "the end", Duration::from_secs(60));
     let after = list(&d.state, &d._dir.path().join("carrier.toml"));
     assert_eq!(after.iter().filter(|r| r["run"].is_string()).count(), 3);
     assert_eq!(after.last().unwrap()["runs"], 3);
@@ -558,18 +531,12 @@ fn retention_keeps_keep_runs_and_journal_list_shows_it() {
 fn releasing_a_hold_brings_the_arm_home_before_idle() {
     let d = daemon(tempfile::tempdir().unwrap(), None, None);
     assert_eq!(start(&d)["ok"], true);
-    wait_status(&d, "the release gate", Duration::from_secs(120), |s| {
-        s["holding"]
-            .as_str()
-            .is_some_and(|h| h.contains("confirm the release"))
-    });
+    wait_at_release_gate(&d, Duration::from_secs(120));
     assert_eq!(
         abort_via(&d.socket.with_file_name("abort.sock"), "at the gate")["ok"],
         true
     );
-    let held = wait_status(&d, "the hold", Duration::from_secs(60), |s| {
-        s["phase"] != "running"
-    });
+    let held = wait_run_end(&d, "the hold", Duration::from_secs(60));
     assert_eq!(
         (&held["phase"], &held["custody"]),
         (&json!("holding"), &json!("gripped")),
@@ -598,9 +565,7 @@ fn releasing_a_hold_brings_the_arm_home_before_idle() {
         abort_via(&d.socket.with_file_name("abort.sock"), "done")["ok"],
         true
     );
-    wait_status(&d, "the end", Duration::from_secs(60), |s| {
-        s["phase"] != "running"
-    });
+    wait_run_end(&d, "the end", Duration::from_secs(60));
     assert_eq!(released["arm"], "brought to rest", "{released}");
     // The way home is in the run's journal, before the release.
     let latest = journal::list_runs(&d.state).unwrap();

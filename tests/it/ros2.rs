@@ -385,7 +385,7 @@ async fn ros2_abort_when_allowed_runs_the_abort_ladder() {
 /// the peer), with the caller's DDS GID as the peer.
 #[test]
 fn the_daemons_ros2_abort_is_journaled_as_the_sockets() {
-    use crate::daemon::{journal_shown, spawn_in, start, wait_status};
+    use crate::daemon::{journal_shown, spawn_in, start, wait_run_end, wait_status};
 
     let ns = format!("/mavlaunch_it_daemon_{}", std::process::id());
     let dir = tempfile::tempdir().unwrap();
@@ -438,9 +438,7 @@ fn the_daemons_ros2_abort_is_journaled_as_the_sockets() {
         .expect("answered in time")
         .expect("answered");
     assert!(reply.success, "{}", reply.message);
-    let end = wait_status(&d, "the abort", Duration::from_secs(120), |s| {
-        s["phase"] != "running"
-    });
+    let end = wait_run_end(&d, "the abort", Duration::from_secs(120));
     assert!(
         end["last_fault"]
             .as_str()

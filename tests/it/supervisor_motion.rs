@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use mavlaunch::collision::UnknownPolicy;
+use mavlaunch::collision::{CollisionChecker, UnknownPolicy};
 use mavlaunch::config::{self, Carrier, Mission, UnknownSpace};
 use mavlaunch::launch::REST_JOINTS;
 use mavlaunch::map::OccupancyMap;
@@ -18,6 +18,26 @@ fn lab() -> (Carrier, Mission) {
 
 fn site(carrier: &Carrier, mission: &Mission) -> Site {
     Site::nominal(Arc::new(carrier.clone()), Arc::new(mission.clone()))
+}
+
+/// The lab with the docked MAV's centre at 0.47 m: the gripper housing
+/// coming in level passes above the chassis top (0.40 m).
+fn lab_with_the_dock_clear_of_the_chassis() -> (Carrier, Mission) {
+    let (mut carrier, mission) = lab();
+    carrier.mav.base_from_dock.translation.vector.z = 0.47;
+    (carrier, mission)
+}
+
+/// The checker of `site` over `map`, unknown space an obstacle in the
+/// launch region.
+fn launch_checker(
+    site: &Site,
+    map: &OccupancyMap,
+    tool: Tool,
+    plate: DockPlate,
+) -> CollisionChecker {
+    site.checker_in(map, MapCoverage::LaunchRegion, tool, plate)
+        .unwrap()
 }
 
 /// Before the first capture every voxel is unknown: the rest configuration
@@ -40,14 +60,7 @@ fn rest_is_free_in_an_unmapped_site() {
         // The launch search region itself always counts.
         let bare = site.launch_region(0.0);
         assert!((0..3).all(|i| region.min[i] <= bare.min[i] && region.max[i] >= bare.max[i]));
-        let checker = site
-            .checker_in(
-                &map,
-                MapCoverage::LaunchRegion,
-                Tool::OpenEmpty,
-                DockPlate::Included,
-            )
-            .unwrap();
+        let checker = launch_checker(&site, &map, Tool::OpenEmpty, DockPlate::Included);
         assert_eq!(checker.check(&REST_JOINTS), None, "{space:?}");
         // The unknown region is an obstacle: a pose with the gripper in
         // it collides.
@@ -78,14 +91,10 @@ fn the_launch_search_start_is_free_in_an_unmapped_site() {
 /// joints are then found from rest in an unmapped site.
 #[test]
 fn a_pick_up_at_a_dock_clear_of_the_chassis_is_found() {
-    let (mut carrier, mission) = lab();
-    carrier.mav.base_from_dock.translation.vector.z = 0.47;
+    let (carrier, mission) = lab_with_the_dock_clear_of_the_chassis();
     let map = OccupancyMap::new(mission.launch.voxel_m).unwrap();
     let site = site(&carrier, &mission);
-    let build = |tool, plate| {
-        site.checker_in(&map, MapCoverage::LaunchRegion, tool, plate)
-            .unwrap()
-    };
+    let build = |tool, plate| launch_checker(&site, &map, tool, plate);
     let with_plate = build(Tool::OpenEmpty, DockPlate::Included);
     let open_no_plate = build(Tool::OpenEmpty, DockPlate::Excluded);
     let closed_no_plate = build(Tool::ClosedWithMav, DockPlate::Excluded);
@@ -108,14 +117,10 @@ fn a_pick_up_at_a_dock_clear_of_the_chassis_is_found() {
 #[test]
 fn the_retract_leaves_the_dock_plate_it_touches() {
     use mavlaunch::planning::{EscapeError, PlannerParams, plan, plan_from_contact};
-    let (mut carrier, mission) = lab();
-    carrier.mav.base_from_dock.translation.vector.z = 0.47;
+    let (carrier, mission) = lab_with_the_dock_clear_of_the_chassis();
     let map = OccupancyMap::new(mission.launch.voxel_m).unwrap();
     let site = site(&carrier, &mission);
-    let build = |tool, plate| {
-        site.checker_in(&map, MapCoverage::LaunchRegion, tool, plate)
-            .unwrap()
-    };
+    let build = |tool, plate| launch_checker(&site, &map, tool, plate);
     let open = build(Tool::OpenEmpty, DockPlate::Included);
     let j = motion::pick_up_joints(
         &site,

@@ -38,32 +38,46 @@ fn ask(socket: &UdpSocket, to: &str, command: &str, patience: Duration) -> Strin
     }
 }
 
-#[test]
-fn a_stock_client_connects_reads_the_battery_and_state_takes_off_and_lands() {
+/// `tello-sim` on free loopback ports, with what `configure` adds (more
+/// flags, its log): the simulator, its command address and the client's
+/// state port.
+fn spawn_sim(configure: impl FnOnce(&mut Command)) -> (Sim, String, u16) {
     let (command_port, state_port, video_port) = (free_port(), free_port(), free_port());
     let drone = format!("127.0.0.1:{command_port}");
-    let _sim = Sim(Command::new(env!("CARGO_BIN_EXE_mavlaunch"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_mavlaunch"));
+    command
         .args(["tello-sim", "--bind", &drone])
         .args(["--state-port", &state_port.to_string()])
         .args(["--video-port", &video_port.to_string()])
-        .args(["--battery-pct", "64"])
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap());
+        .stderr(Stdio::null());
+    configure(&mut command);
+    (Sim(command.spawn().unwrap()), drone, state_port)
+}
+
+/// A client whose `command` the simulator at `drone` answered `ok`.
+fn connected_client(drone: &str) -> UdpSocket {
     let client = UdpSocket::bind("127.0.0.1:0").unwrap();
     client
         .set_read_timeout(Some(Duration::from_millis(300)))
         .unwrap();
+    assert_eq!(
+        ask(&client, drone, "command", Duration::from_secs(10)),
+        "ok"
+    );
+    client
+}
+
+#[test]
+fn a_stock_client_connects_reads_the_battery_and_state_takes_off_and_lands() {
+    let (_sim, drone, state_port) = spawn_sim(|c| {
+        c.args(["--battery-pct", "64"]);
+    });
     let state = UdpSocket::bind(("127.0.0.1", state_port)).unwrap();
     state
         .set_read_timeout(Some(Duration::from_secs(2)))
         .unwrap();
-
-    assert_eq!(
-        ask(&client, &drone, "command", Duration::from_secs(10)),
-        "ok"
-    );
+    let client = connected_client(&drone);
     assert_eq!(
         ask(&client, &drone, "battery?", Duration::from_secs(2)),
         "64"
@@ -111,26 +125,11 @@ fn a_stock_client_connects_reads_the_battery_and_state_takes_off_and_lands() {
 /// cannot start a line of its own that reads like the simulator's.
 #[test]
 fn a_datagram_cannot_forge_a_log_line() {
-    let (command_port, state_port, video_port) = (free_port(), free_port(), free_port());
-    let drone = format!("127.0.0.1:{command_port}");
     let log = tempfile::NamedTempFile::new().unwrap();
-    let sim = Sim(Command::new(env!("CARGO_BIN_EXE_mavlaunch"))
-        .args(["tello-sim", "--bind", &drone])
-        .args(["--state-port", &state_port.to_string()])
-        .args(["--video-port", &video_port.to_string()])
-        .env("MAVLAUNCH_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(log.reopen().unwrap())
-        .spawn()
-        .unwrap());
-    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
-    client
-        .set_read_timeout(Some(Duration::from_millis(300)))
-        .unwrap();
-    assert_eq!(
-        ask(&client, &drone, "command", Duration::from_secs(10)),
-        "ok"
-    );
+    let (sim, drone, _) = spawn_sim(|c| {
+        c.env("MAVLAUNCH_LOG", "info").stderr(log.reopen().unwrap());
+    });
+    let client = connected_client(&drone);
     let forged = "battery?\nFORGED tello sim: emergency from the operator\x1b[2J";
     ask(&client, &drone, forged, Duration::from_secs(2));
     drop(sim);
