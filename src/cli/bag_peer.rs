@@ -190,7 +190,7 @@ fn export(
             .await
             .context("starting the simulated carrier")?;
         let world = started.sim.world();
-        let camera = std::mem::replace(&mut started.devices.camera, Box::new(NoCamera));
+        let camera = started.devices.camera;
         let intrinsics = camera.intrinsics();
         started.devices.camera = Box::new(Tap {
             inner: camera,
@@ -287,28 +287,6 @@ fn export(
         out.display()
     )?;
     Ok(ExitCode::SUCCESS)
-}
-
-/// A placeholder while the real camera is moved into the tap.
-struct NoCamera;
-
-#[async_trait]
-impl DepthCamera for NoCamera {
-    async fn capture(&mut self) -> mavlaunch_hal::Result<DepthFrame> {
-        Err(mavlaunch_hal::Error::disconnected(
-            mavlaunch_hal::Device::Camera,
-            "no camera",
-        ))
-    }
-    fn intrinsics(&self) -> Intrinsics {
-        Intrinsics::from_fov(1, 1, 1.0, 1.0)
-    }
-    fn range_m(&self) -> (f64, f64) {
-        (0.0, 0.0)
-    }
-    fn frames_dropped(&self) -> u64 {
-        0
-    }
 }
 
 fn dump(bag: &Path, out: &Path) -> anyhow::Result<ExitCode> {

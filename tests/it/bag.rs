@@ -79,14 +79,7 @@ async fn the_lab_mission_runs_on_a_recording_of_its_views() {
         .await
         .unwrap();
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let camera = std::mem::replace(
-        &mut started.devices.camera,
-        Box::new(Witness {
-            inner: Box::new(NoCamera),
-            world: started.sim.world(),
-            seen: seen.clone(),
-        }),
-    );
+    let camera = started.devices.camera;
     started.devices.camera = Box::new(Witness {
         inner: camera,
         world: started.sim.world(),
@@ -125,28 +118,6 @@ async fn the_lab_mission_runs_on_a_recording_of_its_views() {
     }
     let r = Recording::open(RECORDING).unwrap();
     assert_eq!(r.frames.len(), seen.len());
-}
-
-/// A stand-in while the real camera is moved into the witness.
-struct NoCamera;
-
-#[async_trait]
-impl DepthCamera for NoCamera {
-    async fn capture(&mut self) -> mavlaunch_hal::Result<DepthFrame> {
-        Err(mavlaunch_hal::Error::disconnected(
-            mavlaunch_hal::Device::Camera,
-            "none",
-        ))
-    }
-    fn intrinsics(&self) -> Intrinsics {
-        Intrinsics::from_fov(1, 1, 1.0, 1.0)
-    }
-    fn range_m(&self) -> (f64, f64) {
-        (0.0, 0.0)
-    }
-    fn frames_dropped(&self) -> u64 {
-        0
-    }
 }
 
 #[test]
