@@ -20,6 +20,7 @@ use anyhow::Context as _;
 use clap::Args;
 use serde_json::json;
 
+use super::bench::percentile;
 use super::out::outln;
 use mavlaunch::local_run::run_local_with;
 use mavlaunch::run_folder::Record;
@@ -130,14 +131,6 @@ fn result_of(seed: u64, outcome: &Outcome, world_l0: [f64; 3], wall_s: f64) -> S
             .sum(),
         last_looks: outcome.last_looks.iter().map(|l| l.action).collect(),
     }
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
 }
 
 pub fn run(args: &MissionsBenchArgs) -> anyhow::Result<ExitCode> {

@@ -30,7 +30,7 @@ use mavlaunch::devices::CarrierDevices;
 use mavlaunch::harness;
 use mavlaunch::supervisor::Custody;
 
-use super::out::errln;
+use super::out::bad_config;
 
 /// The first mission compared: resident memory rises over the first
 /// four as the allocator's arenas and the binary's pages fill, then levels
@@ -115,12 +115,7 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
     let mut carrier = match &args.carrier {
         Some(p) => match config::load_carrier(p) {
             Ok(c) => c,
-            Err(errors) => {
-                for e in errors.iter() {
-                    errln!("{e}");
-                }
-                return Ok(ExitCode::from(2));
-            }
+            Err(errors) => return Ok(bad_config(&errors)),
         },
         None => Carrier::builtin(),
     };
@@ -135,12 +130,7 @@ pub fn run(args: &SoakArgs) -> anyhow::Result<ExitCode> {
     carrier.sim.tello.battery_pct = args.battery_pct;
     let scene = match config::load_scene(&args.scene) {
         Ok(s) => s,
-        Err(errors) => {
-            for e in errors.iter() {
-                errln!("{e}");
-            }
-            return Ok(ExitCode::from(2));
-        }
+        Err(errors) => return Ok(bad_config(&errors)),
     };
     let mission =
         std::fs::canonicalize(&args.mission).with_context(|| args.mission.display().to_string())?;

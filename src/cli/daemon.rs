@@ -19,7 +19,7 @@ use mavlaunch::daemon::notify::Notifier;
 use mavlaunch::daemon::{self, AccessPolicy, Core, Options, Phase, Shared};
 use mavlaunch::devices;
 
-use super::out::{BAD_INPUT, errln};
+use super::out::{BAD_INPUT, bad_config, errln};
 
 #[derive(Debug, Args)]
 pub struct DaemonArgs {
@@ -78,12 +78,7 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
     let carrier = match &args.carrier {
         Some(p) => match config::load_carrier(p) {
             Ok(c) => c,
-            Err(errors) => {
-                for e in errors.iter() {
-                    errln!("{e}");
-                }
-                return Ok(ExitCode::from(BAD_INPUT));
-            }
+            Err(errors) => return Ok(bad_config(&errors)),
         },
         None => Carrier::builtin(),
     };
@@ -104,12 +99,7 @@ pub fn run(args: &DaemonArgs) -> anyhow::Result<ExitCode> {
     let scene = match &args.scene {
         Some(p) => match config::load_scene(p) {
             Ok(s) => s,
-            Err(errors) => {
-                for e in errors.iter() {
-                    errln!("{e}");
-                }
-                return Ok(ExitCode::from(BAD_INPUT));
-            }
+            Err(errors) => return Ok(bad_config(&errors)),
         },
         None => open_floor(),
     };

@@ -14,7 +14,7 @@ use mavlaunch::config::{self, Carrier};
 use mavlaunch::daemon::retention::{self, RunOnDisk, Verdict};
 use mavlaunch::journal;
 
-use super::out::{BAD_INPUT, errln};
+use super::out::{BAD_INPUT, bad_config, errln};
 
 #[derive(Debug, Args)]
 pub struct ListArgs {
@@ -68,12 +68,7 @@ pub fn list(args: &ListArgs) -> anyhow::Result<ExitCode> {
     let carrier = match &args.carrier {
         Some(p) => match config::load_carrier(p) {
             Ok(c) => c,
-            Err(errors) => {
-                for e in errors.iter() {
-                    errln!("{e}");
-                }
-                return Ok(ExitCode::from(BAD_INPUT));
-            }
+            Err(errors) => return Ok(bad_config(&errors)),
         },
         None => Carrier::builtin(),
     };

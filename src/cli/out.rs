@@ -15,6 +15,15 @@ use std::io::{self, StdoutLock, Write};
 /// value or log), as every command has it.
 pub const BAD_INPUT: u8 = 2;
 
+/// Prints every problem of a configuration file on standard error, one
+/// a line; the exit status for bad input.
+pub fn bad_config(errors: &mavlaunch::config::ConfigErrors) -> std::process::ExitCode {
+    for e in errors.iter() {
+        err_line(format_args!("{e}"));
+    }
+    std::process::ExitCode::from(BAD_INPUT)
+}
+
 /// Writes one line to standard error. Not `eprintln!`: that panics when
 /// standard error is a closed pipe; a line nobody can read is lost.
 pub fn err_line(line: std::fmt::Arguments<'_>) {

@@ -30,7 +30,7 @@ use mavlaunch_hal::gripper::robotiq::{
 use mavlaunch_hal::sim::SimCarrier;
 
 use super::out::errln;
-use super::sim_args;
+use super::sim_args::{self, percent};
 
 #[derive(Debug, Args)]
 pub struct RobotiqSimArgs {
@@ -76,13 +76,6 @@ pub struct RobotiqSimArgs {
     /// Seed of the wire faults.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-}
-
-fn percent(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if (0.0..=100.0).contains(&v) => Ok(v),
-        _ => Err(format!("`{text}` is not a percentage in [0, 100]")),
-    }
 }
 
 /// Runs the simulator until Ctrl-C.

@@ -16,7 +16,7 @@ use mavlaunch::replay::RunSource;
 use mavlaunch::run_folder::Record;
 use mavlaunch::supervisor::Outcome;
 
-use super::out::{BAD_INPUT, errln};
+use super::out::{BAD_INPUT, bad_config, errln};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -48,12 +48,7 @@ pub(super) fn load_run_inputs(
     mission_path: &Path,
     carrier_path: Option<&Path>,
 ) -> Result<(Carrier, Mission, mavlaunch_hal::Scene), ExitCode> {
-    let bad = |errors: config::ConfigErrors| {
-        for e in errors.iter() {
-            errln!("{e}");
-        }
-        ExitCode::from(BAD_INPUT)
-    };
+    let bad = |errors: config::ConfigErrors| bad_config(&errors);
     let carrier = match carrier_path {
         Some(p) => config::load_carrier(p).map_err(bad)?,
         None => Carrier::builtin(),

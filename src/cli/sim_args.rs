@@ -1,7 +1,8 @@
 //! What the protocol simulators' commands (`ur-sim`, `robotiq-sim`,
 //! `nav2-sim`, `tello-sim`) do alike: read the carrier file whose
-//! simulated devices stand behind the protocol, the scene, and durations
-//! given in seconds; serve on a runtime of their own until Ctrl-C.
+//! simulated devices stand behind the protocol, the scene, durations
+//! given in seconds and percentages; serve on a runtime of their own
+//! until Ctrl-C.
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -48,6 +49,14 @@ pub fn scene(path: Option<&Path>, name: &str, half_width_m: f64) -> anyhow::Resu
 pub fn seconds(what: &str, s: f64) -> anyhow::Result<Duration> {
     Duration::try_from_secs_f64(s)
         .with_context(|| format!("{what}: {s} is not a duration in seconds"))
+}
+
+/// A flag's percentage, 0 to 100 (a clap value parser).
+pub fn percent(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if (0.0..=100.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{text}` is not a percentage in [0, 100]")),
+    }
 }
 
 /// The runtime a simulator serves on.

@@ -22,6 +22,7 @@ use clap::Args;
 use mavlaunch_hal::mav::tello::{FaultConfig, TelloSim, TelloSimConfig, TelloSimHandle};
 
 use super::out::errln;
+use super::sim_args::percent;
 
 #[derive(Debug, Args)]
 pub struct TelloSimArgs {
@@ -52,13 +53,6 @@ pub struct TelloSimArgs {
     /// Seed of the fault injection.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-}
-
-fn percent(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if (0.0..=100.0).contains(&v) => Ok(v),
-        _ => Err(format!("`{text}` is not a percentage in [0, 100]")),
-    }
 }
 
 /// Runs the simulator until Ctrl-C.
