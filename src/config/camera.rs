@@ -173,20 +173,12 @@ pub(super) fn camera_driver(
     });
 
     let r = RealSenseSettings::default();
-    let (width_px, height_px) = match raw.resolution.as_deref() {
-        None => (r.width_px, r.height_px),
-        Some("640x480") => (640, 480),
-        Some("320x240") => (320, 240),
-        Some(other) => {
-            ck.invalid(
-                &at.key("resolution"),
-                format!(
-                    "must be \"640x480\" or \"320x240\" (the L515's depth modes), got {other:?}"
-                ),
-            );
-            (r.width_px, r.height_px)
-        }
-    };
+    let (width_px, height_px) = resolution(
+        ck,
+        &at.key("resolution"),
+        raw.resolution.as_deref(),
+        (r.width_px, r.height_px),
+    );
     let realsense = RealSenseSettings {
         serial: raw.serial.map(|s| ck.name(&at.key("serial"), s)),
         width_px,
@@ -210,6 +202,30 @@ pub(super) fn camera_driver(
 fn backend_name(b: CameraBackend) -> &'static str {
     use super::validate::Choice;
     b.name()
+}
+
+/// `resolution`: one of the L515's depth modes, "640x480" or "320x240",
+/// as (width, height) in pixels; `default` when not given (or invalid).
+pub(super) fn resolution(
+    ck: &mut Checker,
+    path: &ConfigPath,
+    raw: Option<&str>,
+    default: (u32, u32),
+) -> (u32, u32) {
+    match raw {
+        None => default,
+        Some("640x480") => (640, 480),
+        Some("320x240") => (320, 240),
+        Some(other) => {
+            ck.invalid(
+                path,
+                format!(
+                    "must be \"640x480\" or \"320x240\" (the L515's depth modes), got {other:?}"
+                ),
+            );
+            default
+        }
+    }
 }
 
 #[cfg(test)]

@@ -454,20 +454,12 @@ fn sim_camera(
     raw: RawSimCamera,
     d: SimCameraConfig,
 ) -> SimCameraConfig {
-    let (width_px, height_px) = match raw.resolution.as_deref() {
-        None => (d.width_px, d.height_px),
-        Some("640x480") => (640, 480),
-        Some("320x240") => (320, 240),
-        Some(other) => {
-            ck.invalid(
-                &at.key("resolution"),
-                format!(
-                    "must be \"640x480\" or \"320x240\" (the L515's depth modes), got {other:?}"
-                ),
-            );
-            (d.width_px, d.height_px)
-        }
-    };
+    let (width_px, height_px) = super::camera::resolution(
+        ck,
+        &at.key("resolution"),
+        raw.resolution.as_deref(),
+        (d.width_px, d.height_px),
+    );
     SimCameraConfig {
         width_px,
         height_px,
