@@ -254,39 +254,36 @@ impl ExecutiveNode {
     }
 
     pub fn publish_state(&self, json: String) -> Result<(), PublishError> {
-        self.state
-            .publish(StringMsg { data: json })
-            .map_err(|e| err("~/state", e))
+        send(&self.state, "~/state", StringMsg { data: json })
     }
 
     pub fn publish_diagnostics(&self, msg: DiagnosticArray) -> Result<(), PublishError> {
-        self.diagnostics
-            .publish(msg)
-            .map_err(|e| err("/diagnostics", e))
+        send(&self.diagnostics, "/diagnostics", msg)
     }
 
     pub fn publish_joint_state(&self, msg: JointState) -> Result<(), PublishError> {
-        self.joint_states
-            .publish(msg)
-            .map_err(|e| err("/joint_states", e))
+        send(&self.joint_states, "/joint_states", msg)
     }
 
     pub fn publish_launch_pose(&self, msg: PoseStamped) -> Result<(), PublishError> {
-        self.launch_pose
-            .publish(msg)
-            .map_err(|e| err("~/launch_pose", e))
+        send(&self.launch_pose, "~/launch_pose", msg)
     }
 
     pub fn publish_map(&self, msg: PointCloud2) -> Result<(), PublishError> {
-        self.map.publish(msg).map_err(|e| err("~/map", e))
+        send(&self.map, "~/map", msg)
     }
 }
 
-fn err<E: std::fmt::Debug>(topic: &'static str, e: E) -> PublishError {
-    PublishError {
+/// Publishes `msg` with `publisher`, on `topic` (as errors name it).
+fn send<M: ros2_client::Message + std::fmt::Debug>(
+    publisher: &Publisher<M>,
+    topic: &'static str,
+    msg: M,
+) -> Result<(), PublishError> {
+    publisher.publish(msg).map_err(|e| PublishError {
         topic,
         message: format!("{e:?}"),
-    }
+    })
 }
 
 #[cfg(test)]
@@ -310,6 +307,23 @@ mod tests {
         }
     }
 
+    /// A client of the `std_srvs/Trigger` service `name` whose requests
+    /// are `Q`s, whatever they are.
+    fn trigger_client<Q: Message + Clone + 'static>(
+        ros: &mut RosNode,
+        name: &Name,
+    ) -> ros2_client::Client<Q, TriggerResponse> {
+        ros.node
+            .create_client::<Q, TriggerResponse>(
+                ServiceMapping::Enhanced,
+                name,
+                &ServiceTypeName::new("std_srvs", "Trigger"),
+                services_qos(),
+                services_qos(),
+            )
+            .expect("client")
+    }
+
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_abort_service_answers_and_a_malformed_request_is_counted_not_fatal() {
         let calls = Arc::new(std::sync::atomic::AtomicU32::new(0));
@@ -329,26 +343,8 @@ mod tests {
         impl Message for Nothing {}
         let mut ros = start_node(140, true, "/", "caller").expect("node");
         let name = Name::parse("/mavlaunch_test/abort").expect("name");
-        let liar = ros
-            .node
-            .create_client::<Nothing, TriggerResponse>(
-                ServiceMapping::Enhanced,
-                &name,
-                &ServiceTypeName::new("std_srvs", "Trigger"),
-                services_qos(),
-                services_qos(),
-            )
-            .expect("client");
-        let client = ros
-            .node
-            .create_client::<TriggerRequest, TriggerResponse>(
-                ServiceMapping::Enhanced,
-                &name,
-                &ServiceTypeName::new("std_srvs", "Trigger"),
-                services_qos(),
-                services_qos(),
-            )
-            .expect("client");
+        let liar = trigger_client::<Nothing>(&mut ros, &name);
+        let client = trigger_client::<TriggerRequest>(&mut ros, &name);
         tokio::time::timeout(Duration::from_secs(10), async {
             liar.wait_for_service(&ros.node).await;
             client.wait_for_service(&ros.node).await;
