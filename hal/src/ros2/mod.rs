@@ -29,5 +29,6 @@ pub use names::{
 };
 #[cfg(feature = "ros2")]
 pub use node::{
-    NodeError, RosNode, sensor_qos, services_qos, start_node, status_qos, topic_default_qos,
+    NodeError, RosNode, action_client_qos, action_server_qos, sensor_qos, services_qos, start_node,
+    status_qos, topic_default_qos,
 };
