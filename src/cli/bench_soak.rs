@@ -90,19 +90,6 @@ fn proc_status(pid: &str, key: &str) -> u64 {
         .unwrap_or(0)
 }
 
-fn bytes_under(dir: &Path) -> u64 {
-    std::fs::read_dir(dir).map_or(0, |entries| {
-        entries
-            .filter_map(Result::ok)
-            .map(|e| match e.metadata() {
-                Ok(m) if m.is_dir() => bytes_under(&e.path()),
-                Ok(m) => m.len(),
-                Err(_) => 0,
-            })
-            .sum()
-    })
-}
-
 async fn ask(socket: &Path, request: &Request) -> anyhow::Result<Value> {
     let mut stream = UnixStream::connect(socket).await?;
     stream.write_all(request.to_line().as_bytes()).await?;
@@ -334,7 +321,7 @@ async fn drive(
             "hwm_kib": proc_status(pid, "VmHWM:"),
             "fds": fds,
             "threads": proc_status(pid, "Threads:"),
-            "state_bytes": bytes_under(state_dir),
+            "state_bytes": mavlaunch::daemon::retention::bytes_under(state_dir),
             "runs_kept": mavlaunch::daemon::retention::runs_on_disk(state_dir).map_or(0, |r| r.len()),
         });
         // The next mission's peak is its own: the kernel's high-water

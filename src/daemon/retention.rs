@@ -54,7 +54,7 @@ pub fn protected(phase: &Phase) -> Vec<PathBuf> {
 }
 
 /// Bytes under `dir` (files and links, not following links).
-fn bytes_under(dir: &Path) -> u64 {
+pub fn bytes_under(dir: &Path) -> u64 {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return 0;
     };
