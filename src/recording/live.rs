@@ -24,22 +24,25 @@
 //! own server does); tokio-tungstenite speaks WebSocket. Messages are
 //! logged from the recording thread, never from the supervisor.
 
-use std::collections::{HashMap, VecDeque};
 use std::net::{IpAddr, SocketAddr};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
-use foxglove::websocket::ws_protocol::server::{
-    MessageData, ServerInfo, Status, Unadvertise, advertise,
-};
-use foxglove::websocket::ws_protocol::{BinaryMessage as _, JsonMessage, client};
-use foxglove::{ChannelId, Context, Metadata, RawChannel, Sink, SinkId};
+use foxglove::Context;
+use foxglove::websocket::ws_protocol::server::{MessageData, ServerInfo, Status};
+use foxglove::websocket::ws_protocol::{BinaryMessage as _, JsonMessage};
 use futures::{SinkExt as _, StreamExt as _};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{Notify, Semaphore, watch};
+use tokio::sync::{Semaphore, watch};
+use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::handshake::server::{ErrorResponse, Request, Response};
 use tokio_tungstenite::tungstenite::http::{HeaderValue, StatusCode};
-use tokio_tungstenite::tungstenite::{Message, Utf8Bytes};
+
+mod peer;
+mod viewer;
+
+use peer::loopback_peer_uid;
+use viewer::{Out, Viewer};
 
 /// The one subprotocol served: channel advertisements carry their schema.
 pub const SUBPROTOCOL: &str = "foxglove.sdk.v1";
@@ -47,9 +50,6 @@ pub const SUBPROTOCOL: &str = "foxglove.sdk.v1";
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long the WebSocket handshake may take.
 const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
-/// Protocol messages (advertisements, status) waiting for one viewer, at
-/// most; beyond them it is cut off.
-const CONTROL_BACKLOG: usize = 4096;
 /// How often a viewer losing messages is told so.
 const DROP_NOTE_PERIOD: Duration = Duration::from_secs(2);
 
@@ -409,251 +409,5 @@ async fn viewer(
     crate::resources::return_free_memory();
     drop(permit);
 }
-
-/// What goes out to a viewer next.
-enum Out {
-    Text(Utf8Bytes),
-    Data {
-        subscription: u32,
-        log_time: u64,
-        payload: Vec<u8>,
-    },
-}
-
-#[derive(Default)]
-struct Queue {
-    control: VecDeque<Utf8Bytes>,
-    data: VecDeque<(u32, u64, Vec<u8>)>,
-    data_bytes: usize,
-    dropped: u64,
-    /// Cut off: the control backlog overflowed.
-    closed: bool,
-}
-
-#[derive(Default)]
-struct Subscriptions {
-    by_channel: HashMap<ChannelId, u32>,
-    by_id: HashMap<u32, ChannelId>,
-}
-
-/// One viewer as the context's sink: the channels advertised to it, its
-/// subscriptions, and its bounded queue.
-struct Viewer {
-    sink_id: SinkId,
-    queue: Mutex<Queue>,
-    wake: Notify,
-    cap_bytes: usize,
-    subs: Mutex<Subscriptions>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
-}
-
-impl Viewer {
-    fn new(cap_bytes: usize) -> Self {
-        Self {
-            sink_id: SinkId::next(),
-            queue: Mutex::new(Queue::default()),
-            wake: Notify::new(),
-            cap_bytes,
-            subs: Mutex::new(Subscriptions::default()),
-        }
-    }
-
-    fn dropped(&self) -> u64 {
-        lock(&self.queue).dropped
-    }
-
-    fn control(&self, text: String) {
-        let mut q = lock(&self.queue);
-        if q.control.len() >= CONTROL_BACKLOG {
-            q.closed = true;
-        } else {
-            q.control.push_back(text.into());
-        }
-        drop(q);
-        self.wake.notify_one();
-    }
-
-    fn note(&self, status: Status) {
-        self.control(JsonMessage::to_string(&status));
-    }
-
-    /// A message for subscription `subscription`: queued behind the
-    /// others, the oldest dropped (and counted) while the queue would be
-    /// over its bytes.
-    fn push(&self, subscription: u32, log_time: u64, payload: &[u8]) {
-        let mut q = lock(&self.queue);
-        if payload.len() > self.cap_bytes {
-            q.dropped += 1;
-            return;
-        }
-        while q.data_bytes + payload.len() > self.cap_bytes {
-            let Some((_, _, old)) = q.data.pop_front() else {
-                break;
-            };
-            q.data_bytes -= old.len();
-            q.dropped += 1;
-        }
-        q.data_bytes += payload.len();
-        q.data.push_back((subscription, log_time, payload.to_vec()));
-        drop(q);
-        self.wake.notify_one();
-    }
-
-    /// The next message to send (protocol messages first); `None` once
-    /// the viewer is cut off.
-    async fn next(&self) -> Option<Out> {
-        loop {
-            let notified = self.wake.notified();
-            {
-                let mut q = lock(&self.queue);
-                if q.closed {
-                    return None;
-                }
-                if let Some(text) = q.control.pop_front() {
-                    return Some(Out::Text(text));
-                }
-                if let Some((subscription, log_time, payload)) = q.data.pop_front() {
-                    q.data_bytes -= payload.len();
-                    return Some(Out::Data {
-                        subscription,
-                        log_time,
-                        payload,
-                    });
-                }
-            }
-            notified.await;
-        }
-    }
-
-    /// What the viewer sent: subscriptions change; anything else is
-    /// ignored (the view is read-only).
-    fn read(&self, ctx: &Context, message: &Message) {
-        let Ok(parsed) = client::ClientMessage::try_from(message) else {
-            return;
-        };
-        match parsed {
-            client::ClientMessage::Subscribe(s) => {
-                let mut added = Vec::new();
-                let mut subs = lock(&self.subs);
-                for sub in s.subscriptions {
-                    let channel = ChannelId::new(sub.channel_id);
-                    if subs.by_id.contains_key(&sub.id) || subs.by_channel.contains_key(&channel) {
-                        continue;
-                    }
-                    subs.by_id.insert(sub.id, channel);
-                    subs.by_channel.insert(channel, sub.id);
-                    added.push(channel);
-                }
-                drop(subs);
-                ctx.subscribe_channels(self.sink_id, &added);
-            }
-            client::ClientMessage::Unsubscribe(u) => {
-                let mut removed = Vec::new();
-                let mut subs = lock(&self.subs);
-                for id in u.subscription_ids {
-                    if let Some(channel) = subs.by_id.remove(&id) {
-                        subs.by_channel.remove(&channel);
-                        removed.push(channel);
-                    }
-                }
-                drop(subs);
-                ctx.unsubscribe_channels(self.sink_id, &removed);
-            }
-            _ => {}
-        }
-    }
-}
-
-impl Sink for Viewer {
-    fn id(&self) -> SinkId {
-        self.sink_id
-    }
-
-    fn log(
-        &self,
-        channel: &RawChannel,
-        msg: &[u8],
-        metadata: &Metadata,
-    ) -> Result<(), foxglove::FoxgloveError> {
-        let subscription = lock(&self.subs).by_channel.get(&channel.id()).copied();
-        if let Some(subscription) = subscription {
-            self.push(subscription, metadata.log_time, msg);
-        }
-        Ok(())
-    }
-
-    fn add_channels(&self, channels: &[&Arc<RawChannel>]) -> Option<Vec<ChannelId>> {
-        // Called under the context's lock: only queued here.
-        let message = advertise::advertise_channels(channels.iter().copied());
-        if !message.channels.is_empty() {
-            self.control(JsonMessage::to_string(&message));
-        }
-        // Viewers subscribe as they choose.
-        None
-    }
-
-    fn remove_channel(&self, channel: &RawChannel) {
-        let id = channel.id();
-        let mut subs = lock(&self.subs);
-        if let Some(sub) = subs.by_channel.remove(&id) {
-            subs.by_id.remove(&sub);
-        }
-        drop(subs);
-        self.control(JsonMessage::to_string(&Unadvertise::new([u64::from(id)])));
-    }
-
-    fn auto_subscribe(&self) -> bool {
-        false
-    }
-}
-
-/// The user owning the socket that connected from `peer` to our `local`
-/// address over loopback, from the kernel's table of TCP sockets (the
-/// entry whose local end is the peer's and remote end ours).
-fn loopback_peer_uid(peer: SocketAddr, local: SocketAddr) -> Option<u32> {
-    let table = if peer.is_ipv4() {
-        "/proc/self/net/tcp"
-    } else {
-        "/proc/self/net/tcp6"
-    };
-    let text = std::fs::read_to_string(table).ok()?;
-    socket_owner(&text, peer, local)
-}
-
-/// In a `/proc/net/tcp{,6}` table, the uid of the socket whose local
-/// address is `local` and remote address `remote`.
-fn socket_owner(table: &str, local: SocketAddr, remote: SocketAddr) -> Option<u32> {
-    table.lines().skip(1).find_map(|line| {
-        let fields: Vec<&str> = line.split_whitespace().collect();
-        let (l, r, uid) = (fields.get(1)?, fields.get(2)?, fields.get(7)?);
-        (parse_addr(l)? == local && parse_addr(r)? == remote)
-            .then(|| uid.parse().ok())
-            .flatten()
-    })
-}
-
-/// `0100007F:1F90` (IPv4: one little-endian word) or 32 hex digits (IPv6:
-/// four such words), then the port in hex.
-fn parse_addr(text: &str) -> Option<SocketAddr> {
-    let (ip, port) = text.split_once(':')?;
-    let port = u16::from_str_radix(port, 16).ok()?;
-    let word = |hex: &str| u32::from_str_radix(hex, 16).ok().map(u32::to_le_bytes);
-    let ip: IpAddr = match ip.len() {
-        8 => IpAddr::from(word(ip)?),
-        32 => {
-            let mut bytes = [0u8; 16];
-            for (i, chunk) in bytes.chunks_mut(4).enumerate() {
-                chunk.copy_from_slice(&word(ip.get(i * 8..i * 8 + 8)?)?);
-            }
-            IpAddr::from(bytes)
-        }
-        _ => return None,
-    };
-    Some(SocketAddr::new(ip, port))
-}
-
 #[cfg(test)]
 mod tests;

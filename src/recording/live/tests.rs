@@ -1,3 +1,5 @@
+use super::peer::{parse_addr, socket_owner};
+use super::viewer::lock;
 use super::*;
 
 #[test]
