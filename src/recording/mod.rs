@@ -66,6 +66,9 @@ pub struct WriterReport {
     pub thread_cpu_s: Option<f64>,
     /// CPU time the whole process had used when the recording closed.
     pub process_cpu_s: Option<f64>,
+    /// Where the thread's CPU went, when the environment asked
+    /// (`MAVLAUNCH_RECORDING_PROFILE=1`).
+    pub profile: Option<Value>,
 }
 
 /// The recording of one run: its thread and the tape that feeds it.
@@ -132,12 +135,17 @@ impl Recording {
             "error": report.error,
             "thread_cpu_s": report.thread_cpu_s,
             "process_cpu_s": report.process_cpu_s,
+            "profile": report.profile,
         })
     }
 
     fn close(&mut self) -> WriterReport {
         // Blocking: the mission is over, and Finish must not be dropped.
         self.tape.finish();
+        // Out of its pause between batches now, not at its end.
+        if let Some(thread) = &self.thread {
+            thread.thread().unpark();
+        }
         match self.thread.take().map(std::thread::JoinHandle::join) {
             Some(Ok(report)) => report,
             Some(Err(_)) => WriterReport {
@@ -184,5 +192,33 @@ impl std::io::Write for TeeVideo {
 
     fn flush(&mut self) -> std::io::Result<()> {
         self.inner.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn the_end_wakes_the_thread_out_of_its_pause() {
+        let dir = tempfile::tempdir().unwrap();
+        let recording = Recording::start(dir.path(), Instant::now(), None).unwrap();
+        let tape = recording.tape();
+        assert!(tape.send(Sample::Video {
+            t_s: 0.0,
+            bytes: vec![0, 0, 0, 1, 0x09, 0x10],
+        }));
+        // The thread takes the sample, finds its queue empty and waits
+        // its pause between batches (a second, with no live view).
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let began = std::time::Instant::now();
+        let summary = recording.finish();
+        let took = began.elapsed();
+        assert!(
+            took < writer::FILE_BATCH_PAUSE / 2,
+            "finishing took {took:?}: the pause was waited out"
+        );
+        assert_eq!(summary["error"], Value::Null, "{summary}");
+        assert_eq!(summary["messages"]["/scout/video"], 1, "{summary}");
     }
 }

@@ -12,6 +12,7 @@ use std::future::Future;
 use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, mpsc};
+use std::time::Duration;
 
 use async_trait::async_trait;
 use mavlaunch_hal::device::{
@@ -27,11 +28,17 @@ use tokio::sync::watch;
 use super::calls::{Answer, arm_calls, base_calls, gripper_calls, mav_calls};
 use super::record::{
     Call, CallRecord, CameraInfo, Clock, Entry, ErrorRecord, Header, MAX_RECORD_BYTES, PoseRecord,
-    REPLAY_FILE, Reply, SourceFile, Telemetry, TrajectoryDigest, VERSION, encoder, points_to_blob,
-    write_entry, write_preamble,
+    REPLAY_FILE, Reply, SourceFile, Telemetry, TrajectoryDigest, VERSION, encoder,
+    points_to_blob_into, write_entry, write_preamble,
 };
 
-const BATCH_PAUSE: std::time::Duration = std::time::Duration::from_millis(20);
+/// How long the writer's thread waits after it has emptied its queue, so
+/// that entries are taken in batches. The record has no live reader: the
+/// pause only bounds what waits in the queue (a few hundred small entries
+/// and at most a frame or two), and [`ReplayRecorder::finish`] wakes the
+/// thread at once. Each batch costs the thread CPU beyond its entries
+/// (the wake-up, caches gone cold): at 20 ms that was half of what it used.
+const BATCH_PAUSE: Duration = Duration::from_secs(1);
 
 /// The arm's named configurations the record keeps (the supervisor asks
 /// for these only).
@@ -405,6 +412,9 @@ struct WriterReport {
     bytes: u64,
     cut: bool,
     error: Option<String>,
+    /// Where the thread's CPU went, when the environment asked
+    /// (`MAVLAUNCH_RECORDING_PROFILE=1`, as for the recording).
+    profile: Option<Value>,
 }
 
 /// Devices wrapped for replay records, and where a record attaches to
@@ -589,6 +599,7 @@ impl ReplayRecorder {
             "cut": report.cut,
             "error": report.error,
             "thread_cpu_s": report.thread_cpu_s,
+            "profile": report.profile,
         })
     }
 
@@ -598,6 +609,10 @@ impl ReplayRecorder {
         // The writer ends at Finish; one that has already stopped (its
         // file failed) has its report ready.
         let _ = self.line.tx.send(Msg::Finish);
+        // Out of its pause now, not at its end.
+        if let Some(thread) = &self.thread {
+            thread.thread().unpark();
+        }
         match self.thread.take().map(std::thread::JoinHandle::join) {
             Some(Ok(report)) => report,
             Some(Err(_)) => WriterReport {
@@ -627,11 +642,28 @@ fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> W
         return report;
     }
     let mut lz = encoder(out);
+    // The profile's counters (thread CPU): shuffling the points, writing
+    // the entries (CBOR, CRC, LZ4), closing the frame.
+    let profiled = crate::recording::writer::logger::profile_wanted();
+    let clock = || {
+        profiled
+            .then(crate::cpu_time::thread_cpu)
+            .flatten()
+            .unwrap_or_default()
+    };
+    let begun = clock();
+    let (mut shuffle, mut written) = (Duration::ZERO, Duration::ZERO);
+    // A frame's byte planes, in one buffer kept for the next frame (a
+    // fresh one each time was mostly page faults).
+    let mut planes = Vec::new();
     let mut write = |report: &mut WriterReport, entry: &Entry, blob: &[u8]| {
         if report.error.is_some() {
             return;
         }
-        match write_entry(&mut lz, entry, blob) {
+        let started = clock();
+        let wrote = write_entry(&mut lz, entry, blob);
+        written += clock().saturating_sub(started);
+        match wrote {
             Ok(n) => {
                 report.entries += 1;
                 report.bytes += n;
@@ -648,7 +680,7 @@ fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> W
             // Taken in batches, as the recording's thread does: senders
             // queue without waking this thread while it sleeps.
             Err(mpsc::TryRecvError::Empty) => {
-                std::thread::sleep(BATCH_PAUSE);
+                std::thread::park_timeout(BATCH_PAUSE);
                 rx.recv().ok()
             }
             Err(mpsc::TryRecvError::Disconnected) => None,
@@ -656,22 +688,28 @@ fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> W
         if report.cut {
             continue;
         }
-        let blob = match blob {
-            Blob::None => Vec::new(),
+        let blob: &[u8] = match &blob {
+            Blob::None => &[],
             Blob::Bytes(b) => b,
-            Blob::Points(p) => points_to_blob(&p),
+            Blob::Points(p) => {
+                let started = clock();
+                points_to_blob_into(p, &mut planes);
+                shuffle += clock().saturating_sub(started);
+                &planes
+            }
         };
         if report.bytes + blob.len() as u64 + 4096 > MAX_RECORD_BYTES {
             report.cut = true;
             continue;
         }
-        write(&mut report, &entry, &blob);
+        write(&mut report, &entry, blob);
     }
     let end = Entry::End {
         entries: report.entries,
         cut: report.cut,
     };
     write(&mut report, &end, &[]);
+    let started = clock();
     if report.error.is_none() {
         let flushed = lz
             .finish()
@@ -680,6 +718,16 @@ fn write_all(file: std::fs::File, header: &Header, rx: mpsc::Receiver<Msg>) -> W
         if let Err(e) = flushed {
             report.error = Some(e);
         }
+    }
+    if profiled {
+        let finish = clock().saturating_sub(started);
+        let total = clock().saturating_sub(begun);
+        report.profile = Some(json!({
+            "shuffle_s": shuffle.as_secs_f64(),
+            "write_entries_s": written.as_secs_f64(),
+            "finish_s": finish.as_secs_f64(),
+            "between_batches_s": total.saturating_sub(shuffle + written + finish).as_secs_f64(),
+        }));
     }
     report.thread_cpu_s = crate::cpu_time::thread_cpu_s();
     report

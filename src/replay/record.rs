@@ -2,7 +2,9 @@
 //! folder.
 //!
 //! Layout: the 8-byte magic `MLREPLAY`, a little-endian `u32` version,
-//! then one LZ4 frame (block and content checksums on) holding entries,
+//! then one LZ4 frame (its content checksum on; records written before
+//! issue 26 also have block checksums, which the reader checks when a
+//! frame has them) holding entries,
 //! each `[u32 length][u32 CRC-32 of the payload][payload]`, the payload
 //! `[u32 CBOR length][CBOR of an `Entry`][binary blob]` (CBOR, so that
 //! every `f64` comes back bit for bit). The blob carries the bulk: a depth frame's points (f32 little-endian, the
@@ -531,16 +533,28 @@ impl Reply {
 
 /// Points as the blob holds them: byte planes of x, y and z.
 pub fn points_to_blob(points: &[Point3<f32>]) -> Vec<u8> {
+    let mut out = Vec::new();
+    points_to_blob_into(points, &mut out);
+    out
+}
+
+/// [`points_to_blob`] into `out`, replacing what it held (its allocation
+/// is kept for the next frame).
+pub fn points_to_blob_into(points: &[Point3<f32>], out: &mut Vec<u8>) {
     let n = points.len();
-    let mut out = vec![0u8; n * 12];
-    for (i, p) in points.iter().enumerate() {
-        for (axis, v) in [p.x, p.y, p.z].into_iter().enumerate() {
-            for (b, byte) in v.to_le_bytes().into_iter().enumerate() {
-                out[(axis * 4 + b) * n + i] = byte;
-            }
+    out.clear();
+    out.resize(n * 12, 0);
+    if n == 0 {
+        return;
+    }
+    // Plane by plane (axis, then byte): each plane is written in order,
+    // with no index to check, so the loop runs at memory speed.
+    for (plane_index, plane) in out.chunks_exact_mut(n).enumerate() {
+        let (axis, byte) = (plane_index / 4, plane_index % 4);
+        for (dst, p) in plane.iter_mut().zip(points) {
+            *dst = p.coords[axis].to_le_bytes()[byte];
         }
     }
-    out
 }
 
 /// [`points_to_blob`] undone; `None` when the blob is not `n` points.
@@ -627,7 +641,10 @@ pub fn write_preamble(out: &mut impl Write) -> std::io::Result<()> {
 /// The LZ4 frame the entries go into.
 pub fn encoder<W: Write>(out: W) -> lz4_flex::frame::FrameEncoder<W> {
     let mut info = lz4_flex::frame::FrameInfo::new();
-    info.block_checksums = true;
+    // No block checksums: every entry carries its own CRC-32 and the frame
+    // its content checksum, and the blocks' hashes were a fifth of the
+    // frame's cost.
+    info.block_checksums = false;
     info.content_checksum = true;
     info.block_size = lz4_flex::frame::BlockSize::Max256KB;
     lz4_flex::frame::FrameEncoder::with_frame_info(info, out)
@@ -796,6 +813,32 @@ mod tests {
             }
         }
         assert!(points_from_blob(&[0; 13], 1).is_none());
+    }
+
+    #[test]
+    fn the_blob_is_byte_planes_of_x_then_y_then_z() {
+        // The layout the records on disk have: plane (axis * 4 + byte)
+        // holds that byte of that axis for every point in turn.
+        let points = [
+            Point3::new(1.5f32, -0.25, 7.0),
+            Point3::new(-3.0f32, 2.0e-3, 1.0e9),
+            Point3::new(0.0f32, f32::NAN, -0.0),
+        ];
+        let blob = points_to_blob(&points);
+        let n = points.len();
+        assert_eq!(blob.len(), n * 12);
+        for (i, p) in points.iter().enumerate() {
+            for axis in 0..3 {
+                for (b, byte) in p[axis].to_le_bytes().into_iter().enumerate() {
+                    assert_eq!(
+                        blob[(axis * 4 + b) * n + i],
+                        byte,
+                        "point {i} axis {axis} byte {b}"
+                    );
+                }
+            }
+        }
+        assert!(points_to_blob(&[]).is_empty());
     }
 
     #[test]
