@@ -642,8 +642,8 @@ pub fn write_preamble(out: &mut impl Write) -> std::io::Result<()> {
 pub fn encoder<W: Write>(out: W) -> lz4_flex::frame::FrameEncoder<W> {
     let mut info = lz4_flex::frame::FrameInfo::new();
     // No block checksums: every entry carries its own CRC-32 and the frame
-    // its content checksum, and the blocks' hashes were a fifth of the
-    // frame's cost.
+    // its content checksum, and the blocks' hashes were a fifth to a third
+    // of the frame's cost.
     info.block_checksums = false;
     info.content_checksum = true;
     info.block_size = lz4_flex::frame::BlockSize::Max256KB;
