@@ -47,7 +47,20 @@ pub(super) struct Channels {
     pub(super) recording: Arc<RawChannel>,
 }
 
-fn json_channel(ctx: &Arc<Context>, topic: &str, name: &str) -> Result<Arc<RawChannel>, String> {
+/// A channel the recording could not open.
+#[derive(Debug, thiserror::Error)]
+#[error("the channel {topic}: {source}")]
+pub(super) struct ChannelError {
+    topic: String,
+    #[source]
+    source: foxglove::FoxgloveError,
+}
+
+fn json_channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    name: &str,
+) -> Result<Arc<RawChannel>, ChannelError> {
     ctx.channel_builder(topic)
         .message_encoding("json")
         .schema(foxglove::Schema::new(
@@ -56,11 +69,14 @@ fn json_channel(ctx: &Arc<Context>, topic: &str, name: &str) -> Result<Arc<RawCh
             br#"{"type":"object"}"#.as_slice(),
         ))
         .build_raw()
-        .map_err(|e| format!("the channel {topic}: {e}"))
+        .map_err(|source| ChannelError {
+            topic: topic.to_owned(),
+            source,
+        })
 }
 
 impl Channels {
-    pub(super) fn new(ctx: &Arc<Context>) -> Result<Self, String> {
+    pub(super) fn new(ctx: &Arc<Context>) -> Result<Self, ChannelError> {
         Ok(Self {
             tf: Proto::new(ctx, "/tf"),
             scene_carrier: Proto::new(ctx, "/scene/carrier"),

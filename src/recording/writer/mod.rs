@@ -115,7 +115,7 @@ pub fn run(
             tracing::error!("the recording: {e}");
             let _ = mcap.close();
             return WriterReport {
-                error: Some(e),
+                error: Some(e.to_string()),
                 ..WriterReport::default()
             };
         }
