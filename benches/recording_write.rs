@@ -77,16 +77,20 @@ fn read_messages(bytes: &[u8]) -> Vec<Message> {
         .collect()
 }
 
-/// Writes `messages` with `o`; the file's bytes and the thread CPU spent.
-fn write(messages: &[Message], o: &Options) -> (Vec<u8>, Duration) {
-    let start = thread_cpu().unwrap();
-    let mut w = mcap::WriteOptions::new()
+/// The writer's options for `o`.
+fn write_options(o: &Options) -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
         .compression(o.compression)
         .chunk_size(Some(o.chunk_bytes))
         .calculate_chunk_crcs(o.crcs)
         .calculate_data_section_crc(o.crcs)
-        .create(Cursor::new(Vec::with_capacity(16 << 20)))
-        .unwrap();
+}
+
+/// Writes `messages` through `w`, each channel and schema added once.
+fn write_messages<W: std::io::Write + std::io::Seek>(
+    w: &mut mcap::Writer<W>,
+    messages: &[Message],
+) {
     let mut ids = std::collections::HashMap::new();
     for (channel, t, data) in messages {
         let id = *ids.entry(channel.id).or_insert_with(|| {
@@ -111,40 +115,22 @@ fn write(messages: &[Message], o: &Options) -> (Vec<u8>, Duration) {
         w.write_to_known_channel(&header, data).unwrap();
     }
     w.finish().unwrap();
+}
+
+/// Writes `messages` with `o`; the file's bytes and the thread CPU spent.
+fn write(messages: &[Message], o: &Options) -> (Vec<u8>, Duration) {
+    let start = thread_cpu().unwrap();
+    let mut w = write_options(o)
+        .create(Cursor::new(Vec::with_capacity(16 << 20)))
+        .unwrap();
+    write_messages(&mut w, messages);
     drop(w);
     let spent = thread_cpu().unwrap() - start;
     // Written again to keep the bytes: the timing above holds no copy.
     let mut out = Cursor::new(Vec::new());
     {
-        let mut w = mcap::WriteOptions::new()
-            .compression(o.compression)
-            .chunk_size(Some(o.chunk_bytes))
-            .create(&mut out)
-            .unwrap();
-        let mut ids = std::collections::HashMap::new();
-        for (channel, t, data) in messages {
-            let id = *ids.entry(channel.id).or_insert_with(|| {
-                let schema = channel
-                    .schema
-                    .as_ref()
-                    .map_or(0, |s| w.add_schema(&s.name, &s.encoding, &s.data).unwrap());
-                w.add_channel(
-                    schema,
-                    &channel.topic,
-                    &channel.message_encoding,
-                    &channel.metadata,
-                )
-                .unwrap()
-            });
-            let header = mcap::records::MessageHeader {
-                channel_id: id,
-                sequence: 0,
-                log_time: *t,
-                publish_time: *t,
-            };
-            w.write_to_known_channel(&header, data).unwrap();
-        }
-        w.finish().unwrap();
+        let mut w = write_options(o).create(&mut out).unwrap();
+        write_messages(&mut w, messages);
     }
     (out.into_inner(), spent)
 }
